@@ -1,0 +1,39 @@
+# FG-EQA toolkit. `make dataset` and `make test` work on a fresh clone.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-stamp
+RUN ?= runs/default
+
+.PHONY: venv dataset smoke test bench train export clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q torch==2.13.0
+	$(BIN)/python -m pip install -q -e '.[test,ray]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+dataset: venv
+	$(BIN)/fgeqa run manifests/default.yaml --out $(RUN)
+
+smoke: venv
+	$(BIN)/fgeqa run manifests/smoke.yaml --out runs/smoke
+
+test: venv
+	$(BIN)/python -m pytest -q -x tests
+
+bench: venv
+	$(BIN)/python -m bench
+
+train: venv
+	$(BIN)/fgeqa train $(RUN)/manifest.json --stage 1 --out runs/train-stage1
+	$(BIN)/fgeqa train $(RUN)/manifest.json --stage 2 --init runs/train-stage1 --out runs/train-stage2
+
+export: venv
+	$(BIN)/fgeqa export lerobot $(RUN) runs/lerobot-default
+
+clean:
+	rm -rf $(VENV) runs
