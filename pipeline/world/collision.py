@@ -1,0 +1,154 @@
+"""Collision: the UAV as a sphere against one python-fcl broadphase manager for the whole scene.
+
+The manager is built from the same trimesh meshes the renderer draws, in world coordinates, plus
+the ground as a large thin box under z = 0. Each part becomes one collision object: an exact
+``fcl.Box`` when the part is a box, an ``fcl.Convex`` when it is a closed convex mesh (both are
+solid, so a point inside a building collides), otherwise a triangle ``BVHModel`` (a surface).
+
+A sphere moving on a straight segment sweeps a capsule, so ``segment_collides`` is one discrete
+capsule query; this is exact for the straight 10 Hz segments of a trajectory and, unlike FCL's
+continuous collision (see DESIGN.md's pitfall), it catches a thin wall between two free endpoints.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import fcl
+import numpy as np
+import trimesh
+
+from .scene import Scene
+
+GROUND_THICKNESS = 1.0
+
+
+def _rotation_z_to(d: np.ndarray) -> np.ndarray:
+    """A rotation matrix taking +z onto the unit vector ``d``."""
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(np.dot(z, d))
+    if c > 1.0 - 1e-12:
+        return np.eye(3)
+    if c < -1.0 + 1e-12:
+        return np.diag([1.0, -1.0, -1.0])
+    v = np.cross(z, d)
+    s = np.linalg.norm(v)
+    k = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    return np.eye(3) + k + k @ k * ((1.0 - c) / (s * s))
+
+
+def _box_geometry(mesh: trimesh.Trimesh):
+    """(fcl.Box, Transform) when ``mesh`` is exactly a box, else None."""
+    if len(mesh.vertices) != 8 or len(mesh.faces) != 12:
+        return None
+    obb = mesh.bounding_box_oriented
+    vol = float(abs(mesh.volume))
+    if vol <= 0 or abs(float(obb.volume) - vol) > 1e-6 * max(vol, 1e-9):
+        return None
+    ext = np.asarray(obb.primitive.extents, dtype=np.float64)
+    tf = np.asarray(obb.primitive.transform, dtype=np.float64)
+    return fcl.Box(*ext), fcl.Transform(tf[:3, :3], tf[:3, 3])
+
+
+def _geometry(mesh: trimesh.Trimesh):
+    """The fcl geometry and transform for one world-space mesh."""
+    box = _box_geometry(mesh)
+    if box is not None:
+        return box
+    v = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+    f = np.ascontiguousarray(mesh.faces, dtype=np.int32)
+    if len(f) >= 4 and len(v) <= 256 and mesh.is_watertight and mesh.is_convex:
+        faces = np.hstack([np.full((len(f), 1), 3, dtype=np.int32), f]).ravel()
+        return fcl.Convex(v, len(f), faces), fcl.Transform()
+    bvh = fcl.BVHModel()
+    bvh.beginModel(len(v), len(f))
+    bvh.addSubModel(v, f)
+    bvh.endModel()
+    return bvh, fcl.Transform()
+
+
+@dataclass
+class CollisionObjectInfo:
+    body_index: int            # index into scene.bodies, -1 for the ground box
+    part_index: int
+
+
+class CollisionWorld:
+    """One broadphase manager over a scene's colliding parts and the ground."""
+
+    def __init__(self, scene: Scene | None = None, radius: float = 0.4, ground: bool = True,
+                 extent: float | None = None):
+        self.radius = float(radius)
+        self._objects: list[fcl.CollisionObject] = []
+        self._geoms = []           # keep geometries alive as long as their objects
+        self.info: list[CollisionObjectInfo] = []
+        if scene is not None:
+            for bi, body in enumerate(scene.bodies):
+                if not body.collides:
+                    continue
+                for pi, part in enumerate(body.parts):
+                    if len(part.mesh.faces) == 0:
+                        continue
+                    self.add_mesh(body.world_mesh(part), bi, pi)
+            extent = scene.extent if extent is None else extent
+        if ground:
+            e = 2.0 * float(extent if extent is not None else 100.0) + 200.0
+            self.add_geometry(fcl.Box(e, e, GROUND_THICKNESS),
+                              fcl.Transform(np.array([0.0, 0.0, -GROUND_THICKNESS / 2.0])), -1, 0)
+        self.manager = fcl.DynamicAABBTreeCollisionManager()
+        self.manager.registerObjects(self._objects)
+        self.manager.setup()
+
+    def add_mesh(self, mesh: trimesh.Trimesh, body_index: int = -1, part_index: int = 0) -> None:
+        geom, tf = _geometry(mesh)
+        self.add_geometry(geom, tf, body_index, part_index)
+
+    def add_geometry(self, geom, tf, body_index: int, part_index: int) -> None:
+        self._geoms.append(geom)
+        self._objects.append(fcl.CollisionObject(geom, tf))
+        self.info.append(CollisionObjectInfo(body_index, part_index))
+
+    def __len__(self) -> int:
+        return len(self._objects)
+
+    def _collides(self, obj: fcl.CollisionObject) -> bool:
+        data = fcl.CollisionData(request=fcl.CollisionRequest())
+        self.manager.collide(obj, data, fcl.defaultCollisionCallback)
+        return bool(data.result.is_collision)
+
+    def segment_collides(self, p0, p1, radius: float | None = None) -> bool:
+        """Whether a sphere of ``radius`` moving straight from ``p0`` to ``p1`` touches anything."""
+        r = self.radius if radius is None else float(radius)
+        a = np.asarray(p0, dtype=np.float64)
+        b = np.asarray(p1, dtype=np.float64)
+        d = b - a
+        length = float(np.linalg.norm(d))
+        mid = 0.5 * (a + b)
+        if length < 1e-9:
+            obj = fcl.CollisionObject(fcl.Sphere(r), fcl.Transform(mid))
+        else:
+            obj = fcl.CollisionObject(fcl.Capsule(r, length), fcl.Transform(_rotation_z_to(d / length), mid))
+        return self._collides(obj)
+
+    def first_collision(self, points, radius: float | None = None) -> int | None:
+        """Index ``i`` of the first segment ``points[i] -> points[i+1]`` that collides, else None.
+
+        A single point is tested as a sphere (index 0)."""
+        pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
+        if len(pts) == 1:
+            return 0 if self.segment_collides(pts[0], pts[0], radius) else None
+        for i in range(len(pts) - 1):
+            if self.segment_collides(pts[i], pts[i + 1], radius):
+                return i
+        return None
+
+    def clearance(self, p) -> float:
+        """Distance from the point to the nearest geometry (ground included); 0 inside a solid."""
+        q = np.asarray(p, dtype=np.float64)
+        probe = fcl.CollisionObject(fcl.Sphere(1e-6), fcl.Transform(q))
+        if self._collides(probe):
+            return 0.0
+        data = fcl.DistanceData()
+        self.manager.distance(probe, data, fcl.defaultDistanceCallback)
+        d = float(data.result.min_distance)
+        return max(0.0, d + 1e-6) if math.isfinite(d) else float("inf")
