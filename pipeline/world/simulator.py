@@ -127,7 +127,8 @@ def _probe_egl() -> tuple[bool, str]:
     if _egl_status is None:
         try:
             r = subprocess.run([sys.executable, "-c", _EGL_PROBE], capture_output=True, text=True, timeout=60)
-            out = (r.stdout.strip().splitlines() or [""])[-1]
+            lines = r.stdout.strip().splitlines()
+            out = next((ln for ln in reversed(lines) if ln.startswith(("ok", "pybullet was", "loadPlugin"))), "")
             if r.returncode == 0 and out == "ok":
                 _egl_status = (True, "ok")
             else:
@@ -203,7 +204,8 @@ class BulletScene:
         rgba = [1.0, 1.0, 1.0, 1.0] if part.texture is not None else [float(c) for c in part.color]
         if len(rgba) == 3:
             rgba.append(1.0)
-        if len(verts) <= _MAX_VERTICES and len(indices) <= _MAX_INDICES:
+        # The EGL plugin's shape converter crashes on in-memory meshes: it gets OBJ files.
+        if self.renderer != "egl" and len(verts) <= _MAX_VERTICES and len(indices) <= _MAX_INDICES:
             kw = dict(vertices=verts.tolist(), indices=indices.tolist(), normals=normals.tolist())
             if uvs is not None:
                 kw["uvs"] = uvs.tolist()
