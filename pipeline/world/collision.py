@@ -77,7 +77,8 @@ class CollisionWorld:
     """One broadphase manager over a scene's colliding parts and the ground."""
 
     def __init__(self, scene: Scene | None = None, radius: float = 0.4, ground: bool = True,
-                 extent: float | None = None):
+                 extent: float | None = None, meshes=()):
+        """From a scene's colliding parts and/or extra world-space ``meshes``."""
         self.radius = float(radius)
         self._objects: list[fcl.CollisionObject] = []
         self._geoms = []           # keep geometries alive as long as their objects
@@ -91,6 +92,8 @@ class CollisionWorld:
                         continue
                     self.add_mesh(body.world_mesh(part), bi, pi)
             extent = scene.extent if extent is None else extent
+        for mesh in meshes:
+            self.add_mesh(mesh)
         if ground:
             e = 2.0 * float(extent if extent is not None else 100.0) + 200.0
             self.add_geometry(fcl.Box(e, e, GROUND_THICKNESS),
@@ -100,6 +103,7 @@ class CollisionWorld:
         self.manager.setup()
 
     def add_mesh(self, mesh: trimesh.Trimesh, body_index: int = -1, part_index: int = 0) -> None:
+        # only while constructing: the manager is set up once, at the end of __init__
         geom, tf = _geometry(mesh)
         self.add_geometry(geom, tf, body_index, part_index)
 
