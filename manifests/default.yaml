@@ -1,0 +1,27 @@
+# The embedded default dataset: every environment, every question category, offline annotators.
+# `make dataset` runs it into runs/default/. Every field not given here keeps the default that
+# pipeline/spec.py documents; see manifests/README.md for the whole schema.
+name: default
+seed: 2026
+environments:
+  - {name: urban_block,         scenes: 2, targets_per_scene: 1}
+  - {name: industrial_zone,     scenes: 2, targets_per_scene: 1}
+  - {name: construction_site,   scenes: 2, targets_per_scene: 1}
+  - {name: residential,         scenes: 2, targets_per_scene: 1}
+  - {name: lakeside_pier,       scenes: 2, targets_per_scene: 1}
+  - {name: campsite,            scenes: 2, targets_per_scene: 1}
+  - {name: beach,               scenes: 2, targets_per_scene: 1}
+  - {name: snow_field,          scenes: 2, targets_per_scene: 1}
+  - {name: informal_settlement, scenes: 2, targets_per_scene: 1}
+starts:
+  per_target: 2
+  yaw_offsets_deg: [0, 15, -15, 30, -30]
+endpoints:
+  max_per_target: 2
+perturbation:
+  share: 0.30
+splits:
+  val: 0.1
+  test: 0.2
+output:
+  episodes_per_shard: 64

@@ -1,0 +1,64 @@
+"""``fgeqa run`` and ``fgeqa verify``."""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "run", help="run the five stages of a dataset spec (resumes; reruns only what changed)",
+        description="Run the five stages of a dataset spec into a run folder: initial views, visibility "
+                    "filter, endpoints with review, trajectories, QA with filters; then publish MCAP shards "
+                    "and manifest.json. Rerunning resumes finished work; a changed spec field reruns only "
+                    "the stages that read it; review decisions rerun only what they change.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("spec", help="dataset spec YAML (see manifests/default.yaml)")
+    p.add_argument("--out", help="run folder (default: runs/<spec name>)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes")
+    p.add_argument("--executor", choices=["local", "ray"], default="local",
+                   help="local process pool, or Ray tasks (the run folder must be on shared storage)")
+    p.add_argument("--ray-address", default=None, help="address of a running Ray cluster (default: start one locally)")
+    p.add_argument("--stage", type=int, choices=range(1, 6), default=None,
+                   help="stop after this stage (no publish)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_run)
+
+    v = sub.add_parser(
+        "verify", help="re-read every shard of a run and check it against the manifest",
+        description="Re-read every shard listed in RUN/manifest.json: MCAP CRCs, sha256, episode and frame "
+                    "counts, and that every episode is complete. Exits non-zero naming each defect.")
+    v.add_argument("run", help="run folder (or its manifest.json)")
+    v.set_defaults(func=cmd_verify)
+
+
+def cmd_run(args) -> int:
+    from .cli import UserError
+    from .runner import LocalExecutor, RayExecutor, RunLocked, Runner, summary_table
+    from .spec import SpecError, load_spec
+    try:
+        spec = load_spec(args.spec)
+    except SpecError as e:
+        raise UserError(str(e)) from None
+    out = Path(args.out or Path("runs") / spec.name)
+    executor = RayExecutor(args.workers, args.ray_address) if args.executor == "ray" else LocalExecutor(args.workers)
+    t0 = time.perf_counter()
+    try:
+        reports = Runner(spec, out, executor, progress=not args.quiet).run(only_stage=args.stage)
+    except RunLocked as e:
+        raise UserError(str(e)) from None
+    print(summary_table(reports))
+    print(f"\n{out}: done in {time.perf_counter() - t0:.1f} s" + ("" if args.stage else f"; manifest: {out / 'manifest.json'}"))
+    return 0
+
+
+def cmd_verify(args) -> int:
+    from .verify import verify_run
+    problems, summary = verify_run(Path(args.run))
+    for p in problems:
+        print(f"DEFECT: {p}", file=sys.stderr)
+    print(summary)
+    return 1 if problems else 0

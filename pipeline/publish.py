@@ -1,0 +1,160 @@
+"""Publishing: the kept episodes, with their QA, into bounded MCAP shards and ``manifest.json``.
+
+An episode is published when it has at least one QA left after the filters and no reviewer
+marked it defective (nothing is deleted: its stage-4 recording stays). Splits are by target: a
+deterministic share of targets is test, another val, the rest train, so a test target never
+appears in training. Episodes are ordered by id and packed ``episodes_per_shard`` to a shard, so
+the bytes do not depend on which worker rendered what. Shards go to ``shards.new/`` first; the
+manifest is replaced last, so a manifest never lists an incomplete shard.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from . import decisions
+from .manifest import FORMAT
+from .runner import CODE_VERSION, RunContext, sha256_file, write_json_atomic
+from .shards import ShardReader, ShardWriter
+
+
+def assign_splits(target_ids: list[str], spec) -> dict[str, str]:
+    ranked = sorted(target_ids, key=lambda t: hashlib.sha256(f"{spec.seed}/split/{t}".encode()).hexdigest())
+    n = len(ranked)
+    n_test = int(round(spec.splits.test * n))
+    n_val = int(round(spec.splits.val * n))
+    if spec.splits.test > 0 and n >= 3:
+        n_test = max(1, n_test)
+    out = {}
+    for i, t in enumerate(ranked):
+        out[t] = "test" if i < n_test else ("val" if i < n_test + n_val else "train")
+    return out
+
+
+def _stats(x: np.ndarray) -> dict:
+    return {"mean": x.mean(0).tolist(), "std": x.std(0).tolist(), "min": x.min(0).tolist(),
+            "max": x.max(0).tolist(), "q01": np.quantile(x, 0.01, axis=0).tolist(),
+            "q99": np.quantile(x, 0.99, axis=0).tolist(), "count": int(len(x))}
+
+
+def publish(ctx: RunContext, units) -> dict:
+    spec, run = ctx.spec, ctx.run_dir
+    recs4 = {u.id: ctx.record("4_trajectories", u.id) for u in units}
+    recs5 = {u.id: ctx.record("5_qa", u.id) for u in units}
+    review = decisions.load(run, "episodes")
+    vqa_key = ""
+    if spec.generic_vqa.json:
+        vqa_key = sha256_file(Path(spec.base_dir) / spec.generic_vqa.json)
+    key = hashlib.sha256(json.dumps([CODE_VERSION, spec.part_hash("splits", "output", "generic_vqa", "seed"),
+                                     [(u.id, recs4[u.id]["key"], recs5[u.id]["key"]) for u in units],
+                                     decisions.digest(review, ""), vqa_key]).encode()).hexdigest()
+    manifest_path = run / "manifest.json"
+    if manifest_path.is_file():
+        try:
+            old = json.loads(manifest_path.read_text())
+        except json.JSONDecodeError:
+            old = {}
+        if old.get("publish_key") == key and all((run / s["path"]).is_file() for s in old.get("shards", [])):
+            return {"written": False, "episodes": len(old["episodes"]),
+                    "frames": sum(s["frames"] for s in old["shards"]), "dropped": old.get("publish_dropped", {})}
+
+    splits = assign_splits([u.id for u in units], spec)
+    dropped: dict[str, int] = {}
+    chosen = []   # (episode id, unit id, episode meta, qa)
+    for u in units:
+        qa = recs5[u.id]["qa"]
+        for e in recs4[u.id]["episodes"]:
+            d = review.get(e["id"])
+            if d is not None and d["decision"] == "defective":
+                dropped["defective"] = dropped.get("defective", 0) + 1
+            elif not qa.get(e["id"]):
+                dropped["no_qa_left"] = dropped.get("no_qa_left", 0) + 1
+            else:
+                chosen.append((e["id"], u.id, e, qa[e["id"]], d))
+    chosen.sort(key=lambda c: c[0])
+    reviewers = {c["id"]: c["reviewer"] for u in units
+                 for c in (ctx.record("3_endpoints", u.id) or {}).get("candidates", [])}
+
+    new_dir = run / "shards.new"
+    shutil.rmtree(new_dir, ignore_errors=True)
+    new_dir.mkdir(parents=True)
+    per = spec.output.episodes_per_shard
+    shards, episodes = [], []
+    states_train, actions_train, states_all, actions_all = [], [], [], []
+    readers: dict[str, ShardReader] = {}
+    try:
+        for s0 in range(0, len(chosen), per):
+            rel = f"shards/shard-{s0 // per:05d}.mcap"
+            nframes = 0
+            batch = chosen[s0:s0 + per]
+            with ShardWriter(new_dir / Path(rel).name, ctx.camera(), spec.output.fps) as w:
+                for eid, uid, e, qa, d in batch:
+                    if uid not in readers:
+                        readers[uid] = ShardReader(ctx.stage_dir("4_trajectories") / recs4[uid]["mcap"])
+                    ep = readers[uid].episode(eid)
+                    clean_qa = [{k: q[k] for k in ("id", "category", "question", "answer", "reasoning", "evidence", "reviewer")}
+                                for q in qa]
+                    ep.qa = clean_qa
+                    ep.meta = {k: v for k, v in ep.meta.items() if k not in ("frames", "fps", "t0_ns")}
+                    ep.meta["split"] = splits[uid]
+                    w.write_episode(ep)
+                    nframes += len(ep)
+                    episodes.append(dict(e, shard=rel, split=splits[uid], fps=spec.output.fps, qa=clean_qa,
+                                         endpoint_reviewer=reviewers[e["endpoint"]],
+                                         episode_reviewer=",".join(d.get("reviewers", [])) if d else "auto"))
+                    (states_train if splits[uid] == "train" else states_all).append(ep.states)
+                    (actions_train if splits[uid] == "train" else actions_all).append(ep.actions)
+            shards.append({"path": rel, "episodes": len(batch), "frames": nframes})
+    finally:
+        for r in readers.values():
+            r.close()
+    for s in shards:
+        p = new_dir / Path(s["path"]).name
+        s["sha256"] = sha256_file(p)
+        s["bytes"] = p.stat().st_size
+
+    vqa = None
+    if spec.generic_vqa.json:
+        from annotators.generic_vqa import build_vqa_shard
+        info = build_vqa_shard(Path(spec.base_dir) / spec.generic_vqa.json, Path(spec.base_dir) / spec.generic_vqa.images,
+                               new_dir / "generic_vqa.mcap", max_samples=spec.generic_vqa.max_samples)
+        vqa = {"path": "shards/generic_vqa.mcap", "sha256": sha256_file(new_dir / "generic_vqa.mcap"),
+               "samples": info["samples"], "dropped": info["dropped"]}
+
+    src_s = states_train or states_all
+    src_a = actions_train or actions_all
+    stats = {}
+    if src_s:
+        stats = {"observation.state": _stats(np.concatenate(src_s)), "action": _stats(np.concatenate(src_a)),
+                 "source_split": "train" if states_train else "all"}
+    stage_counts = {}
+    from .stages import STAGES
+    for st in STAGES:
+        kept, drop, failed = 0, {}, 0
+        for u in units:
+            rec = ctx.record(st.name, u.id) or {}
+            s = rec.get("summary", {})
+            kept += s.get("kept", 0)
+            failed += s.get("failed", 0)
+            for k, v in s.get("dropped", {}).items():
+                drop[k] = drop.get(k, 0) + v
+        stage_counts[st.name] = {"kept": kept, "dropped": drop, "failed": failed}
+    stage_counts["publish"] = {"kept": len(episodes), "dropped": dropped}
+    manifest = {"format": FORMAT, "name": spec.name, "spec": spec.to_dict(), "spec_hash": spec.hash(),
+                "camera": {"width": spec.camera.width, "height": spec.camera.height, "fov_deg": spec.camera.fov_deg},
+                "fps": spec.output.fps, "shards": shards, "episodes": episodes, "generic_vqa": vqa,
+                "splits": {t: s for t, s in sorted(splits.items())}, "stages": stage_counts, "stats": stats,
+                "publish_key": key, "publish_dropped": dropped}
+    # swap in: no manifest while the shard folder is replaced, the new manifest last
+    manifest_path.unlink(missing_ok=True)
+    old_dir = run / "shards"
+    if old_dir.exists():
+        shutil.rmtree(old_dir)
+    os.replace(new_dir, old_dir)
+    write_json_atomic(manifest_path, manifest)
+    return {"written": True, "episodes": len(episodes), "frames": sum(s["frames"] for s in shards), "dropped": dropped}

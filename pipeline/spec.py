@@ -1,0 +1,340 @@
+"""The dataset spec: one YAML file, typed dataclasses, validated before anything is written.
+
+Every field has a default; a spec file only states what it changes. Unknown fields, wrong types
+and out-of-range values are reported with the file and the dotted field name.
+
+Example (``manifests/smoke.yaml``)::
+
+    name: smoke
+    seed: 7
+    environments:
+      - {name: urban_block, scenes: 1, targets_per_scene: 1}
+    starts: {per_target: 1}
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from annotators.config import AnnotatorsConfig
+from .world.scene import CATEGORIES, ENVIRONMENTS
+
+
+class SpecError(ValueError):
+    """An invalid spec: the message names the file and the field."""
+
+
+@dataclass(frozen=True)
+class EnvironmentSpec:
+    name: str                       # one of the nine environments, or any name with scene_file
+    scenes: int = 1                 # how many scenes of this environment
+    targets_per_scene: int = 1      # targets placed in each scene
+    scene_file: str = ""            # a user scene YAML (relative to the spec) instead of a generator
+
+
+@dataclass(frozen=True)
+class StartSpec:
+    """Phase 1: where episodes begin. The paper hands over from a macroscopic search agent: the
+    target has just entered the view, from a distance."""
+    per_target: int = 2                                   # start locations per target
+    distance_m: tuple[float, float] = (12.0, 22.0)        # horizontal distance to the target
+    altitude_m: tuple[float, float] = (4.0, 10.0)         # height above ground
+    yaw_offsets_deg: tuple[float, ...] = (0.0, 15.0, -15.0, 30.0, -30.0)  # from the line of sight
+    min_clearance_m: float = 1.0                          # free space around a start, beyond the UAV radius
+    attempts: int = 64                                    # candidate positions tried per start
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    width: int = 224
+    height: int = 224
+    fov_deg: float = 70.0           # vertical field of view
+    renderer: str = "tiny"          # "tiny" (pybullet TinyRenderer, CPU, deterministic) or "egl" (GPU)
+
+
+@dataclass(frozen=True)
+class VisibilitySpec:
+    """Phase 2: which initial views are kept (the annotator classifies; invisible ones drop)."""
+    keep: tuple[str, ...] = ("fully", "partially")
+
+
+@dataclass(frozen=True)
+class HemisphereSpec:
+    """Phase 3 candidates: an upper hemisphere centred on the target, camera aimed at its centre."""
+    radius_scale: float = 1.6       # radius = max(min_radius_m, radius_scale * target radius)
+    min_radius_m: float = 2.5
+    azimuth_step_deg: float = 30.0
+    elevations_deg: tuple[float, ...] = (20.0, 40.0, 60.0)
+
+
+@dataclass(frozen=True)
+class EndpointSpec:
+    """Phase 3 review. The automated reviewer ("auto") accepts a candidate whose target is
+    unoccluded and complete in frame and which exposes at least one legible evidence part;
+    human decisions from ``fgeqa review endpoints`` override it."""
+    min_unoccluded: float = 0.95    # share of the target's pixels not hidden by occluders
+    min_completeness: float = 0.98  # share of the target's surface inside the frame
+    min_legible_parts: int = 1
+    max_per_target: int = 2         # endpoints flown to per target, chosen to cover distinct evidence
+
+
+@dataclass(frozen=True)
+class UAVSpec:
+    radius_m: float = 0.4           # the UAV as a sphere for collision
+    max_speed_mps: float = 3.0
+    max_yaw_rate_dps: float = 60.0
+    gimbal_range_deg: tuple[float, float] = (-90.0, 20.0)
+    max_gimbal_rate_dps: float = 45.0
+    min_duration_s: float = 3.0     # the shortest flight, so short hops are not jerky
+
+
+@dataclass(frozen=True)
+class PerturbationSpec:
+    """Phase 4: a deterministic share of trajectories get a mid-flight disturbance and recover."""
+    share: float = 0.30
+    position_m: tuple[float, float] = (0.5, 1.5)      # magnitude of the position jolt
+    yaw_deg: tuple[float, float] = (10.0, 30.0)       # magnitude of the attitude jolt in yaw
+    pitch_deg: tuple[float, float] = (5.0, 15.0)      # and in gimbal pitch
+    at: tuple[float, float] = (0.3, 0.6)              # when, as a share of the flight
+
+
+@dataclass(frozen=True)
+class QASpec:
+    categories: tuple[str, ...] = CATEGORIES          # categories to generate
+    max_per_endpoint: int = 7
+    max_answer_chars: int = 32
+
+
+@dataclass(frozen=True)
+class SplitSpec:
+    """Splits are by target: a test target never appears in training."""
+    val: float = 0.1
+    test: float = 0.2
+
+
+@dataclass(frozen=True)
+class GenericVQASpec:
+    json: str = ""                  # LLaVA-Instruct-150K style JSON (relative to the spec); "" = none
+    images: str = ""                # its COCO image folder
+    max_samples: int = 0            # 0 = all that pass the filters
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    episodes_per_shard: int = 64
+    fps: float = 10.0
+
+
+@dataclass(frozen=True)
+class Spec:
+    name: str = "dataset"
+    seed: int = 0
+    environments: tuple[EnvironmentSpec, ...] = tuple(EnvironmentSpec(e) for e in ENVIRONMENTS)
+    starts: StartSpec = field(default_factory=StartSpec)
+    camera: CameraSpec = field(default_factory=CameraSpec)
+    visibility: VisibilitySpec = field(default_factory=VisibilitySpec)
+    hemisphere: HemisphereSpec = field(default_factory=HemisphereSpec)
+    endpoints: EndpointSpec = field(default_factory=EndpointSpec)
+    uav: UAVSpec = field(default_factory=UAVSpec)
+    perturbation: PerturbationSpec = field(default_factory=PerturbationSpec)
+    qa: QASpec = field(default_factory=QASpec)
+    splits: SplitSpec = field(default_factory=SplitSpec)
+    annotators: AnnotatorsConfig = field(default_factory=AnnotatorsConfig)
+    generic_vqa: GenericVQASpec = field(default_factory=GenericVQASpec)
+    output: OutputSpec = field(default_factory=OutputSpec)
+    base_dir: str = field(default="", metadata={"internal": True})  # folder of the spec file
+
+    # -- derived -------------------------------------------------------------------------
+    def scene_plans(self) -> list["ScenePlan"]:
+        plans = []
+        for env in self.environments:
+            for k in range(env.scenes):
+                sid = f"{env.name}-{k:03d}"
+                plans.append(ScenePlan(id=sid, environment=env.name, seed=derive_seed(self.seed, "scene", sid),
+                                       n_targets=env.targets_per_scene,
+                                       scene_file=str(Path(self.base_dir) / env.scene_file) if env.scene_file else ""))
+        return plans
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d.pop("base_dir")
+        return d
+
+    def part_hash(self, *names: str) -> str:
+        """Hash of the named top-level sections (the provenance of a stage)."""
+        d = self.to_dict()
+        return hashlib.sha256(json.dumps({n: d[n] for n in names}, sort_keys=True).encode()).hexdigest()
+
+    def hash(self) -> str:
+        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class ScenePlan:
+    id: str
+    environment: str
+    seed: int
+    n_targets: int
+    scene_file: str = ""
+
+
+def derive_seed(seed: int, *parts: str) -> int:
+    """A unit's seed from the spec seed and the unit's id: never from worker count or order."""
+    h = hashlib.sha256(json.dumps([seed, *parts]).encode()).digest()
+    return int.from_bytes(h[:8], "little") & 0x7FFF_FFFF_FFFF_FFFF
+
+
+# -- loading and validation ------------------------------------------------------------------
+
+def _convert(tp, value, where: str):
+    """Convert ``value`` (from YAML) to the annotated type ``tp``, or raise SpecError naming ``where``."""
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise SpecError(f"{where}: expected a mapping, got {type(value).__name__}")
+        return _build(tp, value, where)
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise SpecError(f"{where}: expected a list, got {type(value).__name__}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise SpecError(f"{where}: expected {len(args)} values, got {len(value)}")
+        return tuple(_convert(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+    if origin in (typing.Union, types.UnionType):
+        errors = []
+        for a in typing.get_args(tp):
+            try:
+                return _convert(a, value, where)
+            except SpecError as e:
+                errors.append(str(e))
+        raise SpecError(errors[0])
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise SpecError(f"{where}: expected true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise SpecError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise SpecError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise SpecError(f"{where}: expected a string, got {value!r}")
+        return value
+    if tp is type(None):
+        if value is not None:
+            raise SpecError(f"{where}: expected null")
+        return None
+    raise SpecError(f"{where}: unsupported field type {tp}")
+
+
+def _build(cls, data: dict, where: str):
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
+    for key in data:
+        if key not in fields:
+            raise SpecError(f"{where + '.' if where else ''}{key}: unknown field (known: {', '.join(fields)})")
+    kwargs = {}
+    for name in fields:
+        if name in data:
+            kwargs[name] = _convert(hints[name], data[name], f"{where + '.' if where else ''}{name}")
+    try:
+        return cls(**kwargs)
+    except ValueError as e:  # a config's own __post_init__ check: "field: what is wrong"
+        raise SpecError(f"{where + '.' if where else ''}{e}") from None
+
+
+def _check(spec: Spec) -> None:
+    def need(ok: bool, fieldname: str, msg: str):
+        if not ok:
+            raise SpecError(f"{fieldname}: {msg}")
+
+    need(len(spec.environments) > 0, "environments", "at least one environment is needed")
+    seen = set()
+    for i, e in enumerate(spec.environments):
+        f = f"environments[{i}]"
+        if e.scene_file:
+            path = Path(spec.base_dir) / e.scene_file
+            need(path.is_file(), f"{f}.scene_file", f"no such file '{e.scene_file}'")
+        else:
+            need(e.name in ENVIRONMENTS, f"{f}.name", f"unknown environment {e.name!r} (known: {', '.join(ENVIRONMENTS)})")
+        need(e.name not in seen, f"{f}.name", f"environment {e.name!r} listed twice")
+        seen.add(e.name)
+        need(1 <= e.scenes <= 100_000, f"{f}.scenes", "must be between 1 and 100000")
+        need(1 <= e.targets_per_scene <= 16, f"{f}.targets_per_scene", "must be between 1 and 16")
+    s = spec.starts
+    need(s.per_target >= 1, "starts.per_target", "must be at least 1")
+    need(0 < s.distance_m[0] <= s.distance_m[1], "starts.distance_m", "must be 0 < min <= max")
+    need(0 < s.altitude_m[0] <= s.altitude_m[1], "starts.altitude_m", "must be 0 < min <= max")
+    need(len(s.yaw_offsets_deg) >= 1 and all(abs(y) <= 90 for y in s.yaw_offsets_deg), "starts.yaw_offsets_deg",
+         "must list 1 or more offsets within +-90 degrees")
+    c = spec.camera
+    need(16 <= c.width <= 4096 and 16 <= c.height <= 4096, "camera.width", "image size must be 16..4096")
+    need(10 <= c.fov_deg <= 150, "camera.fov_deg", "must be between 10 and 150")
+    need(c.renderer in ("tiny", "egl"), "camera.renderer", "must be 'tiny' or 'egl'")
+    for i, k in enumerate(spec.visibility.keep):
+        need(k in ("fully", "partially"), f"visibility.keep[{i}]", "must be 'fully' or 'partially'")
+    h = spec.hemisphere
+    need(h.radius_scale > 0 and h.min_radius_m > 0, "hemisphere.radius_scale", "radii must be positive")
+    need(1 <= h.azimuth_step_deg <= 180, "hemisphere.azimuth_step_deg", "must be between 1 and 180")
+    need(len(h.elevations_deg) > 0 and all(0 < e < 90 for e in h.elevations_deg), "hemisphere.elevations_deg",
+         "must list elevations strictly between 0 and 90 degrees (the upper hemisphere)")
+    ep = spec.endpoints
+    for name in ("min_unoccluded", "min_completeness"):
+        need(0 <= getattr(ep, name) <= 1, f"endpoints.{name}", "must be between 0 and 1")
+    need(ep.max_per_target >= 1, "endpoints.max_per_target", "must be at least 1")
+    u = spec.uav
+    need(0 < u.radius_m < 5, "uav.radius_m", "must be between 0 and 5")
+    need(u.max_speed_mps > 0 and u.max_yaw_rate_dps > 0 and u.max_gimbal_rate_dps > 0, "uav.max_speed_mps",
+         "speeds and rates must be positive")
+    need(-90 <= u.gimbal_range_deg[0] < u.gimbal_range_deg[1] <= 90, "uav.gimbal_range_deg", "must be -90 <= min < max <= 90")
+    p = spec.perturbation
+    need(0 <= p.share <= 1, "perturbation.share", "must be between 0 and 1")
+    need(0 < p.at[0] < p.at[1] < 1, "perturbation.at", "must be 0 < start < end < 1")
+    for i, cat in enumerate(spec.qa.categories):
+        need(cat in CATEGORIES, f"qa.categories[{i}]", f"unknown category {cat!r} (known: {', '.join(CATEGORIES)})")
+    need(1 <= spec.qa.max_answer_chars <= 32, "qa.max_answer_chars", "must be between 1 and 32 (the paper's rule)")
+    sp = spec.splits
+    need(0 <= sp.val < 1 and 0 <= sp.test < 1 and sp.val + sp.test < 1, "splits", "val + test must be below 1")
+    g = spec.generic_vqa
+    if g.json:
+        need((Path(spec.base_dir) / g.json).is_file(), "generic_vqa.json", f"no such file '{g.json}'")
+        need(bool(g.images) and (Path(spec.base_dir) / g.images).is_dir(), "generic_vqa.images",
+             f"no such folder '{g.images}'")
+    need(spec.output.episodes_per_shard >= 1, "output.episodes_per_shard", "must be at least 1")
+    need(spec.output.fps > 0, "output.fps", "must be positive")
+
+
+def spec_from_dict(data: dict, base_dir: str = ".", source: str = "<spec>") -> Spec:
+    try:
+        spec = _build(Spec, data or {}, "")
+        spec = dataclasses.replace(spec, base_dir=str(base_dir))
+        _check(spec)
+    except SpecError as e:
+        raise SpecError(f"{source}: {e}") from None
+    return spec
+
+
+def load_spec(path: str | Path) -> Spec:
+    p = Path(path)
+    if not p.is_file():
+        raise SpecError(f"{p}: no such spec file")
+    try:
+        data = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as e:
+        raise SpecError(f"{p}: not valid YAML ({e})") from None
+    if data is not None and not isinstance(data, dict):
+        raise SpecError(f"{p}: the spec must be a mapping of fields")
+    return spec_from_dict(data or {}, base_dir=str(p.parent.resolve()), source=str(p))

@@ -1,0 +1,112 @@
+"""Phase 3: optimal endpoint generation and expert review.
+
+Candidate terminal views are sampled on an upper hemisphere centred on the target, its radius
+scaled to the target's size, the camera aimed at the target centre. Each candidate is rendered and
+pre-scored: how much of the target is hidden (occlusion), how much of it is in frame
+(completeness), which evidence parts are legible. The paper's panel of UAV experts keeps only
+clear, unoccluded, complete views; the automated reviewer (``auto``) accepts by the thresholds of
+``spec.endpoints``, and a human decision from ``fgeqa review endpoints`` overrides it. Among the
+accepted candidates up to ``max_per_target`` are flown to, chosen to expose distinct evidence.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+
+import numpy as np
+
+from .. import decisions
+from ..geometry import Pose
+from ..runner import Stage
+from ..views import save_view, view_record
+
+
+def hemisphere(target, spec) -> list[tuple[float, float, np.ndarray]]:
+    h = spec.hemisphere
+    r = max(h.min_radius_m, h.radius_scale * target.radius)
+    c = np.asarray(target.centre, dtype=np.float64)
+    out = []
+    for el in h.elevations_deg:
+        for az in np.arange(0.0, 360.0, h.azimuth_step_deg):
+            e, a = math.radians(el), math.radians(float(az))
+            out.append((float(el), float(az), c + r * np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])))
+    return out
+
+
+def auto_accept(c: dict, spec) -> bool:
+    ep = spec.endpoints
+    ev = c["evidence"]
+    return (not c["blocked"] and ev["unoccluded"] >= ep.min_unoccluded
+            and ev["completeness"] >= ep.min_completeness and len(c["legible"]) >= ep.min_legible_parts)
+
+
+def select(candidates: list[dict], k: int) -> list[int]:
+    """Greedy: the accepted candidate adding the most new legible parts, then the clearest view."""
+    chosen, covered = [], set()
+    pool = [c for c in candidates if c["accepted"]]
+    while pool and len(chosen) < k:
+        best = max(pool, key=lambda c: (len(set(c["legible"]) - covered), len(c["legible"]),
+                                        c["evidence"]["visible_fraction"], -c["index"]))
+        chosen.append(best["index"])
+        covered |= set(best["legible"])
+        pool.remove(best)
+    return chosen
+
+
+class Endpoints(Stage):
+    name = "3_endpoints"
+    title = "endpoints + review"
+    sections = ("seed", "environments", "camera", "hemisphere", "endpoints", "uav")
+
+    def extra_key(self, ctx, unit):
+        return decisions.digest(decisions.load(ctx.run_dir, "endpoints"), unit.id + "/")
+
+    def render_key(self, ctx, unit) -> str:
+        blob = json.dumps([ctx.spec.part_hash("seed", "environments", "camera", "hemisphere", "uav"), unit.id])
+        return hashlib.sha256(blob.encode()).hexdigest()
+
+    def candidates(self, ctx, unit) -> list[dict]:
+        """Rendered and pre-scored candidates (reused when only the review decisions changed)."""
+        rkey = self.render_key(ctx, unit)
+        old = ctx.record(self.name, unit.id)
+        if old and old.get("render_key") == rkey:
+            return [{k: v for k, v in c.items() if k not in ("accepted", "reviewer")} for c in old["candidates"]]
+        spec, world, target, camera = ctx.spec, ctx.world(unit.plan), ctx.target(unit), ctx.camera()
+        need = spec.uav.radius_m + 0.3
+        out = []
+        for i, (el, az, pos) in enumerate(hemisphere(target, spec)):
+            pose = Pose.looking_at(pos, target.centre)
+            blocked = bool(world.clearance(pos) < need)
+            frame = world.render(pose, camera)
+            ev = world.evidence(pose, camera, target.id, frame=frame)
+            cid = f"{unit.id}/c{i:02d}"
+            image = f"{unit.id.replace('/', '__')}/c{i:02d}.jpg"
+            save_view(ctx.stage_dir(self.name) / image, frame.rgb)
+            rec = view_record(cid, pose, ev, image, index=i, elevation_deg=el, azimuth_deg=az, blocked=blocked,
+                              legible=ev.legible_parts(), occlusion=round(1.0 - float(ev.unoccluded), 6))
+            rec["auto"] = auto_accept(rec, spec)
+            out.append(rec)
+        return out
+
+    def run_unit(self, ctx, unit, inputs):
+        cands = self.candidates(ctx, unit)
+        human = decisions.load(ctx.run_dir, "endpoints")
+        for c in cands:
+            d = human.get(c["id"])
+            if d is not None:
+                c["accepted"] = d["decision"] == "accept"
+                c["reviewer"] = ",".join(d.get("reviewers", [])) or "human"
+            else:
+                c["accepted"] = bool(c["auto"]) and not c["blocked"]
+                c["reviewer"] = "auto"
+        chosen = select(cands, ctx.spec.endpoints.max_per_target)
+        dropped = {}
+        for c in cands:
+            if not c["accepted"]:
+                why = "blocked" if c["blocked"] else ("rejected_by_reviewer" if c["reviewer"] != "auto" else "below_thresholds")
+                dropped[why] = dropped.get(why, 0) + 1
+        if not chosen:
+            dropped["target_without_endpoint"] = 1
+        return {"candidates": cands, "selected": chosen, "render_key": self.render_key(ctx, unit),
+                "summary": {"kept": len(chosen), "frames": len(cands), "dropped": dropped}}

@@ -1,0 +1,68 @@
+"""Phase 1: sub-optimal initial views.
+
+A start location stands where a macroscopic search would hand over: some distance from the
+target, at altitude, in free air. The base yaw is the line of sight from the start to the target;
+offsets of 0, +-15 and +-30 degrees give five poses per start, the gimbal pitched toward the
+target. Every pose is rendered and its evidence (what it shows of the target) recorded.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..geometry import Pose, wrap_angle
+from ..runner import Stage
+from ..spec import derive_seed
+from ..views import save_view, view_record
+
+
+def start_positions(world, target, spec, rng) -> list[np.ndarray]:
+    """``per_target`` free positions, one per sector of bearings around the target."""
+    s = spec.starts
+    need = spec.uav.radius_m + s.min_clearance_m
+    cx, cy, cz = target.centre
+    base = rng.uniform(0, 2 * math.pi)
+    starts = []
+    for k in range(s.per_target):
+        lo = base + 2 * math.pi * k / s.per_target
+        for _ in range(s.attempts):
+            a = lo + rng.uniform(0, 2 * math.pi / s.per_target)
+            d = rng.uniform(*s.distance_m)
+            p = np.array([cx + d * math.cos(a), cy + d * math.sin(a), rng.uniform(*s.altitude_m)])
+            if max(abs(p[0]), abs(p[1])) > world.scene.extent - need:
+                continue
+            if world.clearance(p) >= need:
+                starts.append(p)
+                break
+    return starts
+
+
+class InitialViews(Stage):
+    name = "1_initial_views"
+    title = "initial views"
+    sections = ("seed", "environments", "starts", "camera", "uav")
+
+    def run_unit(self, ctx, unit, inputs):
+        spec = ctx.spec
+        world = ctx.world(unit.plan)
+        target = ctx.target(unit)
+        camera = ctx.camera()
+        rng = np.random.default_rng(derive_seed(spec.seed, "starts", unit.id))
+        starts = start_positions(world, target, spec, rng)
+        lo, hi = (math.radians(v) for v in spec.uav.gimbal_range_deg)
+        views = []
+        for i, p in enumerate(starts):
+            los = Pose.looking_at(p, target.centre)
+            for off in spec.starts.yaw_offsets_deg:
+                pose = Pose(los.x, los.y, los.z, wrap_angle(los.yaw + math.radians(off)), min(max(los.pitch, lo), hi))
+                frame = world.render(pose, camera)
+                ev = world.evidence(pose, camera, target.id, frame=frame)
+                vid = f"{unit.id}/s{i}/yaw{off:+03.0f}"
+                image = f"{unit.id.replace('/', '__')}/s{i}_yaw{off:+03.0f}.jpg"
+                save_view(ctx.stage_dir(self.name) / image, frame.rgb)
+                views.append(view_record(vid, pose, ev, image, start=i, yaw_offset_deg=float(off)))
+        missing = spec.starts.per_target - len(starts)
+        return {"views": views,
+                "summary": {"kept": len(views), "frames": len(views),
+                            "dropped": {"no_free_start": missing} if missing else {}}}

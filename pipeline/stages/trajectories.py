@@ -1,0 +1,101 @@
+"""Phases 3-4 of trajectory generation: rendering and recovery perturbation.
+
+From every valid initial view to every selected endpoint, a kinematic flight at 10 Hz keeps the
+camera on the target (``pipeline.trajectory``). Each 10 Hz segment is checked as the capsule the
+UAV's sphere sweeps; a trajectory that touches scene geometry is re-tried once climbing first,
+then discarded and counted. A deterministic share (``perturbation.share``, 30%) of a target's
+episodes, picked by hashing their ids, get a mid-flight jolt and recover. States ``s_t``, commands
+``u_t`` and model actions ``a~_t`` (with ``sigma_stop``, see ``pipeline.trajectory``) are
+recorded per frame, and every frame is rendered into the unit's episode MCAP.
+"""
+from __future__ import annotations
+
+import hashlib
+import time
+
+import numpy as np
+
+from ..runner import Stage, sha256_file
+from ..shards import Episode, ShardWriter
+from ..spec import derive_seed
+from ..trajectory import perturb_flight, plan_flight
+from ..views import pose_from_list
+
+PERTURB_TRIES = 3
+
+
+def perturbed_ids(episode_ids: list[str], share: float, seed: int, unit_id: str) -> set[str]:
+    """Stratified per target: floor or ceil of ``share * n``, the ids with the lowest hashes."""
+    if not episode_ids:
+        return set()
+    phase = derive_seed(seed, "perturb-phase", unit_id) / 2 ** 63
+    n = int(np.floor(share * len(episode_ids) + phase))
+    ranked = sorted(episode_ids, key=lambda e: hashlib.sha256(f"{seed}/perturb/{e}".encode()).hexdigest())
+    return set(ranked[:n])
+
+
+class Trajectories(Stage):
+    name = "4_trajectories"
+    title = "trajectories"
+    sections = ("seed", "environments", "camera", "uav", "perturbation", "output")
+    inputs = ("1_initial_views", "2_visibility", "3_endpoints")
+
+    def run_unit(self, ctx, unit, inputs):
+        spec = ctx.spec
+        fps = spec.output.fps
+        target = ctx.target(unit)
+        starts = {v["id"]: v for v in inputs["1_initial_views"]["views"]}
+        kept = [v for v in inputs["2_visibility"]["views"] if v["kept"]]
+        cands = inputs["3_endpoints"]["candidates"]
+        ends = [cands[i] for i in inputs["3_endpoints"]["selected"]]
+        plans = [(starts[v["id"]], e, f"{v['id']}/e{e['index']:02d}") for v in kept for e in ends]
+        chosen = perturbed_ids([p[2] for p in plans], spec.perturbation.share, spec.seed, unit.id)
+        world = ctx.world(unit.plan) if plans else None
+        camera = ctx.camera()
+        dropped, episodes, flights = {}, [], []
+        for start, end, eid in plans:
+            s, e = pose_from_list(start["pose"]), pose_from_list(end["pose"])
+            flight = None
+            for climb in (False, True):
+                f = plan_flight(s, e, target.centre, spec.uav, fps, climb_first=climb,
+                                yaw_offset=np.radians(start["yaw_offset_deg"]))
+                if world.first_collision(f.positions) is None:
+                    flight = f
+                    break
+            if flight is None:
+                dropped["collision"] = dropped.get("collision", 0) + 1
+                continue
+            if eid in chosen:
+                rng = np.random.default_rng(derive_seed(spec.seed, "perturb", eid))
+                for _ in range(PERTURB_TRIES):
+                    p = perturb_flight(flight, e, target.centre, spec.uav, spec.perturbation, rng, fps)
+                    if world.first_collision(p.positions) is None:
+                        flight = p
+                        break
+                else:
+                    dropped["perturbation_collides_kept_unperturbed"] = dropped.get(
+                        "perturbation_collides_kept_unperturbed", 0) + 1
+            flights.append((start, end, eid, flight))
+        render_s, frames = 0.0, 0
+        rel = f"{unit.id.replace('/', '__')}.mcap"
+        path = ctx.stage_dir(self.name) / rel
+        with ShardWriter(path, camera, fps) as w:
+            for start, end, eid, flight in flights:
+                images = []
+                for pose in flight.poses:
+                    t0 = time.perf_counter()
+                    images.append(world.render(pose, camera).rgb)
+                    render_s += time.perf_counter() - t0
+                meta = {"id": eid, "scene": unit.plan.id, "environment": unit.plan.environment,
+                        "target": unit.id, "target_category": target.category, "start": start["id"],
+                        "yaw_offset_deg": start["yaw_offset_deg"], "endpoint": end["id"],
+                        "perturbed": flight.perturbed_at >= 0, "perturbed_at": flight.perturbed_at,
+                        "variant": flight.variant, "path_length_m": round(flight.path_length(), 6)}
+                states = np.array([p.state() for p in flight.poses])
+                w.write_episode(Episode(meta=meta, frames=images, states=states,
+                                        commands=flight.commands, actions=flight.actions))
+                episodes.append(dict(meta, frames=len(images)))
+                frames += len(images)
+        return {"episodes": episodes, "mcap": rel, "sha256": sha256_file(path),
+                "summary": {"kept": len(episodes), "frames": frames, "render_s": render_s, "dropped": dropped,
+                            "perturbed": sum(e["perturbed"] for e in episodes)}}

@@ -1,0 +1,163 @@
+"""Kinematic interpolation from a start pose to an endpoint at 10 Hz, the camera tracking the target.
+
+The path goes around the target rather than through it: position is interpolated in cylindrical
+coordinates about the target's vertical axis (distance, bearing, height), each with a
+minimum-jerk profile, so the UAV closes in while circling to the endpoint's bearing. The flight
+time is the shortest that keeps speed, yaw rate and gimbal rate within the UAV limits. Yaw and
+gimbal pitch look at the target centre; a start's yaw offset decays to zero over the first part
+of the flight (the camera re-centres the target).
+
+A perturbation is a sudden jolt of position and attitude at one instant mid-flight (a gust), after
+which the rest of the flight is re-planned from the disturbed pose: the recovery. The command
+recorded at the jolt is the one the UAV *commanded*, not the disturbance, so a policy learns to
+recover, not to jolt.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .geometry import Pose, command_between, encode_action, wrap_angle
+from .spec import PerturbationSpec, UAVSpec
+
+# sigma_stop labelling: 0 while flying, a linear ramp over the last STOP_RAMP_FRAMES of the
+# approach reaching 1 on arrival, then HOVER_FRAMES at the endpoint with zero command and stop 1.
+STOP_RAMP_FRAMES = 10
+HOVER_FRAMES = 3
+YAW_RECENTER_SHARE = 0.4   # the start's yaw offset is gone after this share of the flight
+
+
+def min_jerk(tau: np.ndarray) -> np.ndarray:
+    return tau ** 3 * (10 - 15 * tau + 6 * tau ** 2)
+
+
+@dataclass
+class Flight:
+    poses: list[Pose]
+    commands: np.ndarray       # (N, 5) body-frame commands, u_t takes pose t to pose t+1 (as commanded)
+    actions: np.ndarray        # (N, 7) model actions with sigma_stop
+    perturbed_at: int = -1     # frame index right after the jolt, -1 if none
+    variant: str = "direct"
+
+    @property
+    def positions(self) -> np.ndarray:
+        return np.array([p.position for p in self.poses])
+
+    def path_length(self) -> float:
+        return float(np.linalg.norm(np.diff(self.positions, axis=0), axis=1).sum())
+
+
+def _geometric_path(p0: np.ndarray, p1: np.ndarray, centre: np.ndarray, s: np.ndarray, climb_first: bool):
+    """Positions along the path at shares ``s`` in [0, 1] (already time-warped)."""
+    d0, d1 = p0[:2] - centre[:2], p1[:2] - centre[:2]
+    r0, r1 = np.hypot(*d0), np.hypot(*d1)
+    a0, a1 = math.atan2(d0[1], d0[0]), math.atan2(d1[1], d1[0])
+    da = wrap_angle(a1 - a0)
+    r = r0 + (r1 - r0) * s
+    a = a0 + da * s
+    sz = np.sqrt(s) if climb_first else s        # climbing first clears low occluders early
+    z = p0[2] + (p1[2] - p0[2]) * sz
+    return np.stack([centre[0] + r * np.cos(a), centre[1] + r * np.sin(a), z], axis=1)
+
+
+def _look(pos: np.ndarray, centre: np.ndarray, uav: UAVSpec) -> tuple[float, float]:
+    d = centre - pos
+    yaw = math.atan2(d[1], d[0])
+    pitch = math.atan2(d[2], math.hypot(d[0], d[1]))
+    lo, hi = (math.radians(v) for v in uav.gimbal_range_deg)
+    return yaw, min(max(pitch, lo), hi)
+
+
+def _plan(start: Pose, end_pos: np.ndarray, centre: np.ndarray, uav: UAVSpec, fps: float,
+          climb_first: bool, yaw_offset: float) -> list[Pose]:
+    """Sample a flight from ``start`` (whose yaw is off the line of sight by ``yaw_offset``)."""
+    p0 = start.position
+    fine = np.linspace(0.0, 1.0, 401)
+    # Duration from the limits: the peak rate of each channel over the min-jerk timing.
+    s = min_jerk(fine)
+    pts = _geometric_path(p0, end_pos, centre, s, climb_first)
+    look = [_look(p, centre, uav) for p in pts]
+    yaws = np.unwrap([y for y, _ in look])
+    pitches = np.array([p for _, p in look])
+    decay = 1 - min_jerk(np.clip(fine / YAW_RECENTER_SHARE, 0, 1))
+    yaws = yaws + yaw_offset * decay
+    dtau = fine[1] - fine[0]
+    speed = np.linalg.norm(np.diff(pts, axis=0), axis=1).max() / dtau
+    yaw_rate = np.abs(np.diff(yaws)).max() / dtau
+    pitch_rate = np.abs(np.diff(pitches)).max() / dtau
+    duration = max(uav.min_duration_s, speed / uav.max_speed_mps,
+                   math.degrees(yaw_rate) / uav.max_yaw_rate_dps,
+                   math.degrees(pitch_rate) / uav.max_gimbal_rate_dps,
+                   math.degrees(abs(start.pitch - pitches[0])) / uav.max_gimbal_rate_dps)
+    n = int(math.ceil(duration * fps)) + 1
+    tau = np.linspace(0.0, 1.0, n)
+    s = min_jerk(tau)
+    pts = _geometric_path(p0, end_pos, centre, s, climb_first)
+    dec = 1 - min_jerk(np.clip(tau / YAW_RECENTER_SHARE, 0, 1))
+    poses = []
+    pitch0 = start.pitch
+    for k, p in enumerate(pts):
+        yaw, pitch = _look(p, centre, uav)
+        if k == 0:
+            yaw, pitch = start.yaw, pitch0
+        else:
+            yaw = wrap_angle(yaw + yaw_offset * dec[k])
+            # the gimbal converges from the start pitch on the same schedule as yaw
+            pitch = pitch + (pitch0 - _look(p0, centre, uav)[1]) * dec[k]
+        poses.append(Pose(float(p[0]), float(p[1]), float(p[2]), yaw, pitch))
+    return poses
+
+
+def _label(poses: list[Pose], perturbed_at: int = -1, commanded: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+    poses = poses + [poses[-1]] * HOVER_FRAMES
+    n = len(poses)
+    arrive = n - 1 - HOVER_FRAMES
+    cmds, acts = [], []
+    for k in range(n):
+        if commanded and k in commanded:
+            u = commanded[k]
+        else:
+            u = command_between(poses[k], poses[k + 1]) if k + 1 < n else np.zeros(5)
+        stop = 1.0 if k >= arrive else max(0.0, 1.0 - (arrive - k) / STOP_RAMP_FRAMES)
+        cmds.append(u)
+        acts.append(encode_action(u, stop))
+    return np.array(cmds), np.array(acts)
+
+
+def plan_flight(start: Pose, end: Pose, centre, uav: UAVSpec, fps: float = 10.0,
+                climb_first: bool = False, yaw_offset: float = 0.0) -> Flight:
+    centre = np.asarray(centre, dtype=np.float64)
+    poses = _plan(start, end.position, centre, uav, fps, climb_first, yaw_offset)
+    poses[-1] = end
+    cmds, acts = _label(poses)
+    return Flight(poses + [end] * HOVER_FRAMES, cmds, acts, variant="climb" if climb_first else "direct")
+
+
+def perturb_flight(flight: Flight, end: Pose, centre, uav: UAVSpec, spec: PerturbationSpec,
+                   rng: np.random.Generator, fps: float = 10.0) -> Flight:
+    """Jolt the flight at a random instant and re-plan the recovery from the disturbed pose."""
+    flying = len(flight.poses) - HOVER_FRAMES
+    k = int(round(rng.uniform(*spec.at) * (flying - 1)))
+    k = min(max(k, 1), flying - 3)
+    before = flight.poses[: k + 1]
+    p = before[-1]
+    direction = rng.normal(size=3)
+    direction[2] *= 0.5
+    direction /= np.linalg.norm(direction)
+    jolt = direction * rng.uniform(*spec.position_m)
+    dyaw = math.radians(rng.uniform(*spec.yaw_deg)) * rng.choice([-1.0, 1.0])
+    dpitch = math.radians(rng.uniform(*spec.pitch_deg)) * rng.choice([-1.0, 1.0])
+    lo, hi = (math.radians(v) for v in uav.gimbal_range_deg)
+    disturbed = Pose(p.x + jolt[0], p.y + jolt[1], max(p.z + jolt[2], uav.radius_m + 0.3),
+                     wrap_angle(p.yaw + dyaw), min(max(p.pitch + dpitch, lo), hi))
+    look_yaw, _ = _look(disturbed.position, np.asarray(centre, float), uav)
+    recovery = _plan(disturbed, end.position, np.asarray(centre, float), uav, fps,
+                     climb_first=flight.variant == "climb", yaw_offset=wrap_angle(disturbed.yaw - look_yaw))
+    recovery[-1] = end
+    poses = before + recovery
+    # at frame k the UAV commanded the step to where the unperturbed flight was going
+    commanded = {k: command_between(p, flight.poses[k + 1])}
+    cmds, acts = _label(poses, k + 1, commanded)
+    return Flight(poses + [end] * HOVER_FRAMES, cmds, acts, perturbed_at=k + 1, variant=flight.variant)
