@@ -33,6 +33,9 @@ class AnnotatorConfig:
     max_retries: int = 4             # on timeouts, 429 and 5xx (exponential backoff, Retry-After)
     temperature: float = 0.0
     json_schema: bool = True         # ask for response_format json_schema; else tolerant parsing
+    max_tokens: int = 1024           # reply length limit per request
+    backoff_s: float = 0.5           # first retry delay; doubles per retry (with jitter), max 30 s
+    jpeg_quality: int = 90           # images are sent as base64 JPEG data URLs
 
     def __post_init__(self):
         if self.backend not in BACKENDS:
@@ -51,6 +54,12 @@ class AnnotatorConfig:
             raise ValueError("timeout_s: must be positive")
         if self.max_retries < 0:
             raise ValueError("max_retries: must be 0 or more")
+        if self.max_tokens < 1:
+            raise ValueError("max_tokens: must be at least 1")
+        if self.backoff_s < 0:
+            raise ValueError("backoff_s: must be 0 or more")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ValueError("jpeg_quality: must be in [1, 100]")
         if not 0.0 <= self.temperature <= 2.0:
             raise ValueError("temperature: must be in [0, 2]")
 
