@@ -88,7 +88,7 @@ class EndpointSpec:
 @dataclass(frozen=True)
 class UAVSpec:
     radius_m: float = 0.4           # the UAV as a sphere for collision
-    max_speed_mps: float = 3.0
+    max_speed_mps: float = 4.0
     max_yaw_rate_dps: float = 60.0
     gimbal_range_deg: tuple[float, float] = (-90.0, 20.0)
     max_gimbal_rate_dps: float = 45.0
