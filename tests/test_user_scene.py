@@ -159,3 +159,27 @@ def test_unreadable_files(tmp_path):
     with pytest.raises(SceneFileError, match=r"missing\.yaml: no such file"):
         load_scene_file(tmp_path / "missing.yaml")
     assert issubclass(SceneFileError, ValueError)
+
+
+def test_cli_scene_list_and_preview(tmp_path, capsys):
+    from pipeline.cli import main
+    write_assets(tmp_path)
+    path = write(tmp_path, base_doc())
+    assert main(["scene", "list", str(path)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].split()[:3] == ["scene", "environment", "bodies"]
+    row = out[2].split()
+    assert row[:4] == ["yard", "user", "3", "target_00:truck"]
+    assert row[4] == load_scene_file(path).mesh_hash()[:12]
+    png = tmp_path / "out" / "preview.png"
+    assert main(["scene", "preview", str(path), "--scene", "yard", "--out", str(png), "--size", "64"]) == 0
+    with Image.open(png) as im:
+        assert im.format == "PNG" and im.width > 600
+    assert [p.name for p in png.parent.iterdir()] == ["preview.png"]        # no temporary left behind
+    assert main(["scene", "preview", str(path), "--scene", "nope", "--out", str(png)]) == 2
+    assert "no scene 'nope'" in capsys.readouterr().err
+    doc = base_doc()
+    doc["bodies"][1]["mesh"] = "x.glb"
+    bad = write(tmp_path, doc, "broken.yaml")
+    assert main(["scene", "list", str(bad)]) == 2
+    assert "broken.yaml: bodies[1].mesh: no such file 'x.glb'" in capsys.readouterr().err
