@@ -164,6 +164,8 @@ class _VideoSeries:
         self.options = {"crf": str(crf), "g": str(gop), "bf": "0"}
         if encoder == "libx264":
             self.options.update(threads="1", preset="medium")  # fixed threads: same bytes out
+        if encoder == "libsvtav1":
+            os.environ.setdefault("SVT_LOG", "1")  # errors only; its banner is noise on stderr
         self.limit = limit_bytes
         self.loc = _Location(chunks_size)
         self.paths: list[str] = []
