@@ -94,3 +94,16 @@ def test_collision_world_from_meshes():
     x, y = centres[0]
     assert cw.segment_collides((x - 3, y, 1.0), (x + 3, y, 1.0))
     assert cw.clearance((x, y, 3.0)) == pytest.approx(1.0, abs=1e-6)
+
+
+def test_rotated_scaled_box_is_exact():
+    from pipeline.world.collision import _box_geometry
+    body = Body("b", "building", [Part("p", trimesh.creation.box((2.0, 1.0, 1.0)))], position=(0, 0, 5), yaw=np.pi / 4,
+                scale=2.0)   # a 4 x 2 x 2 box turned 45 degrees
+    assert _box_geometry(body.parts[0].mesh, body.transform()) is not None
+    cw = CollisionWorld(Scene("s", "urban_block", 0, [body], []), radius=0.05)
+    d = np.array([np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0])
+    assert cw.clearance(d * 2.5 + [0, 0, 5]) == pytest.approx(0.5, abs=1e-6)   # along its long axis
+    assert cw.clearance(np.array([-d[1], d[0], 0]) * 1.5 + [0, 0, 5]) == pytest.approx(0.5, abs=1e-6)
+    assert cw.clearance((0, 0, 5)) == 0.0
+    assert _box_geometry(trimesh.creation.icosphere(), np.eye(4)) is None

@@ -37,27 +37,47 @@ def _rotation_z_to(d: np.ndarray) -> np.ndarray:
     return np.eye(3) + k + k @ k * ((1.0 - c) / (s * s))
 
 
-def _box_geometry(mesh: trimesh.Trimesh):
-    """(fcl.Box, Transform) when ``mesh`` is exactly a box, else None."""
+def _box_geometry(mesh: trimesh.Trimesh, transform: np.ndarray):
+    """(fcl.Box, Transform) when ``mesh`` is exactly an axis-aligned box in its own frame, else None.
+
+    ``transform`` (4x4, rotation times a uniform scale, plus translation) places it in the world.
+    Checking the corners of the local bounds is cheap, unlike fitting an oriented box."""
     if len(mesh.vertices) != 8 or len(mesh.faces) != 12:
         return None
-    obb = mesh.bounding_box_oriented
-    vol = float(abs(mesh.volume))
-    if vol <= 0 or abs(float(obb.volume) - vol) > 1e-6 * max(vol, 1e-9):
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    lo, hi = v.min(0), v.max(0)
+    ext = hi - lo
+    if np.any(ext <= 1e-9):
         return None
-    ext = np.asarray(obb.primitive.extents, dtype=np.float64)
-    tf = np.asarray(obb.primitive.transform, dtype=np.float64)
-    return fcl.Box(*ext), fcl.Transform(tf[:3, :3], tf[:3, 3])
+    tol = 1e-9 * max(1.0, float(np.abs(v).max()))
+    at_lo, at_hi = np.abs(v - lo) <= tol, np.abs(v - hi) <= tol
+    if not np.all(at_lo ^ at_hi):
+        return None
+    corners = {tuple(r) for r in at_hi.astype(int)}
+    if len(corners) != 8:
+        return None
+    m = np.asarray(transform, dtype=np.float64)
+    lin = m[:3, :3]
+    scale = float(np.cbrt(abs(np.linalg.det(lin))))
+    rot = lin / scale
+    if not np.allclose(rot @ rot.T, np.eye(3), atol=1e-9):
+        return None                 # non-uniform scale or shear: not a box any more
+    centre = m[:3, :3] @ ((lo + hi) / 2.0) + m[:3, 3]
+    return fcl.Box(*(ext * scale)), fcl.Transform(rot, centre)
 
 
-def _geometry(mesh: trimesh.Trimesh):
-    """The fcl geometry and transform for one world-space mesh."""
-    box = _box_geometry(mesh)
+def _geometry(mesh: trimesh.Trimesh, transform: np.ndarray | None = None):
+    """The fcl geometry and world transform for a mesh placed by ``transform``."""
+    tf = np.eye(4) if transform is None else np.asarray(transform, dtype=np.float64)
+    box = _box_geometry(mesh, tf)
     if box is not None:
         return box
+    if transform is not None:
+        mesh = mesh.copy()
+        mesh.apply_transform(tf)
     v = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
     f = np.ascontiguousarray(mesh.faces, dtype=np.int32)
-    if len(f) >= 4 and len(v) <= 256 and mesh.is_watertight and mesh.is_convex:
+    if 4 <= len(f) and len(v) <= 256 and mesh.is_watertight and mesh.is_convex:
         faces = np.hstack([np.full((len(f), 1), 3, dtype=np.int32), f]).ravel()
         return fcl.Convex(v, len(f), faces), fcl.Transform()
     bvh = fcl.BVHModel()
@@ -90,7 +110,7 @@ class CollisionWorld:
                 for pi, part in enumerate(body.parts):
                     if len(part.mesh.faces) == 0:
                         continue
-                    self.add_mesh(body.world_mesh(part), bi, pi)
+                    self.add_mesh(part.mesh, bi, pi, transform=body.transform())
             extent = scene.extent if extent is None else extent
         for mesh in meshes:
             self.add_mesh(mesh)
@@ -102,9 +122,10 @@ class CollisionWorld:
         self.manager.registerObjects(self._objects)
         self.manager.setup()
 
-    def add_mesh(self, mesh: trimesh.Trimesh, body_index: int = -1, part_index: int = 0) -> None:
+    def add_mesh(self, mesh: trimesh.Trimesh, body_index: int = -1, part_index: int = 0,
+                 transform: np.ndarray | None = None) -> None:
         # only while constructing: the manager is set up once, at the end of __init__
-        geom, tf = _geometry(mesh)
+        geom, tf = _geometry(mesh, transform)
         self.add_geometry(geom, tf, body_index, part_index)
 
     def add_geometry(self, geom, tf, body_index: int, part_index: int) -> None:
