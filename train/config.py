@@ -1,0 +1,146 @@
+"""Typed configs for the compact ScoutVLA trainer (frozen dataclasses, openpi style).
+
+Every size is a field, so the same code runs the CPU-sized default and larger models; a YAML file
+given with ``--config`` overrides fields by section (``model:``, ``data:``, ``train:``).
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    # Vision: one small ViT patchifies every image slot.
+    image_size: int = 96
+    patch_size: int = 16
+    vit_width: int = 128
+    vit_depth: int = 2
+    vit_heads: int = 4
+    image_slots: int = 3            # current view, initial view, zero-filled slot (as the paper)
+    # Multimodal backbone (the PaliGemma stand-in).
+    width: int = 160
+    depth: int = 4
+    heads: int = 4
+    head_dim: int = 32              # shared by both experts: they attend jointly
+    mlp_dim: int = 480
+    vocab_size: int = 512
+    # Action expert: own weights, narrower, same depth/heads/head_dim as the backbone.
+    expert_width: int = 96
+    expert_mlp_dim: int = 288
+    action_horizon: int = 10
+    action_dim: int = 7
+    state_dim: int = 6
+    # Language head: final norm -> LMAdapter (residual MLP) -> tied embedding.
+    lm_adapter: bool = True
+    lm_adapter_dim: int = 320
+    max_question_tokens: int = 24
+    max_answer_tokens: int = 12
+
+    @property
+    def patches_per_image(self) -> int:
+        return (self.image_size // self.patch_size) ** 2
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    normalization: str = "mean_std"   # "mean_std" (pi0) or "quantile" (q01/q99 -> [-1, 1], pi0.5)
+    val_split: str = "val"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    stage: int = 1
+    steps: int = 600
+    batch_size: int = 32
+    lr: float = 1e-3                 # peak; language-step semantic params use this in stage 2
+    stage2_lr: float = 5e-4
+    lm_adapter_lr_mult: float = 2.5
+    warmup_steps: int = 50
+    weight_decay: float = 1e-4
+    betas: tuple = (0.9, 0.95)
+    eps: float = 1e-8
+    clip_norm: float = 1.0
+    ema_decay: float = 0.99
+    action_per_language: int = 3    # stage 2: 3 action batches then 1 language batch
+    lora: bool = True
+    lora_rank: int = 16
+    lora_alpha: float = 16.0
+    knowledge_insulation: bool = True
+    seed: int = 0
+    save_every: int = 100
+    keep_checkpoints: int = 2
+    log_every: int = 1
+    workers: int = 1
+    threads: int = 0                 # torch intra-op threads; 0 = torch's default
+
+
+@dataclass(frozen=True)
+class Config:
+    model: ModelConfig = field(default_factory=ModelConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict, where: str = "config") -> "Config":
+        parts = {}
+        for name, cls in (("model", ModelConfig), ("data", DataConfig), ("train", TrainConfig)):
+            parts[name] = _build(cls, d.get(name) or {}, f"{where}: {name}")
+        unknown = set(d) - {"model", "data", "train"}
+        if unknown:
+            raise ValueError(f"{where}: unknown section(s) {sorted(unknown)}")
+        return Config(**parts)
+
+    def replace(self, **sections) -> "Config":
+        out = self
+        for name, changes in sections.items():
+            out = dataclasses.replace(out, **{name: dataclasses.replace(getattr(out, name), **changes)})
+        return out
+
+
+def _build(cls, values: dict, where: str):
+    names = {f.name: f for f in dataclasses.fields(cls)}
+    for k, v in values.items():
+        if k not in names:
+            raise ValueError(f"{where}: unknown field '{k}'")
+    kw = {}
+    for k, v in values.items():
+        default = getattr(cls(), k)
+        if isinstance(default, tuple):
+            v = tuple(v)
+        elif isinstance(default, bool):
+            if not isinstance(v, bool):
+                raise ValueError(f"{where}: field '{k}' must be true or false, got {v!r}")
+        elif isinstance(default, (int, float)) and not isinstance(v, (int, float)):
+            raise ValueError(f"{where}: field '{k}' must be a number, got {v!r}")
+        elif isinstance(default, int) and isinstance(v, float) and not v.is_integer():
+            raise ValueError(f"{where}: field '{k}' must be an integer, got {v!r}")
+        kw[k] = type(default)(v) if isinstance(default, (int, float)) and not isinstance(default, bool) else v
+    return cls(**kw)
+
+
+def load_config_file(path: str | Path) -> dict:
+    import yaml
+    p = Path(path)
+    try:
+        d = yaml.safe_load(p.read_text()) or {}
+    except FileNotFoundError:
+        raise ValueError(f"{p}: no such config file") from None
+    except yaml.YAMLError as e:
+        raise ValueError(f"{p}: not valid YAML ({e})") from None
+    if not isinstance(d, dict):
+        raise ValueError(f"{p}: expected a mapping with sections model/data/train")
+    return d
+
+
+def tiny_config(**train) -> Config:
+    """A seconds-scale model for tests and smoke checks (same code, small sizes)."""
+    return Config(model=ModelConfig(image_size=32, patch_size=8, vit_width=32, vit_depth=1, vit_heads=2,
+                                    width=48, depth=2, heads=2, head_dim=16, mlp_dim=96, vocab_size=300,
+                                    expert_width=32, expert_mlp_dim=64, lm_adapter_dim=64),
+                  train=TrainConfig(**{"steps": 40, "batch_size": 8, "warmup_steps": 5, "save_every": 10,
+                                       "workers": 0, **train}))

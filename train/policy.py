@@ -1,0 +1,83 @@
+"""Inference API used by evaluation: load a checkpoint's EMA weights, act and answer.
+
+``Policy.act`` integrates the flow from noise (t=1) to actions (t=0) in 10 Euler steps; the prefix
+(images + question) goes through the backbone once and its per-layer keys/values are reused by
+every step, so only the state and action tokens are recomputed. ``Policy.answer`` decodes greedily
+(temperature 0) with the same cache, growing it by one token per step.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file
+
+from pipeline.geometry import decode_action
+
+from .config import Config
+from .data import Normalizer, action_inputs, language_inputs, resize_image
+from .tokenizer import TextTokenizer
+from .trainer import TrainError, build_model, read_checkpoint_meta
+
+
+class Policy:
+    def __init__(self, model, tokenizer: TextTokenizer, meta: dict, device: str = "cpu"):
+        self.model = model.to(device).eval()
+        self.tok = tokenizer
+        self.meta = meta
+        self.device = device
+        self.cfg = Config.from_dict(meta["config"])
+        norm = self.cfg.data.normalization
+        self.state_norm = Normalizer(meta["stats"]["observation.state"], norm)
+        self.action_norm = Normalizer(meta["stats"]["action"], norm)
+
+    @staticmethod
+    def load(ckpt_dir: str | Path, device: str = "cpu", weights: str = "model.safetensors") -> "Policy":
+        """``ckpt_dir`` is a training output folder or one of its ``checkpoints/step-N`` folders."""
+        ckpt = Path(ckpt_dir)
+        meta = read_checkpoint_meta(ckpt)
+        model = build_model(meta)
+        path = ckpt / weights
+        if not path.is_file():
+            raise TrainError(f"{path}: no such weights file")
+        missing, unexpected = model.load_state_dict(load_file(str(path)), strict=False)
+        if missing or unexpected:
+            raise TrainError(f"{path}: weights do not fit {ckpt / 'config.json'} "
+                             f"(missing {missing[:3]}, unexpected {unexpected[:3]})")
+        return Policy(model, TextTokenizer.load(ckpt / "tokenizer.json"), meta, device)
+
+    def _image(self, rgb) -> torch.Tensor:
+        rgb = np.asarray(rgb)
+        if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+            raise ValueError(f"expected an (H, W, 3) uint8 image, got {rgb.shape} {rgb.dtype}")
+        return torch.from_numpy(resize_image(rgb, self.cfg.model.image_size))[None]
+
+    def _question(self, text: str):
+        ids, mask = self.tok.question(text, self.cfg.model.max_question_tokens)
+        return torch.tensor([ids]), torch.tensor([mask])
+
+    @torch.no_grad()
+    def act(self, observation: dict, seed: int = 0, steps: int = 10) -> dict:
+        """observation: rgb (H, W, 3) uint8 current view, initial_rgb (first view of the episode),
+        state (6,), question (str). Returns the next chunk: actions (H, 7) in the manifest's units,
+        commands (H, 5) body-frame 5-DoF commands and stop (H,) scores in [0, 1]."""
+        q_ids, q_mask = self._question(observation["question"])
+        state = torch.from_numpy(self.state_norm(np.asarray(observation["state"], np.float64)))[None]
+        b = {"image": self._image(observation["rgb"]), "initial": self._image(observation["initial_rgb"]),
+             "state": state, "q_ids": q_ids, "q_mask": q_mask}
+        gen = torch.Generator().manual_seed(int(seed))
+        x = self.model.sample_actions(action_inputs(b, self.cfg.model.image_slots, self.device), gen, steps)
+        actions = self.action_norm.inverse(x[0].cpu().numpy())
+        decoded = [decode_action(a) for a in actions]
+        return {"actions": actions, "commands": np.stack([c for c, _ in decoded]),
+                "stop": np.array([s for _, s in decoded])}
+
+    @torch.no_grad()
+    def answer(self, rgb, question: str, max_tokens: int = 32) -> str:
+        """Greedy short answer about the view ``rgb`` (the other image slots zero-filled)."""
+        q_ids, q_mask = self._question(question)
+        b = {"image": self._image(rgb), "q_ids": q_ids, "q_mask": q_mask}
+        ids = self.model.greedy(language_inputs(b, self.cfg.model.image_slots, self.device),
+                                self.tok.bos_id, self.tok.eos_id, max_tokens)[0]
+        return self.tok.decode(ids)[:32]

@@ -1,0 +1,448 @@
+"""The two-stage training loop.
+
+Stage 1: every parameter trainable, flow-matching loss only.
+Stage 2: the base network frozen; a fixed schedule of ``action_per_language`` action batches then
+one language batch. Each step kind has its own parameter set and its own AdamW, so a step can
+only ever move its own parameters (no weight decay or stale moments touch the others):
+
+=============  ==========================================  =====================================
+step kind      updates                                     loss
+=============  ==========================================  =====================================
+action         action expert + its state/time/action        flow matching, reading the backbone's
+               projections (+ the language set with         keys/values through ``detach()``
+               ``--no-ki``: both objectives then share it)  (knowledge insulation; off with --no-ki)
+language       backbone LoRA (the whole VLM with            next-token loss on the short answer
+               ``--no-lora``) + LMAdapter at 2.5x the lr
+=============  ==========================================  =====================================
+
+Every random draw is keyed by (seed, step, rank): the data order (:class:`train.data.StepBatches`),
+the question choice and the flow noise/time. So a resumed run needs only weights, EMA, optimiser
+moments and the step, and reaches the same bytes as an uninterrupted run.
+
+Checkpoints (``OUT/checkpoints/step-NNNNNN/``, written to a temporary folder and renamed):
+``model.safetensors`` (the EMA weights, what :class:`train.policy.Policy` loads), ``config.json``,
+``tokenizer.json``, ``live.safetensors`` (the live weights), ``optimizer.safetensors`` and
+``trainer_state.json``. The last one is also copied to ``OUT/``.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import shutil
+import time
+from pathlib import Path
+
+import torch
+from safetensors.torch import load_file, save_file
+from torch.utils.data import DataLoader
+
+from pipeline.manifest import load_manifest
+
+from .config import Config
+from .data import (ActionDataset, LanguageDataset, StepBatches, action_inputs, language_inputs,
+                   load_vqa)
+from .lora import is_lora_param
+from .model import ScoutVLA, is_action_param, is_adapter_param
+from .tokenizer import TextTokenizer, manifest_texts, train_tokenizer
+
+CKPT_FORMAT = "fgeqa-scoutvla/1"
+
+
+class TrainError(Exception):
+    """Bad input to the trainer (a message naming the file and field)."""
+
+
+# ---- schedule -------------------------------------------------------------------------------
+def lr_at(step: int, peak: float, warmup: int, total: int) -> float:
+    """Linear warm-up then cosine decay to a tenth of the peak."""
+    if step < warmup:
+        return peak * (step + 1) / warmup
+    prog = min(1.0, (step - warmup) / max(1, total - warmup))
+    return peak * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * prog)))
+
+
+def step_kind(stage: int, step: int, ratio: int) -> str:
+    if stage == 1:
+        return "all"
+    return "language" if step % (ratio + 1) == ratio else "action"
+
+
+def steps_of_kind_before(stage: int, step: int, ratio: int, kind: str) -> int:
+    if stage == 1:
+        return step
+    lang = step // (ratio + 1)
+    return lang if kind == "language" else step - lang
+
+
+def step_generator(seed: int, step: int, rank: int) -> torch.Generator:
+    return torch.Generator().manual_seed((seed * 1_000_003 + step) * 64 + rank)
+
+
+# ---- parameter sets -------------------------------------------------------------------------
+def param_sets(model: ScoutVLA, stage: int, lora: bool, ki: bool, lm_adapter: bool) -> dict[str, dict]:
+    """For each step kind: {group name: [param names]}; groups differ in learning-rate multiplier."""
+    names = [n for n, _ in model.named_parameters()]
+    if stage == 1:
+        return {"all": {"base": names}}
+    action = [n for n in names if is_action_param(n)]
+    adapter = [n for n in names if is_adapter_param(n)] if lm_adapter else []
+    if lora:
+        semantic = [n for n in names if is_lora_param(n)]
+    else:  # the whole vision-language model: ViT, projector, embedding, backbone
+        semantic = [n for n in names if not (is_action_param(n) or is_adapter_param(n) or is_lora_param(n))]
+    sets = {"action": {"base": action}, "language": {"base": semantic, "adapter": adapter}}
+    if not ki:
+        sets["action"]["shared"] = semantic
+    return sets
+
+
+class EMA:
+    """Exponential moving average of all weights, kept apart from the live ones."""
+
+    def __init__(self, model: torch.nn.Module, decay: float):
+        self.decay = decay
+        self.shadow = {n: p.detach().clone() for n, p in model.named_parameters()}
+
+    @torch.no_grad()
+    def update(self, model: torch.nn.Module) -> None:
+        for n, p in model.named_parameters():
+            self.shadow[n].lerp_(p.detach(), 1 - self.decay)
+
+
+# ---- checkpoints ----------------------------------------------------------------------------
+def _contiguous(d: dict) -> dict:
+    return {k: v.detach().contiguous().cpu() for k, v in d.items()}
+
+
+def save_optimizers(optims: dict[str, torch.optim.Optimizer], path: Path) -> dict:
+    tensors, groups = {}, {}
+    for kind, opt in optims.items():
+        sd = opt.state_dict()
+        for idx, st in sd["state"].items():
+            for key, val in st.items():
+                tensors[f"{kind}/{idx}/{key}"] = val if torch.is_tensor(val) else torch.tensor(val)
+        groups[kind] = sd["param_groups"]
+    save_file(_contiguous(tensors), str(path))
+    return groups
+
+
+def load_optimizers(optims: dict[str, torch.optim.Optimizer], path: Path, groups: dict) -> None:
+    tensors = load_file(str(path))
+    for kind, opt in optims.items():
+        state: dict[int, dict] = {}
+        for key, val in tensors.items():
+            k, idx, name = key.split("/")
+            if k == kind:
+                state.setdefault(int(idx), {})[name] = val
+        opt.load_state_dict({"state": state, "param_groups": groups[kind]})
+
+
+def latest_checkpoint(out: Path) -> Path | None:
+    steps = sorted((out / "checkpoints").glob("step-[0-9]*"))
+    steps = [s for s in steps if (s / "trainer_state.json").is_file()]
+    return steps[-1] if steps else None
+
+
+def checkpoint_meta(cfg: Config, model: ScoutVLA, manifest: dict, stage: int) -> dict:
+    return {"format": CKPT_FORMAT, "stage": stage, "config": cfg.to_dict(),
+            "lora": list(model.lora) if model.lora else None,
+            "manifest": {"name": manifest.get("name"), "spec_hash": manifest.get("spec_hash")},
+            "stats": {k: manifest["stats"][k] for k in ("observation.state", "action")}}
+
+
+def write_checkpoint(out: Path, step: int, model, ema: EMA, optims, meta: dict, tok_json: str,
+                     state: dict, keep: int) -> Path:
+    ck = out / "checkpoints"
+    ck.mkdir(parents=True, exist_ok=True)
+    final = ck / f"step-{step:06d}"
+    tmp = ck / f".tmp-step-{step:06d}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    save_file(_contiguous(ema.shadow), str(tmp / "model.safetensors"))
+    save_file(_contiguous(dict(model.named_parameters())), str(tmp / "live.safetensors"))
+    groups = save_optimizers(optims, tmp / "optimizer.safetensors")
+    (tmp / "config.json").write_text(json.dumps(meta, indent=1))
+    (tmp / "tokenizer.json").write_text(tok_json)
+    (tmp / "trainer_state.json").write_text(json.dumps(dict(state, step=step, optimizer_groups=groups), indent=1))
+    shutil.rmtree(final, ignore_errors=True)
+    os.replace(tmp, final)
+    for old in sorted(ck.glob("step-[0-9]*"))[:-keep]:
+        shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def export_final(ckpt: Path, out: Path) -> None:
+    """Copy the inference files of a checkpoint to OUT/ (each written to a temp name first)."""
+    for name in ("model.safetensors", "config.json", "tokenizer.json", "trainer_state.json"):
+        tmp = out / f".{name}.tmp"
+        shutil.copyfile(ckpt / name, tmp)
+        os.replace(tmp, out / name)
+
+
+def read_checkpoint_meta(ckpt: Path) -> dict:
+    p = Path(ckpt) / "config.json"
+    try:
+        meta = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise TrainError(f"{p}: no such checkpoint config") from None
+    except json.JSONDecodeError as e:
+        raise TrainError(f"{p}: not valid JSON ({e})") from None
+    if meta.get("format") != CKPT_FORMAT:
+        raise TrainError(f"{p}: field 'format' is {meta.get('format')!r}, expected {CKPT_FORMAT!r}")
+    return meta
+
+
+def build_model(meta: dict) -> ScoutVLA:
+    cfg = Config.from_dict(meta["config"])
+    model = ScoutVLA(cfg.model)
+    if meta.get("lora"):
+        model.enable_lora(*meta["lora"])
+    return model
+
+
+def load_weights(model: torch.nn.Module, path: Path, strict: bool = True) -> None:
+    sd = load_file(str(path))
+    missing, unexpected = model.load_state_dict(sd, strict=False)
+    if unexpected or (strict and missing):
+        raise TrainError(f"{path}: weights do not fit the model (missing {missing[:3]}, unexpected {unexpected[:3]})")
+    return missing
+
+
+# ---- distributed ----------------------------------------------------------------------------
+def dist_setup(device: str) -> tuple[int, int]:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return 0, 1
+    import torch.distributed as dist
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if device.startswith("cuda") else "gloo")
+    return dist.get_rank(), world
+
+
+def allreduce_grads(params: list[torch.nn.Parameter], world: int) -> None:
+    """Average gradients across ranks (DDP's reduction; done by hand because the trainable set
+    changes from step to step, which DDP's fixed buckets do not allow)."""
+    if world <= 1:
+        return
+    import torch.distributed as dist
+    grads = [p.grad for p in params if p.grad is not None]
+    if not grads:
+        return
+    flat = torch.cat([g.reshape(-1) for g in grads])
+    dist.all_reduce(flat)
+    flat /= world
+    off = 0
+    for g in grads:
+        g.copy_(flat[off:off + g.numel()].view_as(g))
+        off += g.numel()
+
+
+# ---- the loop -------------------------------------------------------------------------------
+def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | Path | None = None,
+          resume: bool = False, device: str = "cpu", progress: bool = True,
+          stop_after: int | None = None) -> Path:
+    """Train one stage into ``out``; returns the folder of the last checkpoint.
+
+    ``stop_after`` ends the process's work early (after that many steps of this call) without
+    changing the schedule -- the test of resumption uses it like a kill."""
+    out = Path(out)
+    tc = cfg.train
+    rank, world = dist_setup(device)
+    if tc.threads:
+        torch.set_num_threads(tc.threads)
+    try:
+        manifest = load_manifest(manifest_path)
+    except Exception as e:
+        raise TrainError(str(e)) from None
+    vqa = load_vqa(manifest)
+
+    start_step = 0
+    resume_from = latest_checkpoint(out) if resume else None
+    if resume and resume_from is None and (out / "checkpoints").exists():
+        raise TrainError(f"{out}: --resume given but no complete checkpoint under checkpoints/")
+    if resume_from is not None:
+        meta = read_checkpoint_meta(resume_from)
+        cfg = Config.from_dict(meta["config"])
+        tc = cfg.train
+        tok = TextTokenizer.load(resume_from / "tokenizer.json")
+    elif init is not None:
+        init = Path(init)
+        init_meta = read_checkpoint_meta(init)
+        tok = TextTokenizer.load(init / "tokenizer.json")
+        init_model = Config.from_dict(init_meta["config"]).model
+        # the architecture comes from the checkpoint; only the head switch is the user's
+        cfg = cfg.replace(model={**init_model.__dict__, "lm_adapter": cfg.model.lm_adapter})
+    else:
+        tok = train_tokenizer(manifest_texts(manifest, vqa), cfg.model.vocab_size)
+        cfg = cfg.replace(model={"vocab_size": tok.vocab_size})
+    if tc.stage == 2 and init is None and resume_from is None:
+        raise TrainError("stage 2 needs --init CKPT (a stage-1 checkpoint folder)")
+    tc = cfg.train
+
+    torch.manual_seed(tc.seed)
+    model = ScoutVLA(cfg.model)
+    if init is not None and resume_from is None:
+        if init_meta.get("lora"):
+            model.enable_lora(*init_meta["lora"])
+        load_weights(model, init / "model.safetensors")
+    if tc.stage == 2 and tc.lora:
+        torch.manual_seed(tc.seed + 1)
+        model.enable_lora(tc.lora_rank, tc.lora_alpha)
+    if resume_from is not None:
+        load_weights(model, resume_from / "live.safetensors")
+    if world > 1:  # identical starting weights on every rank
+        import torch.distributed as dist
+        for p in model.parameters():
+            dist.broadcast(p.data, 0)
+    model.to(device)
+
+    sets = param_sets(model, tc.stage, tc.lora, tc.knowledge_insulation, cfg.model.lm_adapter)
+    params = dict(model.named_parameters())
+    peak = tc.lr if tc.stage == 1 else tc.stage2_lr
+    mult = {"base": 1.0, "shared": 1.0, "adapter": tc.lm_adapter_lr_mult}
+    optims = {kind: torch.optim.AdamW(
+        [{"params": [params[n] for n in names], "lr_mult": mult[g], "lr": peak * mult[g]}
+         for g, names in groups.items() if names],
+        lr=peak, betas=tuple(tc.betas), eps=tc.eps, weight_decay=tc.weight_decay)
+        for kind, groups in sets.items()}
+    ema = EMA(model, tc.ema_decay)
+    if resume_from is not None:
+        state = json.loads((resume_from / "trainer_state.json").read_text())
+        start_step = state["step"]
+        load_optimizers(optims, resume_from / "optimizer.safetensors", state["optimizer_groups"])
+        ema.shadow = {k: v.to(device) for k, v in load_file(str(resume_from / "model.safetensors")).items()}
+    meta = checkpoint_meta(cfg, model, manifest, tc.stage)
+
+    if tc.batch_size % world:
+        raise TrainError(f"train.batch_size {tc.batch_size} is not divisible by WORLD_SIZE {world}")
+    B = tc.batch_size // world
+    mc = cfg.model
+    loaders = {}
+    ratio = tc.action_per_language
+    kinds = ["all"] if tc.stage == 1 else ["action", "language"]
+    for i, kind in enumerate(kinds):
+        if kind in ("all", "action"):
+            ds = ActionDataset(manifest, "train", tok.to_json(), mc.image_size, mc.action_horizon,
+                               mc.max_question_tokens, cfg.data.normalization, tc.seed)
+        else:
+            ds = LanguageDataset(manifest, "train", tok.to_json(), mc.image_size, mc.max_question_tokens,
+                                 mc.max_answer_tokens, vqa)
+        sampler = StepBatches(len(ds), B, tc.seed, steps_of_kind_before(tc.stage, start_step, ratio, kind),
+                              steps_of_kind_before(tc.stage, tc.steps, ratio, kind), rank, world, stream=i)
+        workers = tc.workers if kind != "language" else min(1, tc.workers)
+        loaders[kind] = iter(DataLoader(ds, batch_sampler=sampler, num_workers=workers,
+                                        persistent_workers=False, prefetch_factor=4 if workers else None))
+
+    log_path = out / "loss.csv"
+    if rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+        _truncate_log(log_path, start_step)
+    log = open(log_path, "a", newline="") if rank == 0 else None
+    writer = csv.writer(log) if log else None
+    if log and log.tell() == 0:
+        writer.writerow(["step", "kind", "loss", "lr", "grad_norm", "samples_per_s"])
+
+    from tqdm import tqdm
+    bar = tqdm(range(start_step, tc.steps), initial=start_step, total=tc.steps, disable=not progress or rank != 0,
+               desc=f"stage {tc.stage}", dynamic_ncols=True)
+    last = resume_from
+    done_here = 0
+    t_last = time.perf_counter()
+    model.train()
+    for step in bar:
+        kind = step_kind(tc.stage, step, ratio)
+        batch = next(loaders[kind])
+        trainable = [params[n] for names in sets[kind].values() for n in names]
+        for p in model.parameters():
+            p.requires_grad_(False)
+        for p in trainable:
+            p.requires_grad_(True)
+        lr = lr_at(step, peak, tc.warmup_steps, tc.steps)
+        opt = optims[kind]
+        for g in opt.param_groups:
+            g["lr"] = lr * g["lr_mult"]
+        gen = step_generator(tc.seed, step, rank)
+        if kind == "language":
+            loss = model.language_loss(language_inputs(batch, mc.image_slots, device))
+        else:
+            ki = tc.stage == 2 and tc.knowledge_insulation
+            loss = model.flow_loss(action_inputs(batch, mc.image_slots, device), gen, ki)
+        loss.backward()
+        allreduce_grads(trainable, world)
+        gnorm = torch.nn.utils.clip_grad_norm_(trainable, tc.clip_norm)
+        opt.step()
+        opt.zero_grad(set_to_none=True)
+        ema.update(model)
+        now = time.perf_counter()
+        sps = B * world / max(now - t_last, 1e-9)
+        t_last = now
+        lv = float(loss.detach())
+        if writer and (step % tc.log_every == 0 or step == tc.steps - 1):
+            writer.writerow([step, kind, f"{lv:.6f}", f"{lr:.3e}", f"{float(gnorm):.4f}", f"{sps:.1f}"])
+            log.flush()
+        bar.set_postfix(kind=kind[:4], loss=f"{lv:.4f}")
+        done = step + 1
+        if rank == 0 and (done % tc.save_every == 0 or done == tc.steps):
+            last = write_checkpoint(out, done, model, ema, optims, meta, tok.to_json(),
+                                    {"stage": tc.stage, "seed": tc.seed, "world": world}, tc.keep_checkpoints)
+        done_here += 1
+        if stop_after is not None and done_here >= stop_after:
+            break
+    bar.close()
+    if log:
+        log.close()
+    if world > 1:
+        import torch.distributed as dist
+        dist.barrier()
+    if rank == 0 and last is not None and last.name == f"step-{tc.steps:06d}":
+        export_final(last, out)
+        try:
+            plot_losses(log_path, out / "loss.png", tc.stage)
+        except Exception as e:  # the plot is a convenience; the CSV is the record
+            print(f"fgeqa train: could not plot losses ({e})")
+    return last
+
+
+def _truncate_log(path: Path, start_step: int) -> None:
+    """On resume, drop log rows the resumed run will write again."""
+    if not path.exists():
+        return
+    rows = list(csv.reader(path.open()))
+    if start_step == 0:
+        path.unlink()
+        return
+    keep = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) < start_step]
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", newline="") as f:
+        csv.writer(f).writerows(keep)
+    os.replace(tmp, path)
+
+
+def plot_losses(csv_path: Path, png_path: Path, stage: int) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    rows = list(csv.DictReader(Path(csv_path).open()))
+    kinds = sorted({r["kind"] for r in rows})
+    fig, axes = plt.subplots(1, len(kinds), figsize=(5 * len(kinds), 3.5), squeeze=False)
+    titles = {"all": "flow-matching loss", "action": "action steps (flow matching)",
+              "language": "language steps (next-token)"}
+    for ax, kind in zip(axes[0], kinds):
+        xs = np.array([int(r["step"]) for r in rows if r["kind"] == kind])
+        ys = np.array([float(r["loss"]) for r in rows if r["kind"] == kind])
+        ax.plot(xs, ys, alpha=0.3, lw=0.8)
+        w = max(1, len(ys) // 30)
+        if len(ys) >= w:
+            ax.plot(xs[w - 1:], np.convolve(ys, np.ones(w) / w, mode="valid"), lw=1.8)
+        ax.set_title(f"stage {stage}: {titles.get(kind, kind)}")
+        ax.set_xlabel("step")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    tmp = png_path.with_name(png_path.name + ".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, png_path)
