@@ -1,0 +1,76 @@
+"""``fgeqa stats RUN --out FIGURE.png``: the descriptive panels and their Markdown table."""
+from __future__ import annotations
+
+import json
+from collections import Counter
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from pipeline.cli import main
+from pipeline.export.stats import collect, words
+from pipeline.manifest import load_manifest, resolve
+from pipeline.shards import read_vqa_shard
+from pipeline.world.scene import CATEGORIES, ENVIRONMENTS
+from test_export_common import RUN_KINDS, build_run
+
+
+@pytest.fixture(scope="module", params=RUN_KINDS)
+def run(tmp_path_factory, request):
+    return build_run(tmp_path_factory, request.param)
+
+
+def test_numbers_match_the_manifest(run):
+    m = load_manifest(run)
+    st = collect(run)
+    eps = m["episodes"]
+    assert st.episodes == len(eps) and st.frames == sum(e["frames"] for e in eps)
+    qa = {q["id"]: q for e in eps for q in e["qa"]}
+    assert sorted(st.qa_answers) == sorted(q["answer"] for q in qa.values())
+    assert st.question_categories == {c: sum(q["category"] == c for q in qa.values()) for c in CATEGORIES}
+    assert st.environments == {env: sum(e["environment"] == env for e in eps) for env in ENVIRONMENTS}
+    assert st.target_categories == dict(Counter(e["target_category"] for e in eps))
+    np.testing.assert_allclose(sorted(st.path_lengths_m), sorted(e["path_length_m"] for e in eps))
+    vqa = read_vqa_shard(resolve(m, m["generic_vqa"]["path"])) if m.get("generic_vqa") else []
+    assert sorted(st.vqa_answers) == sorted(s["answer"] for s in vqa)
+    assert st.answer_lengths("qa") == [len(words(a)) for a in st.qa_answers]
+
+
+def test_words():
+    assert words("Two red cars, one isn't.") == ["two", "red", "cars", "one", "isn't"]
+    assert words("AB-123 plate") == ["ab-123", "plate"]
+
+
+def test_figure_and_table(run, tmp_path, capsys):
+    fig = tmp_path / "figs" / "stats.png"
+    assert main(["stats", str(run), "--out", str(fig)]) == 0
+    printed = capsys.readouterr().out
+    md = fig.with_suffix(".md").read_text()
+    assert printed.strip() == md.strip()
+    with Image.open(fig) as im:
+        assert im.format == "PNG" and im.size[0] >= 1600 and im.size[1] >= 800
+        px = np.asarray(im.convert("RGB"))
+    assert (px < 200).any(axis=2).mean() > 0.02, "the figure is (almost) blank"
+    st = collect(run)
+    for title in ("(a) Answer length, simulated QA (words)", "(d) Answer length, generic VQA (words)",
+                  "(b) Most frequent answer words", "(e) Episodes per environment", "(f) Trajectory length (m)",
+                  "(g) Episodes per target category", "(h) QA pairs per question category"):
+        assert title in md
+    for env, n in st.environments.items():
+        assert f"| {env} | {n} (" in md
+    for cat, n in st.question_categories.items():
+        assert f"| {cat} | {n} (" in md
+    word, count = st.top_words("qa")[0]
+    assert f"| {word} | {count} |" in md
+    assert f"mean {np.mean(st.path_lengths_m):.1f}" in md
+    assert not list(fig.parent.glob("*.tmp*"))
+
+
+def test_bad_input(tmp_path, capsys):
+    assert main(["stats", str(tmp_path), "--out", str(tmp_path / "f.png")]) == 2
+    assert "manifest" in capsys.readouterr().err
+    (tmp_path / "manifest.json").write_text(json.dumps({"format": "nope"}))
+    assert main(["stats", str(tmp_path), "--out", str(tmp_path / "f.png")]) == 2
+    assert "format" in capsys.readouterr().err
+    assert not (tmp_path / "f.png").exists()
