@@ -47,6 +47,16 @@ def _key(tok: list[str]) -> dict[str, set[str]]:
             "colour": {t for t in tok if t in COLOURS or SYNONYMS.get(t) in COLOURS}}
 
 
+def _contradicts(ref: list[str], cand: list[str]) -> bool:
+    kr, kc = _key(ref), _key(cand)
+    return any(kr[k] and kc[k] and not (kr[k] & kc[k]) for k in ("number", "colour"))
+
+
+def contradicts(reference: str, candidate: str) -> bool:
+    """The candidate names a different number or colour than the reference ("blue" vs "red")."""
+    return _contradicts(tokens(reference), tokens(candidate))
+
+
 def offline_score(reference: str, candidate: str) -> int:
     """The offline judge's 1-5 score (see the module docstring for the mapping)."""
     ref, cand = tokens(reference), tokens(candidate)
@@ -54,10 +64,8 @@ def offline_score(reference: str, candidate: str) -> int:
         return 1
     if sorted(ref) == sorted(cand):
         return 5
-    kr, kc = _key(ref), _key(cand)
-    for kind in ("number", "colour"):
-        if kr[kind] and kc[kind] and not (kr[kind] & kc[kind]):
-            return 1
+    if _contradicts(ref, cand):
+        return 1
     common = sum((Counter(ref) & Counter(cand)).values())
     if common == 0:
         return 1
