@@ -129,8 +129,15 @@ def _hist_stats(hist: np.ndarray, frames: int) -> dict:
 
 
 def _histogram(frames: list[np.ndarray]) -> np.ndarray:
-    px = np.stack(frames).reshape(-1, 3)
-    return np.stack([np.bincount(px[:, c], minlength=256) for c in range(3)]).astype(np.int64)
+    """(3, 256) per-channel pixel counts of RGB uint8 frames."""
+    import cv2
+
+    hist = np.zeros((3, 256), np.int64)
+    for img in frames:  # per frame: calcHist counts in float32, exact only below 2**24
+        img = np.ascontiguousarray(img)
+        for c in range(3):
+            hist[c] += cv2.calcHist([img], [c], None, [256], [0, 256]).ravel().round().astype(np.int64)
+    return hist
 
 
 def _jsonable(stats: dict) -> dict:
