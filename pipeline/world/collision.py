@@ -37,6 +37,15 @@ def _rotation_z_to(d: np.ndarray) -> np.ndarray:
     return np.eye(3) + k + k @ k * ((1.0 - c) / (s * s))
 
 
+def _quaternion_z_to(dx: float, dy: float, dz: float) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) rotating +z onto the unit vector ``(dx, dy, dz)``."""
+    w = 1.0 + dz
+    if w < 1e-12:
+        return np.array([0.0, 1.0, 0.0, 0.0])       # half a turn about x
+    n = math.sqrt(w * w + dx * dx + dy * dy)
+    return np.array([w / n, -dy / n, dx / n, 0.0])
+
+
 def _box_geometry(mesh: trimesh.Trimesh, transform: np.ndarray):
     """(fcl.Box, Transform) when ``mesh`` is exactly an axis-aligned box in its own frame, else None.
 
@@ -143,17 +152,17 @@ class CollisionWorld:
 
     def segment_collides(self, p0, p1, radius: float | None = None) -> bool:
         """Whether a sphere of ``radius`` moving straight from ``p0`` to ``p1`` touches anything."""
+        # plain floats: small numpy operations would cost more than the FCL query itself
         r = self.radius if radius is None else float(radius)
-        a = np.asarray(p0, dtype=np.float64)
-        b = np.asarray(p1, dtype=np.float64)
-        d = b - a
-        length = float(np.linalg.norm(d))
-        mid = 0.5 * (a + b)
+        ax, ay, az = (float(c) for c in p0)
+        bx, by, bz = (float(c) for c in p1)
+        dx, dy, dz = bx - ax, by - ay, bz - az
+        length = math.sqrt(dx * dx + dy * dy + dz * dz)
+        mid = np.array([(ax + bx) / 2.0, (ay + by) / 2.0, (az + bz) / 2.0])
         if length < 1e-9:
-            obj = fcl.CollisionObject(fcl.Sphere(r), fcl.Transform(mid))
-        else:
-            obj = fcl.CollisionObject(fcl.Capsule(r, length), fcl.Transform(_rotation_z_to(d / length), mid))
-        return self._collides(obj)
+            return self._collides(fcl.CollisionObject(fcl.Sphere(r), fcl.Transform(mid)))
+        return self._collides(fcl.CollisionObject(fcl.Capsule(r, length),
+                                                  fcl.Transform(_quaternion_z_to(dx / length, dy / length, dz / length), mid)))
 
     def first_collision(self, points, radius: float | None = None) -> int | None:
         """Index ``i`` of the first segment ``points[i] -> points[i+1]`` that collides, else None.

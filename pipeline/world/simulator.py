@@ -23,6 +23,7 @@ import sys
 import tempfile
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import pybullet
 import trimesh
@@ -162,7 +163,9 @@ class BulletScene:
                 uid = self._add_body(scene.bodies[bi])
                 uid_to_body[uid] = bi
             n = max(uid_to_body, default=-1) + 1
-            self._uid_map = np.full(n + 1, -1, dtype=np.int32)
+            self._uid_map = np.full(n + 1, -1, dtype=np.int32)    # last entry: the sky sentinel
+            sky = np.round(np.asarray(scene.lighting.sky_color, dtype=np.float64)[:3] * 255.0).astype(np.uint8)
+            self._sky_rgba32 = np.append(sky, np.uint8(255)).view(np.uint32)[0]
             for uid, bi in uid_to_body.items():
                 self._uid_map[uid] = bi
         except BaseException:
@@ -254,20 +257,23 @@ class BulletScene:
 
     def render(self, pose: Pose, camera: Camera) -> Frame:
         w, h, rgba, depth, seg = self.camera_image(pose, camera)
-        rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[..., :3].copy()
-        zbuf = np.asarray(depth, dtype=np.float64).reshape(h, w)
-        n, f = camera.near, camera.far
-        depth_m = (f * n / (f - (f - n) * zbuf)).astype(np.float32)
-        seg = np.asarray(seg, dtype=np.int64).reshape(h, w)
-        sky = seg < 0
-        uid = np.where(sky, 0, seg & ((1 << 24) - 1))
-        uid = np.minimum(uid, len(self._uid_map) - 1)
-        seg_body = np.where(sky, -1, self._uid_map[uid]).astype(np.int32)
-        seg_link = np.where(sky | (seg_body < 0), -1, seg >> 24).astype(np.int32)
+        rgba = np.ascontiguousarray(np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4))
+        zbuf = np.asarray(depth, dtype=np.float32).reshape(h, w)
+        n, f = np.float32(camera.near), np.float32(camera.far)
+        depth_m = (f * n) / (f - (f - n) * zbuf)
+        seg = np.asarray(seg, dtype=np.int32).reshape(h, w)
+        # sky is -1: its uid bits (all ones) clip onto the map's -1 sentinel, its link shifts to -1.
+        # (Written for speed: the post-processing must stay a small share of the render time.)
+        seg_body = np.take(self._uid_map, np.minimum(seg & 0xFFFFFF, len(self._uid_map) - 1))
+        seg_link = seg >> 24
         sky = seg_body < 0
         if sky.any():
-            rgb[sky] = np.round(np.asarray(self.scene.lighting.sky_color) * 255.0).astype(np.uint8)
-            depth_m[sky] = np.float32(f)
+            if not rgba.flags.writeable:
+                rgba = rgba.copy()
+            np.copyto(rgba.view(np.uint32).reshape(h, w), self._sky_rgba32, where=sky)
+            np.copyto(depth_m, f, where=sky)
+            np.copyto(seg_link, -1, where=sky)
+        rgb = cv2.cvtColor(rgba, cv2.COLOR_RGBA2RGB)
         return Frame(rgb=rgb, depth=depth_m, seg_body=seg_body, seg_link=seg_link)
 
     def close(self) -> None:
