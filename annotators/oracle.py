@@ -18,9 +18,10 @@ covering a handful of pixels is not "fully visible" to anyone.
 
 QA templates read these optional keys of ``EvidencePart.facts`` (defaults in brackets):
 ``object`` [the target category], ``part`` [the part name], ``items`` (what is counted)
-[the part], ``relation`` (spatial) [next to], ``subject`` (who acts) [person],
-``property`` (attribute asked) [from the attribute name], ``question`` (a fixed phrasing that
-replaces the templates).
+[the part name], ``where`` (where they are) [on the OBJECT], ``relation`` (spatial) [next to],
+``frame`` (whose left and right) [seen from the OBJECT's front], ``who`` (who acts) [the person
+at the OBJECT], ``asks`` (the attribute asked, e.g. colour) [from the attribute name],
+``question`` (a fixed phrasing that replaces the templates).
 """
 from __future__ import annotations
 
@@ -41,65 +42,70 @@ UNKNOWN = "unknown"
 # Phrasings per category. Placeholders come from ``_slots``.
 TEMPLATES: dict[str, tuple[str, ...]] = {
     "Object Counting": (
-        "How many {items} are on the {object}?",
-        "Count the {items} on the {object}. How many are there?",
-        "What is the number of {items} on the {object}?",
-        "How many {items} can be seen on the {object}?",
+        "How many {items} are {where}?",
+        "Count the {items} {where}. How many are there?",
+        "What is the number of {items} {where}?",
+        "How many {items} can be seen {where}?",
     ),
     "State Recognition": (
-        "What state is the {part} of the {object} in?",
-        "Is the {part} of the {object} open or closed?",
-        "What is the current state of the {object}'s {part}?",
-        "In what condition is the {part} of the {object} right now?",
+        "What state {is} {the_part} in?",
+        "{Is} {the_part} {options}?",
+        "What is the current state of {the_part}?",
+        "In what position {is} {the_part} right now?",
     ),
     "Defect Detection": (
-        "What defect is visible on the {part} of the {object}?",
-        "What damage can be seen on the {object}'s {part}?",
-        "Which defect does the {part} of the {object} show?",
-        "What is wrong with the {part} of the {object}?",
+        "What defect is visible on {the_part}?",
+        "What damage can be seen on {the_part}?",
+        "Which defect {does} {the_part} show?",
+        "What is wrong with {the_part}?",
     ),
     "Spatial Reasoning": (
-        "What is {relation} the {object}?",
-        "Which object is located {relation} the {object}?",
-        "What can be found {relation} the {object}?",
-        "Name the object {relation} the {object}.",
+        "{frame_cap}, what object is {relation} the {object}?",
+        "{frame_cap}, which object stands {relation} the {object}?",
+        "{frame_cap}, what can be found {relation} the {object}?",
+        "{frame_cap}, name the object {relation} the {object}.",
     ),
     "Attribute Recognition": (
-        "What {property} is the {part} of the {object}?",
-        "What is the {property} of the {object}'s {part}?",
-        "Which {property} does the {part} of the {object} have?",
-        "Describe the {property} of the {part} on the {object} in one word.",
+        "What {property} {is} {the_part}?",
+        "What is the {property} of {the_part}?",
+        "Which {property} {does} {the_part} have?",
+        "Name the {property} of {the_part}.",
     ),
     "Activity Recognition": (
-        "What is the {subject} at the {object} doing?",
-        "What activity is the {subject} by the {object} engaged in?",
-        "What is the {subject} near the {object} busy with?",
-        "Which activity does the {subject} at the {object} perform?",
+        "What is {who} doing?",
+        "What activity is {who} engaged in?",
+        "What is {who} busy with?",
+        "Say in a word or two what {who} is doing.",
     ),
     "Text Recognition": (
-        "What does the {part} of the {object} read?",
-        "What text is written on the {object}'s {part}?",
-        "Read the characters on the {part} of the {object}.",
-        "What is printed on the {part} of the {object}?",
+        "What {does} {the_part} read?",
+        "What text is written on {the_part}?",
+        "Read the characters on {the_part}.",
+        "What is printed on {the_part}?",
     ),
 }
 
 REASONING = {
-    "Object Counting": "Counting the {items} on the {object} one by one gives {answer}.",
-    "State Recognition": "The {part} of the {object} is clearly seen, and it is {answer}.",
-    "Defect Detection": "Looking closely at the {part} of the {object} reveals {answer}.",
-    "Spatial Reasoning": "{relation_cap} the {object} there is {answer}.",
-    "Attribute Recognition": "The {part} of the {object} is clearly {answer}.",
-    "Activity Recognition": "The {subject} at the {object} is seen {answer}.",
-    "Text Recognition": "The characters on the {part} of the {object} read {answer}.",
+    "Object Counting": "Counting the {items} {where} one by one gives {answer}.",
+    "State Recognition": "{The_part} {is} clearly seen, and {it} {is} {answer}.",
+    "Defect Detection": "A close look at {the_part} shows the defect: {answer}.",
+    "Spatial Reasoning": "{frame_cap}, the object {relation} the {object} is {answer}.",
+    "Attribute Recognition": "{The_part} {is} clearly {answer}.",
+    "Activity Recognition": "{who_cap} can be seen {answer}.",
+    "Text Recognition": "The characters on {the_part} read {answer}.",
 }
+
+# Two-way states: "Is the door closed or open?" (options in alphabetical order, so the phrasing
+# never hints at the answer).
+OPPOSITES = {"open": "closed", "raised": "lowered", "on": "off", "up": "down", "folded": "unfolded"}
+OPPOSITES.update({v: k for k, v in list(OPPOSITES.items())})
 
 # Language priors for answering without evidence (blind, or the evidence is not legible): the
 # answer a reader would guess from the question's form alone. Never derived from the scene.
+_EITHER = re.compile(r"\b(\w+) or (\w+)\?\s*$")
 PRIORS = (
     (re.compile(r"\bhow many\b|\bnumber of\b|\bcount\b"), "2"),
     (re.compile(r"\bcolou?r\b"), "white"),
-    (re.compile(r"\bopen or closed\b"), "closed"),
     (re.compile(r"^(is|are|does|do|can|was|were|has|have)\b"), "no"),
 )
 
@@ -112,19 +118,46 @@ def _human(name: str) -> str:
     return name.replace("_", " ").replace("-", " ").strip()
 
 
+def _cap(text: str) -> str:
+    return text[:1].upper() + text[1:]
+
+
 def _slots(view_target, part) -> dict[str, str]:
     f = part.facts or {}
+    obj = f.get("object", _human(view_target.category))
     attr = _human(part.attribute)
-    prop = f.get("property") or re.sub(r"\b(text|count|state|kind|type)\b", "", attr).strip() or "colour"
+    prop = f.get("asks") or f.get("property") or \
+        re.sub(r"\b(part|text|count|state|kind|type)\b", "", attr).strip() or "colour"
     relation = f.get("relation", "next to")
+    frame = f.get("frame", f"seen from the {obj}'s front")
+    who = f.get("who", f"the person at the {obj}")
+    answer = part.answer.strip().lower()
+    options = sorted((answer, OPPOSITES[answer])) if answer in OPPOSITES else ["open", "closed"]
+    part_name = f.get("part", _human(part.name))
+    head = re.split(r" (?:on|under|by|of|in|at|next|near|behind|above|below) ", part_name)[0]
+    plural = head.endswith("s") and not head.endswith("ss")
+    # a part described by where it is ("bag on the bench") names its object already
+    if head != part_name and set(obj.split()) & set(part_name.split()):
+        the_part = f"the {part_name}"
+    else:
+        the_part = f"the {part_name} of the {obj}"
     return {
-        "object": f.get("object", _human(view_target.category)),
-        "part": f.get("part", _human(part.name)),
+        "object": obj,
+        "part": part_name,
+        "the_part": the_part,
+        "The_part": _cap(the_part),
+        "is": "are" if plural else "is",
+        "Is": "Are" if plural else "Is",
+        "does": "do" if plural else "does",
+        "it": "they" if plural else "it",
         "items": f.get("items", _human(part.name)),
+        "where": f.get("where", f"on the {obj}"),
         "relation": relation,
-        "relation_cap": relation[:1].upper() + relation[1:],
-        "subject": f.get("subject", "person"),
+        "frame_cap": _cap(frame),
+        "who": who,
+        "who_cap": _cap(who),
         "property": prop,
+        "options": f"{options[0]} or {options[1]}",
     }
 
 
@@ -138,6 +171,9 @@ def questions_for(target, part) -> list[str]:
 
 def prior_answer(question: str) -> str:
     q = question.strip().lower()
+    m = _EITHER.search(q)
+    if m:
+        return m.group(1)
     for pattern, answer in PRIORS:
         if pattern.search(q):
             return answer
@@ -161,7 +197,7 @@ def match_part(target, question: str, qa_evidence: str = ""):
     best, best_hits = None, 0
     for p in target.evidence:
         words = set(tokens(_human(p.name)) + tokens(_human(p.attribute)))
-        for k in ("part", "items", "property", "subject"):
+        for k in ("part", "items", "where", "asks", "property", "who", "relation"):
             if p.facts and p.facts.get(k):
                 words.update(tokens(str(p.facts[k])))
         hits = len(qwords & words)
