@@ -29,7 +29,7 @@ from pipeline.world.simulator import BulletScene, World, camera_matrices
 
 COMMAND = "python -m bench world"
 SEED = 0
-N_TARGETS = 2
+N_TARGETS = 1          # as the default spec places them
 FRAME_REPS = 4
 QUERIES = 20000
 
@@ -74,13 +74,14 @@ def frame_times(scene: Scene, camera: Camera) -> tuple[float, float, float]:
     light = scene.lighting
     poses = bench_poses(scene)
     t_world, t_bare, t_ev = [], [], []
+    clock = time.process_time      # CPU time: robust to other work sharing the cores
     try:
         cid = bare.client
         for rep in range(FRAME_REPS + 1):
             for pose in poses:
-                t0 = time.perf_counter()
+                t0 = clock()
                 frame = world.render(pose, camera)
-                t1 = time.perf_counter()
+                t1 = clock()
                 view, proj = camera_matrices(pose, camera)
                 pybullet.getCameraImage(
                     camera.width, camera.height, view, proj, renderer=pybullet.ER_TINY_RENDERER,
@@ -88,10 +89,10 @@ def frame_times(scene: Scene, camera: Camera) -> tuple[float, float, float]:
                     shadow=int(bool(light.shadows)), lightAmbientCoeff=light.ambient,
                     lightDiffuseCoeff=light.diffuse, lightSpecularCoeff=light.specular,
                     flags=pybullet.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX, physicsClientId=cid)
-                t2 = time.perf_counter()
+                t2 = clock()
                 if scene.targets:
                     world.evidence(pose, camera, scene.targets[0].id, frame=frame)
-                t3 = time.perf_counter()
+                t3 = clock()
                 if rep:                # the first round warms caches and the isolated clients
                     t_world.append(t1 - t0)
                     t_bare.append(t2 - t1)
@@ -118,14 +119,14 @@ def collision_times(n: int, seed: int = 0) -> dict:
     d = rng.normal(size=(QUERIES, 3))
     b = a + d / np.linalg.norm(d, axis=1, keepdims=True) * 1.0     # 1 m: a 10 Hz step at 10 m/s
     hits = 0
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for p0, p1 in zip(a, b):
         hits += cw.segment_collides(p0, p1)
-    per = (time.perf_counter() - t0) / QUERIES
-    t0 = time.perf_counter()
+    per = (time.process_time() - t0) / QUERIES
+    t0 = time.process_time()
     for p in a[:2000]:
         cw.clearance(p)
-    clr = (time.perf_counter() - t0) / 2000
+    clr = (time.process_time() - t0) / 2000
     return {"n": n, "build_s": build, "us": 1e6 * per, "hit": hits / QUERIES, "clear_us": 1e6 * clr}
 
 
@@ -147,24 +148,34 @@ def main() -> str:
     rows = []
     scenes: list[tuple[str, Scene]] = []
     if generate is not None:
+        failed = []
         for env in tqdm(ENVIRONMENTS, desc="build", file=sys.stderr):
             ts = []
-            for k in range(2):
-                t0 = time.perf_counter()
-                s = generate(env, seed=SEED + k, scene_id=f"{env}-bench{k}", n_targets=N_TARGETS)
-                ts.append(time.perf_counter() - t0)
+            try:
+                for k in range(2):
+                    t0 = time.perf_counter()
+                    s = generate(env, seed=SEED + k, scene_id=f"{env}-bench{k}", n_targets=N_TARGETS)
+                    ts.append(time.perf_counter() - t0)
+            except Exception as e:          # report it and measure the others
+                failed.append(f"{env}: {type(e).__name__}: {e}")
+                continue
             scenes.append((env, s))
             rows.append((env, statistics.mean(ts), s))
+        if failed:
+            lines += ["Environments that failed to build: " + "; ".join(failed) + ".", ""]
+        if not scenes:
+            scenes.append(("stand-in (60 boxes)", stand_in_scene()))
     else:
         scenes.append(("stand-in (60 boxes)", stand_in_scene()))
     lines += ["### Frames, 224x224, TinyRenderer", "",
-              "Median over 8 poses x 4 rounds (4 around the first target at ~3x its radius, 4 high views). "
+              "CPU time (process_time, so other work on the shared cores does not count), median over 8 poses x 4 rounds (4 around the first target at ~3x its radius, 4 high views). "
               "`World.render` returns RGB, metric depth and body/part segmentation mapped to the scene; the "
               "bare loop is the same view/projection plus the same `getCameraImage` call on a client holding "
               "the same visual shapes. `evidence` is `World.evidence` on the passed frame (one isolated render "
               "per body in question plus the bookkeeping).", ""]
     if rows:
-        lines += ["| environment | build (s) | bodies | triangles | World.render (ms) | bare pybullet (ms) | overhead | evidence (ms) |",
+        lines += [f"Build time: mean of seeds {SEED} and {SEED + 1}, {N_TARGETS} target(s) a scene.", "",
+                  "| environment | build (s) | bodies | triangles | World.render (ms) | bare pybullet (ms) | overhead | evidence (ms) |",
                   "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     else:
         lines += ["| scene | bodies | triangles | World.render (ms) | bare pybullet (ms) | overhead | evidence (ms) |",
@@ -183,7 +194,7 @@ def main() -> str:
     lines += ["### Swept-segment queries (python-fcl, DynamicAABBTree)", "",
               f"Random boxes (1-6 m wide, 2-20 m tall) at one per 100 m^2 plus the ground; {QUERIES} random 1 m "
               "segments (a 10 Hz step at 10 m/s) of a 0.4 m sphere at 0.5-25 m height, each one discrete "
-              "capsule query. Clearance: one distance query per point.", "",
+              "capsule query. Clearance: one distance query per point. CPU time per query.", "",
               "| objects | manager build (s) | segment query (us) | hit rate | clearance query (us) |",
               "| ---: | ---: | ---: | ---: | ---: |"]
     res = [collision_times(n) for n in tqdm((100, 1000, 10000), desc="collision", file=sys.stderr)]

@@ -137,3 +137,17 @@ def test_egl_raises_or_works_never_falls_back():
 def test_bad_renderer_name():
     with pytest.raises(ValueError):
         World(two_box_scene(), renderer="vulkan")
+
+
+def test_same_seed_same_scene_and_render():
+    envs = pytest.importorskip("pipeline.world.environments")
+    a = envs.generate("beach", seed=5, scene_id="beach-t", n_targets=1)
+    b = envs.generate("beach", seed=5, scene_id="beach-t", n_targets=1)
+    assert a.mesh_hash() == b.mesh_hash()
+    t = a.targets[0]
+    pose = Pose.looking_at(np.asarray(t.centre) + [3 * t.radius + 2, 1.0, 2.0], t.centre)
+    with World(a) as wa, World(b) as wb:
+        fa, fb = wa.render(pose, CAM), wb.render(pose, CAM)
+        assert np.array_equal(fa.rgb, fb.rgb) and np.array_equal(fa.seg_body, fb.seg_body)
+        assert (fa.seg_body == a.bodies.index(a.body(t.body_id))).any()
+        assert wa.evidence(pose, CAM, t.id, frame=fa) == wb.evidence(pose, CAM, t.id, frame=fb)

@@ -20,8 +20,11 @@ KIND_COLOURS = {
     "building": "#8c6d5a", "house": "#a07c62", "shack": "#9a8266", "wall": "#6e6e6e",
     "fence": "#4d4d4d", "tree": "#3f8f3a", "bush": "#5aa552", "pole": "#2f2f2f", "vehicle": "#4f6fa8",
     "target": "#d62728", "water": "#5fa8d3", "pier": "#8b5a2b", "tent": "#e39c2f", "rock": "#8a8a80",
-    "container": "#b0523a", "crane": "#e3c02f",
+    "container": "#b0523a", "crane": "#e3c02f", "road": "#b9b9b4", "sand": "#e8d9a8", "snow": "#f4f6f8",
+    "distractor": "#7b8fc2", "neighbour": "#c29a6b", "vehicle_distractor": "#7b8fc2",
 }
+# flat things lie under the rest on the map
+UNDER_KINDS = {"road", "water", "sand", "snow", "path", "pavement", "grass", "lake", "sea"}
 PART_COLOURS = ["#ff1f5b", "#00cd6c", "#009ade", "#af58ba", "#ffc61e", "#f28522", "#a0b1ba", "#a6761d"]
 
 
@@ -118,7 +121,8 @@ def preview(scene: Scene, poses=None, camera: Camera | None = None, out_png: str
     for kind, poly in feet:
         colour = KIND_COLOURS.get(kind, "#9e9e9e")
         kinds_seen[kind] = colour
-        ax.add_patch(Polygon(poly, closed=True, facecolor=colour, edgecolor="black", linewidth=0.3, alpha=0.85))
+        ax.add_patch(Polygon(poly, closed=True, facecolor=colour, edgecolor="black", linewidth=0.3, alpha=0.85,
+                             zorder=1 if kind in UNDER_KINDS else 2))
     for t in scene.targets:
         ax.plot(t.centre[0], t.centre[1], marker="*", color="#d62728", markersize=14, markeredgecolor="black")
         ax.annotate(f"{t.id}: {t.category}", (t.centre[0], t.centre[1]), xytext=(6, 6), textcoords="offset points",
