@@ -151,3 +151,21 @@ def test_same_seed_same_scene_and_render():
         assert np.array_equal(fa.rgb, fb.rgb) and np.array_equal(fa.seg_body, fb.seg_body)
         assert (fa.seg_body == a.bodies.index(a.body(t.body_id))).any()
         assert wa.evidence(pose, CAM, t.id, frame=fa) == wb.evidence(pose, CAM, t.id, frame=fb)
+
+
+def test_body_with_more_parts_than_a_multibody_holds():
+    # 300 small cubes in a 20 x 15 wall, one part each: every part keeps its own index
+    parts = [Part(f"p{i}", trimesh.creation.box((0.15, 0.15, 0.15), transform=trimesh.transformations.translation_matrix(
+        [0, (i % 20) * 0.2, (i // 20) * 0.2])), (0.2 + 0.6 * (i % 2), 0.4, 0.6, 1.0)) for i in range(300)]
+    scene = Scene("many", "urban_block", 0, [ground_body(), Body("wall", "wall", parts, position=(5, -2, 0))], [],
+                  lighting=Lighting(shadows=False))
+    pose = Pose.looking_at((0, 0, 1.5), (5, 0, 1.5))
+    cam = Camera(200, 200)
+    with World(scene) as w:
+        f = w.render(pose, cam)
+        seen = set(np.unique(f.seg_link[f.seg_body == 1]))
+        assert seen == set(range(300))
+        for i in (0, 126, 127, 128, 299):
+            centre = np.array([5, -2 + (i % 20) * 0.2, (i // 20) * 0.2])
+            (u, v), = cam.project(pose, centre[None])[0]
+            assert f.seg_link[int(v), int(u)] == i and w.part_mask(f, "wall", f"p{i}")[int(v), int(u)]

@@ -40,6 +40,8 @@ _MAX_INDICES = 524288
 # Per-corner normals within this angle of the vertex normal are smoothed; sharper edges stay flat.
 _CREASE_COS = math.cos(math.radians(30.0))
 SURFACE_SAMPLES = 1024
+# seg = uid + ((link + 1) << 24) in an int32: link + 1 must stay below 128
+_PARTS_PER_MULTIBODY = 127
 SURFACE_SEED = 0
 
 
@@ -158,12 +160,17 @@ class BulletScene:
                 self._load_egl()
             pybullet.configureDebugVisualizer(pybullet.COV_ENABLE_GUI, 0, physicsClientId=self.client)
             indices = range(len(scene.bodies)) if body_indices is None else body_indices
-            uid_to_body = {}
+            uid_to_body, uid_offset = {}, {}
             for bi in indices:
-                uid = self._add_body(scene.bodies[bi])
-                uid_to_body[uid] = bi
+                for uid, first in self._add_body(scene.bodies[bi]):
+                    uid_to_body[uid] = bi
+                    uid_offset[uid] = first
             n = max(uid_to_body, default=-1) + 1
             self._uid_map = np.full(n + 1, -1, dtype=np.int32)    # last entry: the sky sentinel
+            self._part_offset = np.zeros(n + 1, dtype=np.int32)
+            for uid, first in uid_offset.items():
+                self._part_offset[uid] = first
+            self._split = any(uid_offset.values())
             sky = np.round(np.asarray(scene.lighting.sky_color, dtype=np.float64)[:3] * 255.0).astype(np.uint8)
             self._sky_rgba32 = np.append(sky, np.uint8(255)).view(np.uint32)[0]
             for uid, bi in uid_to_body.items():
@@ -223,24 +230,32 @@ class BulletScene:
             raise RuntimeError(f"pybullet could not create the visual shape of part {part.name!r}")
         return vs
 
-    def _add_body(self, body: Body) -> int:
-        shapes = [self._visual_shape(p, body.scale) for p in body.parts]
-        n = len(shapes) - 1
-        uid = pybullet.createMultiBody(
-            baseMass=0, baseCollisionShapeIndex=-1, baseVisualShapeIndex=shapes[0],
-            basePosition=[float(c) for c in body.position], baseOrientation=_yaw_quaternion(body.yaw),
-            linkMasses=[0] * n, linkCollisionShapeIndices=[-1] * n, linkVisualShapeIndices=shapes[1:],
-            linkPositions=[[0, 0, 0]] * n, linkOrientations=[[0, 0, 0, 1]] * n,
-            linkInertialFramePositions=[[0, 0, 0]] * n, linkInertialFrameOrientations=[[0, 0, 0, 1]] * n,
-            linkParentIndices=[0] * n, linkJointTypes=[pybullet.JOINT_FIXED] * n,
-            linkJointAxis=[[0, 0, 1]] * n, physicsClientId=self.client)
-        if uid < 0:
-            raise RuntimeError(f"pybullet could not create body {body.id!r}")
-        for link, part in enumerate(body.parts):
-            if part.texture is not None:
-                pybullet.changeVisualShape(uid, link - 1, textureUniqueId=self._texture_id(part.texture),
-                                           physicsClientId=self.client)
-        return uid
+    def _add_body(self, body: Body) -> list[tuple[int, int]]:
+        """Create the body's multibodies: [(pybullet uid, index of its first part)].
+
+        Segmentation packs ``link + 1`` into the top bits of an int32, so one multibody holds at
+        most ``_PARTS_PER_MULTIBODY`` parts; a body with more is split over several."""
+        out = []
+        for first in range(0, len(body.parts), _PARTS_PER_MULTIBODY):
+            parts = body.parts[first:first + _PARTS_PER_MULTIBODY]
+            shapes = [self._visual_shape(p, body.scale) for p in parts]
+            n = len(shapes) - 1
+            uid = pybullet.createMultiBody(
+                baseMass=0, baseCollisionShapeIndex=-1, baseVisualShapeIndex=shapes[0],
+                basePosition=[float(c) for c in body.position], baseOrientation=_yaw_quaternion(body.yaw),
+                linkMasses=[0] * n, linkCollisionShapeIndices=[-1] * n, linkVisualShapeIndices=shapes[1:],
+                linkPositions=[[0, 0, 0]] * n, linkOrientations=[[0, 0, 0, 1]] * n,
+                linkInertialFramePositions=[[0, 0, 0]] * n, linkInertialFrameOrientations=[[0, 0, 0, 1]] * n,
+                linkParentIndices=[0] * n, linkJointTypes=[pybullet.JOINT_FIXED] * n,
+                linkJointAxis=[[0, 0, 1]] * n, physicsClientId=self.client)
+            if uid < 0:
+                raise RuntimeError(f"pybullet could not create body {body.id!r}")
+            for link, part in enumerate(parts):
+                if part.texture is not None:
+                    pybullet.changeVisualShape(uid, link - 1, textureUniqueId=self._texture_id(part.texture),
+                                               physicsClientId=self.client)
+            out.append((uid, first))
+        return out
 
     def camera_image(self, pose: Pose, camera: Camera):
         """The raw getCameraImage call (what the benchmark compares against bare pybullet)."""
@@ -264,8 +279,11 @@ class BulletScene:
         seg = np.asarray(seg, dtype=np.int32).reshape(h, w)
         # sky is -1: its uid bits (all ones) clip onto the map's -1 sentinel, its link shifts to -1.
         # (Written for speed: the post-processing must stay a small share of the render time.)
-        seg_body = np.take(self._uid_map, np.minimum(seg & 0xFFFFFF, len(self._uid_map) - 1))
+        uid = np.minimum(seg & 0xFFFFFF, len(self._uid_map) - 1)
+        seg_body = np.take(self._uid_map, uid)
         seg_link = seg >> 24
+        if self._split:
+            seg_link += np.take(self._part_offset, uid)
         sky = seg_body < 0
         if sky.any():
             if not rgba.flags.writeable:
