@@ -12,12 +12,12 @@ from pipeline.export.inspect import inspect_shard
 from pipeline.manifest import load_manifest, resolve
 from pipeline.shards import (TOPIC_ACTION, TOPIC_CALIB, TOPIC_IMAGE, TOPIC_POSE, TOPIC_QA, TOPIC_STATE,
                              TOPIC_TF, TOPIC_TRAJ)
-from test_export_common import RUN_KINDS, build_run
+from test_export_common import RUN_KINDS, get_run
 
 
 @pytest.fixture(scope="module", params=RUN_KINDS)
-def run(tmp_path_factory, request):
-    return build_run(tmp_path_factory, request.param)
+def run(request):
+    return get_run(request, request.param)
 
 
 def _true_counts(path):

@@ -18,7 +18,7 @@ from pipeline.cli import main
 from pipeline.geometry import ACTION_NAMES, STATE_NAMES
 from pipeline.manifest import load_manifest, resolve
 from pipeline.shards import ShardReader, decode_jpeg
-from test_export_common import RUN_KINDS, build_run, export_run
+from test_export_common import RUN_KINDS, export_run, get_run, synthetic_run
 
 VIDEO_KEYS = ("observation.images.fpv", "observation.images.initial")
 STATS = ("min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99")
@@ -35,13 +35,13 @@ def kind(request):
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory, kind):
-    return build_run(tmp_path_factory, kind)
+def run(request, kind):
+    return get_run(request, kind)
 
 
 @pytest.fixture(scope="module")
-def ds(tmp_path_factory, kind):
-    return export_run(tmp_path_factory, kind)
+def ds(tmp_path_factory, kind, run):
+    return export_run(tmp_path_factory, kind, run)
 
 
 def _info(ds: Path) -> dict:
@@ -275,14 +275,22 @@ def test_image_stats_match_the_frames(ds, run):
     for e in _manifest_order(run):
         with ShardReader(resolve(m, e["shard"])) as r:
             px.extend(decode_jpeg(f).reshape(-1, 3) for f in r.episode(e["id"]).frames)
-    px = np.concatenate(px).astype(np.float64) / 255.0
+    px = np.concatenate(px)                       # (pixels, 3) uint8
+    n = len(px)
     st = stats["observation.images.fpv"]
-    np.testing.assert_allclose(np.array(st["mean"]).ravel(), px.mean(0), atol=1e-9)
-    np.testing.assert_allclose(np.array(st["std"]).ravel(), px.std(0), atol=1e-9)
-    np.testing.assert_allclose(np.array(st["min"]).ravel(), px.min(0))
-    np.testing.assert_allclose(np.array(st["max"]).ravel(), px.max(0))
-    # quantiles from the exact pixel histogram: within one grey level of numpy's interpolation
-    np.testing.assert_allclose(np.array(st["q50"]).ravel(), np.quantile(px, 0.5, axis=0), atol=1 / 255 + 1e-9)
+    v = np.arange(256)
+    for c in range(3):
+        h = np.bincount(px[:, c], minlength=256)
+        mean = (h * v).sum() / n
+        std = np.sqrt((h * (v - mean) ** 2).sum() / n)
+        assert np.ravel(st["mean"])[c] == pytest.approx(mean / 255, abs=1e-9)
+        assert np.ravel(st["std"])[c] == pytest.approx(std / 255, abs=1e-9)
+        assert np.ravel(st["min"])[c] == pytest.approx(px[:, c].min() / 255)
+        assert np.ravel(st["max"])[c] == pytest.approx(px[:, c].max() / 255)
+        for name, q in (("q01", 0.01), ("q10", 0.1), ("q50", 0.5), ("q90", 0.9), ("q99", 0.99)):
+            # a q-quantile x: at most a share q of the pixels lie below x, at least q at or below it
+            x = int(round(np.ravel(st[name])[c] * 255))
+            assert h[:x].sum() / n <= q <= h[:x + 1].sum() / n, (c, name, x)
 
 
 def test_tasks_round_trip_through_pandas(ds, run):
@@ -299,20 +307,37 @@ def test_tasks_round_trip_through_pandas(ds, run):
         assert tasks.loc[t].task_index == row["task_index"]
 
 
-def test_split_export(tmp_path_factory, kind):
-    run = build_run(tmp_path_factory, kind)
-    want = [e for e in load_manifest(run)["episodes"] if e["split"] == "test"]
-    ds = export_run(tmp_path_factory, kind, "--split", "test")
+def test_split_export(tmp_path_factory, kind, run):
+    """One split alone: the smallest split the run has (the smoke run may lack val and test)."""
+    eps = load_manifest(run)["episodes"]
+    if len({e["split"] for e in eps}) == 1:
+        pytest.skip(f"the {kind} run has a single split: --split would export exactly what 'all' does")
+    split = min({e["split"] for e in eps}, key=lambda s: (sum(e["split"] == s for e in eps), s))
+    want = [e for e in eps if e["split"] == split]
+    ds = export_run(tmp_path_factory, kind, run, "--split", split)
     info = _info(ds)
     assert info["total_episodes"] == len(want)
-    assert info["splits"] == {"test": f"0:{len(want)}"}
+    assert info["total_frames"] == sum(e["frames"] for e in want)
+    assert info["splits"] == {split: f"0:{len(want)}"}
     assert list(_episodes(ds)["episode_id"]) == [e["id"] for e in want]
-    assert set(_episodes(ds)["split"]) == {"test"}
+    assert set(_episodes(ds)["split"]) == {split}
+    _check_videos(ds, run, MIN_PSNR_DB)
+
+
+def test_empty_split_is_refused(tmp_path_factory, tmp_path, capsys):
+    run = tmp_path / "run"
+    shutil.copytree(synthetic_run(tmp_path_factory), run)
+    m = json.loads((run / "manifest.json").read_text())
+    m["episodes"] = [e for e in m["episodes"] if e["split"] != "val"]
+    (run / "manifest.json").write_text(json.dumps(m))
+    assert main(["export", "lerobot", str(run), str(tmp_path / "out"), "--quiet", "--split", "val"]) == 2
+    assert "none in split 'val'" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
 
 
 def test_export_is_deterministic(tmp_path_factory, tmp_path):
-    run = build_run(tmp_path_factory, "synthetic")
-    a = export_run(tmp_path_factory, "synthetic", "--split", "test")
+    run = synthetic_run(tmp_path_factory)
+    a = export_run(tmp_path_factory, "synthetic", run, "--split", "test")
     b = tmp_path / "again"
     assert main(["export", "lerobot", str(run), str(b), "--quiet", "--split", "test"]) == 0
     files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
@@ -324,7 +349,7 @@ def test_export_is_deterministic(tmp_path_factory, tmp_path):
 def test_av1(tmp_path_factory, tmp_path):
     if not ({"libsvtav1", "libaom-av1"} & set(av.codecs_available)):
         pytest.skip("this PyAV build has no AV1 encoder")
-    run = build_run(tmp_path_factory, "synthetic")
+    run = synthetic_run(tmp_path_factory)
     out = tmp_path / "av1"
     assert main(["export", "lerobot", str(run), str(out), "--quiet", "--codec", "av1", "--split", "val"]) == 0
     info = _info(out)
@@ -338,7 +363,7 @@ def test_video_files_roll_over(tmp_path_factory, tmp_path):
     """With a tiny size limit each episode starts a new mp4; the layout still resolves."""
     from pipeline.export.lerobot import ExportConfig, export_lerobot
 
-    run = build_run(tmp_path_factory, "synthetic")
+    run = synthetic_run(tmp_path_factory)
     out = tmp_path / "rolled"
     export_lerobot(run, out, ExportConfig(split="train", video_files_size_in_mb=0.001,
                                           data_files_size_in_mb=0.001, chunks_size=2, progress=False))
@@ -369,7 +394,7 @@ def _corrupt_second_shard(run: Path, dst: Path, keep_sha: bool) -> Path:
 
 @pytest.mark.parametrize("keep_sha", [True, False], ids=["checksum", "damaged-chunk"])
 def test_failed_export_leaves_nothing(tmp_path_factory, tmp_path, capsys, keep_sha):
-    run = build_run(tmp_path_factory, "synthetic")
+    run = synthetic_run(tmp_path_factory)
     bad = tmp_path / "bad-run"
     shard = _corrupt_second_shard(run, bad, keep_sha)
     out = tmp_path / "out" / "ds"
@@ -381,7 +406,7 @@ def test_failed_export_leaves_nothing(tmp_path_factory, tmp_path, capsys, keep_s
 
 
 def test_existing_output_is_refused_then_replaced(tmp_path_factory, tmp_path, capsys):
-    run = build_run(tmp_path_factory, "synthetic")
+    run = synthetic_run(tmp_path_factory)
     out = tmp_path / "ds"
     out.mkdir()
     (out / "keep.txt").write_text("mine")

@@ -13,12 +13,12 @@ from pipeline.export.stats import collect, words
 from pipeline.manifest import load_manifest, resolve
 from pipeline.shards import read_vqa_shard
 from pipeline.world.scene import CATEGORIES, ENVIRONMENTS
-from test_export_common import RUN_KINDS, build_run
+from test_export_common import RUN_KINDS, get_run
 
 
 @pytest.fixture(scope="module", params=RUN_KINDS)
-def run(tmp_path_factory, request):
-    return build_run(tmp_path_factory, request.param)
+def run(request):
+    return get_run(request, request.param)
 
 
 def test_numbers_match_the_manifest(run):
