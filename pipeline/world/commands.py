@@ -102,7 +102,9 @@ def cmd_list(args) -> int:
     rows = []
     for plan in tqdm(plans, desc="building scenes", unit="scene", disable=len(plans) < 3, file=sys.stderr):
         s = _build(plan)
-        targets = ", ".join(f"{t.id}:{t.category}" for t in s.targets) or "-"
+        # target ids often repeat the scene id ("beach-000/t0"): show the short form
+        targets = ", ".join(f"{t.id.split('/', 1)[1] if t.id.startswith(s.id + '/') else t.id}:{t.category}"
+                            for t in s.targets) or "-"
         rows.append((s.id, s.environment, str(len(s.bodies)), targets, s.mesh_hash()[:12]))
     head = ("scene", "environment", "bodies", "targets", "mesh hash")
     widths = [max(len(r[i]) for r in rows + [head]) for i in range(len(head))]

@@ -28,20 +28,26 @@ UNDER_KINDS = {"road", "water", "sand", "snow", "path", "pavement", "grass", "la
 PART_COLOURS = ["#ff1f5b", "#00cd6c", "#009ade", "#af58ba", "#ffc61e", "#f28522", "#a0b1ba", "#a6761d"]
 
 
-def default_poses(scene: Scene, n: int = 4) -> list[Pose]:
-    """Poses looking at the first target from ``n`` directions at about 3x its radius."""
+def default_poses(scene: Scene, n: int = 4, world=None) -> list[Pose]:
+    """Poses looking at the first target from ``n`` directions at about 3x its radius.
+
+    With a ``world``, a pose inside or touching geometry is moved out and up until it is free."""
     if scene.targets:
         t = scene.targets[0]
         c = np.asarray(t.centre, dtype=np.float64)
-        r = max(3.0 * t.radius, 2.5)
+        r0 = max(3.0 * t.radius, 2.5)
     else:
         c = np.array([0.0, 0.0, 1.0])
-        r = 0.5 * scene.extent
+        r0 = 0.5 * scene.extent
     poses = []
     for k in range(n):
         a = 2.0 * math.pi * k / n - math.pi / 2.0
-        eye = c + np.array([r * math.cos(a), r * math.sin(a), 0.0])
-        eye[2] = c[2] + 0.45 * r
+        r = r0
+        for _ in range(6):
+            eye = c + np.array([r * math.cos(a), r * math.sin(a), 0.45 * r])
+            if world is None or world.clearance(eye) >= world.uav_radius:
+                break
+            r *= 1.25
         poses.append(Pose.looking_at(eye, c))
     return poses
 
@@ -85,10 +91,10 @@ def preview(scene: Scene, poses=None, camera: Camera | None = None, out_png: str
     from .simulator import World
 
     camera = camera or Camera()
-    poses = list(poses) if poses else default_poses(scene)
     own = world is None
     w = World(scene) if own else world
     try:
+        poses = list(poses) if poses else default_poses(scene, world=w)
         views = []
         for pose in poses:
             frame = w.render(pose, camera)
@@ -104,7 +110,8 @@ def preview(scene: Scene, poses=None, camera: Camera | None = None, out_png: str
                         continue
                     masks.append((w.part_mask(frame, e.body_id, e.link), colour))
                     verdict = "legible" if pe.legible else "not legible"
-                    legend.append(Patch(color=colour, label=f"{t.id}/{e.name} ({e.category}): {verdict}, {pe.pixels}px"))
+                    who = e.name if len(scene.targets) == 1 else f"{t.id.rsplit('/', 1)[-1]}/{e.name}"
+                    legend.append(Patch(color=colour, label=f"{who} ({e.category}): {verdict}, {pe.pixels}px"))
             views.append((pose, _overlay(frame.rgb, masks), legend))
     finally:
         if own:
@@ -127,12 +134,6 @@ def preview(scene: Scene, poses=None, camera: Camera | None = None, out_png: str
         ax.plot(t.centre[0], t.centre[1], marker="*", color="#d62728", markersize=14, markeredgecolor="black")
         ax.annotate(f"{t.id}: {t.category}", (t.centre[0], t.centre[1]), xytext=(6, 6), textcoords="offset points",
                     fontsize=8, fontweight="bold", bbox=dict(boxstyle="round,pad=0.2", fc="white", alpha=0.8))
-    L = max(0.6, 0.06 * min(scene.extent, max(5.0, float(np.ptp([[p.x, p.y] for p, _, _ in views] or [[0, 0]])))))
-    for i, (pose, _, _) in enumerate(views):
-        ax.arrow(pose.x, pose.y, L * math.cos(pose.yaw), L * math.sin(pose.yaw), width=0.12 * L,
-                 head_width=0.45 * L, color="#1f1fff", length_includes_head=True, zorder=5)
-        ax.annotate(str(i + 1), (pose.x, pose.y), xytext=(-10, -10), textcoords="offset points", color="#1f1fff",
-                    fontsize=9, fontweight="bold")
     # zoom on what is there (bodies, targets, poses), square, within the ground
     pts = [poly for _, poly in feet] + [np.array([[t.centre[0], t.centre[1]] for t in scene.targets]).reshape(-1, 2),
                                         np.array([[p.x, p.y] for p, _, _ in views]).reshape(-1, 2)]
@@ -141,6 +142,12 @@ def preview(scene: Scene, poses=None, camera: Camera | None = None, out_png: str
     half = min(scene.extent, max(5.0, 0.58 * float(np.max(pts.max(0) - pts.min(0)))))
     ax.set_xlim(mid[0] - half, mid[0] + half)
     ax.set_ylim(mid[1] - half, mid[1] + half)
+    L = 0.06 * half
+    for i, (pose, _, _) in enumerate(views):
+        ax.arrow(pose.x, pose.y, L * math.cos(pose.yaw), L * math.sin(pose.yaw), width=0.12 * L,
+                 head_width=0.45 * L, color="#1f1fff", length_includes_head=True, zorder=5)
+        ax.annotate(str(i + 1), (pose.x, pose.y), xytext=(-10, -10), textcoords="offset points", color="#1f1fff",
+                    fontsize=9, fontweight="bold")
     ax.set_aspect("equal")
     ax.set_facecolor("#dfe8d2")
     ax.set_xlabel("x (m)")
