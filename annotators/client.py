@@ -148,6 +148,11 @@ class ChatClient:
             h["Authorization"] = "Bearer " + os.environ.get(self.cfg.api_key_env, "")
         return h
 
+    def _scrub(self, text: str) -> str:
+        """Error text from a server, with the API key masked should the server echo it."""
+        key = os.environ.get(self.cfg.api_key_env, "") if self.cfg.api_key_env else ""
+        return text.replace(key, "***") if len(key) >= 4 else text
+
     def _post(self, body: bytes) -> tuple[int, dict, bytes]:
         with self._lock:
             self.stats["requests"] += 1
@@ -190,7 +195,7 @@ class ChatClient:
         if status in RETRY_STATUSES or status >= 500:
             raise _Retryable(f"HTTP {status}", _retry_after(headers.get("retry-after")))
         if status != 200:
-            raise VLMError(f"HTTP {status}: {data[:200].decode('utf-8', 'replace')}")
+            raise VLMError(f"HTTP {status}: {self._scrub(data[:200].decode('utf-8', 'replace'))}")
         try:
             reply = json.loads(data)
             content = reply["choices"][0]["message"]["content"]

@@ -3,6 +3,8 @@ concurrency 16 (target <= 20 s), the same again from the response cache (zero re
 cache's raw lookups per second."""
 from __future__ import annotations
 
+import os
+import platform
 import sys
 import tempfile
 import time
@@ -14,6 +16,7 @@ CONCURRENCY = 16
 LATENCY_S = 0.2
 TARGET_S = 20.0
 N_LOOKUPS = 20000
+COMMAND = "python -m bench annotators"
 
 
 def main() -> str:
@@ -60,6 +63,9 @@ def main() -> str:
     ok = "meets" if cold <= TARGET_S else "MISSES"
     return "\n".join([
         "## Annotators (VLM backend, loopback OpenAI-compatible server)",
+        "",
+        f"`{COMMAND}` on {platform.machine()} with {os.cpu_count()} cores, Python {platform.python_version()}; "
+        "server and client in one process (`tests/vlm_server.py`).",
         "",
         f"Visibility annotations of {N_ANNOTATIONS} distinct 224x224 views; the server answers each "
         f"request after {LATENCY_S * 1000:.0f} ms; concurrency {CONCURRENCY}; JPEG + base64 + JSON "

@@ -176,11 +176,14 @@ def test_api_key_reaches_only_the_authorization_header(srv, tmp_path, monkeypatc
         register_views(srv, views, ["fully"] * 3)
         srv.inject("429", times=1, retry_after=0.01)
         srv.inject("malformed", times=1)
+        srv.inject("echo_auth", times=1)
         cache = tmp_path / "cache.sqlite"
         c = cfg(srv, api_key_env="FGEQA_TEST_KEY", max_retries=2)
         out = annotators.build("visibility", c, cache).classify(views)
         annotators.build("qa_generation", c, cache).generate(views)
-        assert sum(v.failed for v in out) == 1
+        assert sum(v.failed for v in out) == 2
+        reasons = " ".join(v.reason for v in out)
+        assert "HTTP 401: " in reasons and "invalid key Bearer ***" in reasons and secret not in reasons
     finally:
         root.removeHandler(handler)
         root.setLevel(old_level)

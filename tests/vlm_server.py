@@ -8,7 +8,8 @@ asks for.
 
 Faults, injected per request: ``timeout`` (sleep ``seconds`` before replying), ``429`` (with
 ``retry_after``), ``500`` / ``503``, ``malformed`` (a reply that is not JSON), ``bad_body`` (an
-HTTP body that is not JSON), ``drop`` (close the connection without answering), ``fenced`` (JSON
+HTTP body that is not JSON), ``echo_auth`` (HTTP 401 whose message echoes the Authorization
+header), ``drop`` (close the connection without answering), ``fenced`` (JSON
 inside a Markdown code fence with chatter: must still parse). ``json_schema=False`` makes the
 server reject ``response_format`` with HTTP 400, as some servers do.
 
@@ -261,6 +262,10 @@ class _Handler(BaseHTTPRequestHandler):
                 return
             elif fault.kind == "malformed":
                 content = "Sure! I think it looks " + content.replace("{", "(").replace("}", ")")
+            elif fault.kind == "echo_auth":   # a careless server that echoes the credentials
+                msg = json.dumps({"error": {"message": f"invalid key {self.headers.get('Authorization', '')}"}})
+                self._send(401, msg.encode())
+                return
             elif fault.kind == "bad_body":
                 self._send(200, b"<html>upstream error</html>")
                 return
