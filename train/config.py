@@ -143,4 +143,4 @@ def tiny_config(**train) -> Config:
                                     width=48, depth=2, heads=2, head_dim=16, mlp_dim=96, vocab_size=300,
                                     expert_width=32, expert_mlp_dim=64, lm_adapter_dim=64),
                   train=TrainConfig(**{"steps": 40, "batch_size": 8, "warmup_steps": 5, "save_every": 10,
-                                       "workers": 0, **train}))
+                                       "workers": 0, "threads": 1, **train}))

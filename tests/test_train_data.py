@@ -1,0 +1,78 @@
+"""Datasets, normalisation, deterministic order and the tokenizer."""
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+sys.path.insert(0, str(Path(__file__).parent))
+from synthetic_run import make_run  # noqa: E402
+
+from pipeline.manifest import load_manifest  # noqa: E402
+from pipeline.shards import ShardReader  # noqa: E402
+from train.data import ActionDataset, LanguageDataset, Normalizer, StepBatches, load_vqa  # noqa: E402
+from train.tokenizer import TextTokenizer, manifest_texts, train_tokenizer  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    m = load_manifest(make_run(tmp_path_factory.mktemp("data") / "run"))
+    vqa = load_vqa(m)
+    return m, vqa, train_tokenizer(manifest_texts(m, vqa), 300)
+
+
+def test_tokenizer_round_trips_and_is_deterministic(run):
+    m, vqa, tok = run
+    again = train_tokenizer(manifest_texts(m, vqa), 300)
+    assert again.to_json() == tok.to_json()
+    for text in ("abc123", "What is shown on item 3?", "a never-seen wörd 42"):
+        assert tok.decode(tok.encode(text)) == text.lower()
+    ids, mask = tok.question("What is shown on item 3?", 24)
+    assert len(ids) == 24 and ids[sum(mask) - 1] == tok.sep_id
+    a_in, a_tgt, a_mask = tok.answer("red", 12)
+    assert a_in[0] == tok.bos_id and a_tgt[sum(a_mask) - 1] == tok.eos_id
+    assert TextTokenizer.from_json(tok.to_json()).encode("red") == tok.encode("red")
+
+
+def test_action_samples(run):
+    m, _, tok = run
+    ds = ActionDataset(m, "train", tok.to_json(), 48, 10, 24)
+    train_eps = [e for e in m["episodes"] if e["split"] == "train"]
+    assert len(ds) == sum(e["frames"] for e in train_eps)
+    ep = train_eps[0]
+    last = ds[ep["frames"] - 3]       # three frames before the end: 3 real steps, 7 padded
+    assert last["image"].shape == (3, 48, 48) and last["image"].dtype == torch.uint8
+    assert last["action_mask"].tolist() == [True] * 3 + [False] * 7
+    assert torch.all(last["actions"][3:] == 0)
+    with ShardReader(Path(m["_root"]) / ep["shard"]) as r:
+        e = r.episode(ep["id"])
+    norm = Normalizer(m["stats"]["action"])
+    np.testing.assert_allclose(last["actions"][:3].numpy(), norm(e.actions[-3:]), rtol=1e-6)
+    np.testing.assert_allclose(Normalizer(m["stats"]["observation.state"]).inverse(last["state"].numpy()),
+                               e.states[-3], rtol=1e-5, atol=1e-5)
+    assert torch.equal(ds[0]["initial"], ds[5]["initial"])      # frame 0 of the same episode
+    assert not torch.equal(ds[0]["image"], ds[5]["image"])
+    q = Normalizer(m["stats"]["action"], "quantile")
+    np.testing.assert_allclose(q.inverse(q(e.actions)), e.actions, atol=1e-6)
+
+
+def test_language_samples_include_terminal_views_and_vqa(run):
+    m, vqa, tok = run
+    ds = LanguageDataset(m, "train", tok.to_json(), 48, 24, 12, vqa)
+    n_qa = sum(len(e["qa"]) for e in m["episodes"] if e["split"] == "train")
+    assert len(ds) == n_qa + len(vqa)
+    s = ds[len(ds) - 1]               # the last generic VQA sample: a cyan image, answer "cyan"
+    assert tok.decode(s["answer_target"][s["answer_mask"]].tolist()) == vqa[-1]["answer"]
+    assert s["image"][0].float().mean() < 10 and s["image"][1].float().mean() > 240
+
+
+def test_step_batches_are_a_function_of_the_step():
+    full = list(StepBatches(50, 8, seed=3, start=0, stop=20))
+    tail = list(StepBatches(50, 8, seed=3, start=13, stop=20))
+    assert full[13:] == tail
+    keys = [k for b in full[:6] for k in b]         # first 48 keys: no repeats within an epoch
+    assert len(set(k % 50 for k in keys)) == 48
+    ranks = [list(StepBatches(50, 4, 3, 0, 20, rank=r, world=2)) for r in (0, 1)]
+    assert [a + b for a, b in zip(*ranks)][:6] == [list(x) for x in
+                                                   (k for k in (full[i] for i in range(6)))]

@@ -1,0 +1,86 @@
+"""Resumption after a kill reaches the same bytes as an uninterrupted run; checkpoints round-trip."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+from safetensors.torch import load_file
+
+sys.path.insert(0, str(Path(__file__).parent))
+from synthetic_run import make_run  # noqa: E402
+
+from train.config import Config, tiny_config  # noqa: E402
+from train.policy import Policy  # noqa: E402
+from train.trainer import train  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("resume")
+    return make_run(root / "run"), root
+
+
+def _cli(manifest, out, cfg_path, *extra):
+    return [sys.executable, "-m", "pipeline.cli", "train", str(manifest), "--stage", "1", "--out", str(out),
+            "--config", str(cfg_path), "--quiet", *extra]
+
+
+def test_resume_after_sigkill_matches_uninterrupted(run):
+    manifest, root = run
+    cfg = tiny_config(steps=60, save_every=5, workers=1)
+    cfg_path = root / "tiny.yaml"
+    cfg_path.write_text(yaml.safe_dump(json.loads(json.dumps(cfg.to_dict()))))
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    subprocess.run(_cli(manifest, root / "a", cfg_path), check=True, env=env, capture_output=True)
+
+    proc = subprocess.Popen(_cli(manifest, root / "b", cfg_path), env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while not (root / "b/checkpoints/step-000010").exists():
+        assert proc.poll() is None and time.time() < deadline, "run ended before it could be killed"
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (root / "b/model.safetensors").exists(), "the run finished before the kill"
+    subprocess.run(_cli(manifest, root / "b", cfg_path, "--resume"), check=True, env=env, capture_output=True)
+
+    assert (root / "a/model.safetensors").read_bytes() == (root / "b/model.safetensors").read_bytes()
+    last = "checkpoints/step-000060"
+    for name in ("live.safetensors", "optimizer.safetensors"):
+        a, b = load_file(str(root / "a" / last / name)), load_file(str(root / "b" / last / name))
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    loss = lambda d: [r.split(",")[2] for r in (root / d / "loss.csv").read_text().splitlines()[1:]]
+    assert loss("a") == loss("b") and len(loss("a")) == 60
+
+
+def test_stage2_resume_matches(run):
+    manifest, root = run
+    train(manifest, root / "s1", tiny_config(steps=10), progress=False)
+    cfg = tiny_config(stage=2, steps=12, save_every=3)
+    train(manifest, root / "u", cfg, init=root / "s1", progress=False)
+    train(manifest, root / "r", cfg, init=root / "s1", progress=False, stop_after=7)  # last ckpt: step 6
+    assert not (root / "r/model.safetensors").exists()
+    train(manifest, root / "r", cfg, resume=True, progress=False)
+    assert (root / "u/model.safetensors").read_bytes() == (root / "r/model.safetensors").read_bytes()
+
+
+def test_checkpoint_round_trips(run):
+    manifest, root = run
+    out = root / "rt"
+    train(manifest, out, tiny_config(steps=5, save_every=5), progress=False)
+    policy = Policy.load(out)
+    saved = load_file(str(out / "model.safetensors"))
+    live = dict(policy.model.named_parameters())
+    assert saved.keys() == live.keys() and all(torch.equal(saved[k], live[k]) for k in saved)
+    meta = json.loads((out / "config.json").read_text())
+    assert Config.from_dict(meta["config"]).model == policy.cfg.model
+    assert policy.tok.to_json() == (out / "tokenizer.json").read_text()
+    # EMA weights differ from the live weights after training
+    ck = load_file(str(out / "checkpoints/step-000005/live.safetensors"))
+    assert any(not torch.equal(ck[k], saved[k]) for k in saved)
