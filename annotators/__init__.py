@@ -13,11 +13,11 @@ from pathlib import Path
 
 from .base import (QA, Answerer, CounterfactualChecker, Judge, PanelScore, QAGenerator,
                    QAVerifier, Verdict, View, VisibilityAnnotator)
-from .config import QUESTIONS, AnnotatorConfig, AnnotatorsConfig, JudgePanelConfig
+from .config import QUESTIONS, AnnotatorConfig, AnnotatorsConfig, JudgePanelConfig, preflight
 
 __all__ = ["QA", "View", "Verdict", "PanelScore", "VisibilityAnnotator", "QAGenerator",
            "QAVerifier", "CounterfactualChecker", "Answerer", "Judge", "AnnotatorConfig",
-           "AnnotatorsConfig", "JudgePanelConfig", "build", "build_panel", "QUESTIONS"]
+           "AnnotatorsConfig", "JudgePanelConfig", "build", "build_panel", "preflight", "QUESTIONS"]
 
 _ORACLES = {
     "visibility": "OracleVisibility",

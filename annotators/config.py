@@ -67,6 +67,15 @@ class AnnotatorConfig:
     def source(self) -> str:
         return "oracle" if self.backend == "oracle" else f"vlm:{self.model}"
 
+    def identity(self) -> dict:
+        """The fields that can change an answer (for provenance keys). Where and how fast the
+        model is reached (endpoint, key, concurrency, timeouts, retries) cannot."""
+        if self.backend == "oracle":
+            return {"backend": "oracle"}
+        return {"backend": self.backend, "model": self.model, "temperature": self.temperature,
+                "json_schema": self.json_schema, "max_tokens": self.max_tokens,
+                "jpeg_quality": self.jpeg_quality}
+
 
 @dataclass(frozen=True)
 class JudgePanelConfig:
@@ -98,3 +107,17 @@ class AnnotatorsConfig:
 
 
 QUESTIONS = ("visibility", "qa_generation", "qa_verification", "counterfactual", "answerer")
+
+
+def preflight(cfg: AnnotatorsConfig, questions: tuple[str, ...] = QUESTIONS + ("judges",)) -> None:
+    """Fail before any work starts: every VLM annotator's key variable must be set.
+
+    Raises ValueError("annotators.<question>.api_key_env: ...") naming the field.
+    """
+    import os
+    named = [(q, getattr(cfg, q)) for q in questions if q != "judges"]
+    if "judges" in questions:
+        named += [(f"judges.judges[{i}]", j) for i, j in enumerate(cfg.judges.judges)]
+    for where, c in named:
+        if c.backend == "vlm" and c.api_key_env and c.api_key_env not in os.environ:
+            raise ValueError(f"annotators.{where}.api_key_env: environment variable {c.api_key_env} is not set")

@@ -200,6 +200,12 @@ def test_missing_key_variable_and_bad_config(srv, monkeypatch):
     monkeypatch.delenv("FGEQA_NO_SUCH_KEY", raising=False)
     with pytest.raises(ValueError, match="api_key_env"):
         annotators.build("visibility", cfg(srv, api_key_env="FGEQA_NO_SUCH_KEY"), None)
+    spec_cfg = annotators.AnnotatorsConfig(counterfactual=cfg(srv, api_key_env="FGEQA_NO_SUCH_KEY"))
+    with pytest.raises(ValueError, match=r"annotators\.counterfactual\.api_key_env: environment variable FGEQA_NO_SUCH_KEY"):
+        annotators.preflight(spec_cfg)
+    annotators.preflight(annotators.AnnotatorsConfig())
+    assert cfg(srv).identity() == cfg(srv, concurrency=1, timeout_s=1.0, endpoint="http://elsewhere/v1").identity()
+    assert cfg(srv).identity() != cfg(srv, model="other").identity()
     with pytest.raises(ValueError, match="endpoint"):
         AnnotatorConfig(backend="vlm", model="m", endpoint="localhost:8000")
     with pytest.raises(ValueError, match="backend"):
