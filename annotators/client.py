@@ -23,6 +23,7 @@ import http.client
 import json
 import logging
 import os
+import re
 import socket
 import threading
 import time
@@ -54,9 +55,17 @@ def encode_image(rgb: np.ndarray, quality: int = 90) -> bytes:
     return buf.tobytes()
 
 
+_THINK = re.compile(r"<think>.*?(</think>|$)", re.S)
+
+
+def strip_thinking(text: str) -> str:
+    return _THINK.sub("", text).strip()
+
+
 def parse_json_reply(text: str) -> dict:
-    """The first JSON object in a model's reply (code fences and chatter around it ignored)."""
-    t = text.strip()
+    """The first JSON object in a model's reply (code fences, chatter and a reasoning model's
+    ``<think>...</think>`` block around it ignored)."""
+    t = strip_thinking(text)
     if t.startswith("```"):
         t = t.split("\n", 1)[1] if "\n" in t else t[3:]
         t = t.rsplit("```", 1)[0]

@@ -24,7 +24,7 @@ from .answers import MAX_ANSWER_CHARS
 from .base import (QA, VISIBILITY_LABELS, Answerer, CounterfactualChecker, Judge, QAGenerator,
                    QAVerifier, Verdict, View, VisibilityAnnotator)
 from .cache import ResponseCache
-from .client import ChatClient, VLMError, encode_image, parse_json_reply
+from .client import ChatClient, VLMError, encode_image, parse_json_reply, strip_thinking
 from .config import AnnotatorConfig
 
 log = logging.getLogger("annotators.vlm")
@@ -249,7 +249,7 @@ _SCORE = re.compile(r"(?<![\d.])([1-5])(?!\d|\.\d)")
 
 def parse_score(text: str) -> int:
     """The judge's integer: a JSON ``score``, else the first standalone digit 1-5 in the reply."""
-    t = text.strip()
+    t = strip_thinking(text)
     if "{" in t:
         try:
             obj = parse_json_reply(t)

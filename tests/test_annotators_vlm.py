@@ -218,10 +218,12 @@ def test_tolerant_parsing():
     assert parse_json_reply('```json\n{"a": 1}\n```') == {"a": 1}
     assert parse_json_reply('Answer: {"a": {"b": [1, 2]}} trailing {"c": 3}') == {"a": {"b": [1, 2]}}
     assert parse_json_reply('{broken {"a": 2}') == {"a": 2}
+    assert parse_json_reply('<think>maybe {"a": 0}? no.</think>\n{"a": 3}') == {"a": 3}
     with pytest.raises(VLMError, match="malformed"):
         parse_json_reply("no json here")
     from annotators.vlm import parse_score
     assert parse_score("4") == 4 and parse_score("Score: 5.") == 5 and parse_score('{"score": 2}') == 2
+    assert parse_score("<think>3 or 4... 1 is too low</think>4") == 4
     with pytest.raises(VLMError):
         parse_score("7 out of 10")
 
