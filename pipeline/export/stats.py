@@ -195,7 +195,7 @@ def draw(st: RunStats, path: Path) -> None:
 
     def empty(ax, title):
         ax.set_title(title, fontsize=12)
-        ax.text(0.5, 0.5, "no data", ha="center", va="center", fontsize=12, color="grey",
+        ax.text(0.5, 0.5, "no generic VQA in this run" if "generic" in title else "no data", ha="center", va="center", fontsize=12, color="grey",
                 transform=ax.transAxes)
         ax.set_xticks([])
         ax.set_yticks([])
