@@ -86,5 +86,7 @@ def run_train(args) -> int:
                      progress=not args.quiet)
     except TrainError as e:
         raise UserError(str(e)) from None
-    print(f"fgeqa train: stage {args.stage} done; last checkpoint {last}")
+    import os
+    if os.environ.get("RANK", "0") == "0":
+        print(f"fgeqa train: stage {args.stage} done; last checkpoint {last}")
     return 0
