@@ -394,8 +394,7 @@ def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | P
     if log:
         log.close()
     if world > 1:
-        import torch.distributed as dist
-        dist.barrier()
+        _check_ranks_agree(model)
     if rank == 0 and last is not None and last.name == f"step-{tc.steps:06d}":
         export_final(last, out)
         try:
@@ -403,6 +402,16 @@ def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | P
         except Exception as e:  # the plot is a convenience; the CSV is the record
             print(f"fgeqa train: could not plot losses ({e})")
     return last
+
+
+def _check_ranks_agree(model) -> None:
+    """Data parallelism must leave every rank with the same weights; fail loudly otherwise."""
+    import torch.distributed as dist
+    sums = torch.stack([p.detach().double().sum() for p in model.parameters()]).cpu()
+    gathered = [torch.zeros_like(sums) for _ in range(dist.get_world_size())]
+    dist.all_gather(gathered, sums)
+    if any(not torch.equal(g, sums) for g in gathered):
+        raise RuntimeError("data-parallel ranks ended with different weights")
 
 
 def _truncate_log(path: Path, start_step: int) -> None:
