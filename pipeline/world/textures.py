@@ -1,0 +1,266 @@
+"""Textures drawn with OpenCV and numpy: text panels, sign faces, container markings, defect
+patches and tiled ground materials.
+
+All textures are (H, W, 3) uint8 RGB with row 0 at the top of the image. They are deterministic:
+ground materials depend only on their name (and an optional variant), everything else on the
+arguments and the ``numpy.random.Generator`` passed in. Ground textures are cached (read-only)
+because every scene of an environment reuses them.
+"""
+from __future__ import annotations
+
+import functools
+import zlib
+
+import cv2
+import numpy as np
+
+FONT = cv2.FONT_HERSHEY_SIMPLEX
+FONT_BOLD = cv2.FONT_HERSHEY_DUPLEX
+
+
+def rgb8(colour) -> tuple[int, int, int]:
+    """A colour as 0..255 ints from floats in 0..1 (or ints already)."""
+    c = [float(x) for x in colour[:3]]
+    if max(c) <= 1.0:
+        c = [x * 255.0 for x in c]
+    return tuple(int(round(x)) for x in c)
+
+
+def _put_centred(img: np.ndarray, text: str, box, colour, font=FONT_BOLD, thickness: int | None = None) -> None:
+    """Draw ``text`` as large as fits in ``box`` = (x0, y0, x1, y1), centred."""
+    x0, y0, x1, y1 = box
+    w, h = x1 - x0, y1 - y0
+    th = thickness or max(1, int(round(h / 14)))
+    (tw, tht), base = cv2.getTextSize(text, font, 1.0, th)
+    scale = min(w / max(tw, 1), h / max(tht + base, 1))
+    (tw, tht), base = cv2.getTextSize(text, font, scale, th)
+    org = (int(x0 + (w - tw) / 2), int(y0 + (h + tht) / 2 - base / 2))
+    cv2.putText(img, text, org, font, scale, rgb8(colour), th, cv2.LINE_AA)
+
+
+def text_panel(text: str, size=(256, 64), fg=(0.05, 0.05, 0.05), bg=(0.95, 0.95, 0.95),
+               border=(0.1, 0.1, 0.1), margin: float = 0.12) -> np.ndarray:
+    """A rectangular panel with ``text`` filling it: licence plates, ID plates, shop signs."""
+    w, h = size
+    img = np.empty((h, w, 3), np.uint8)
+    img[:] = rgb8(bg)
+    if border is not None:
+        t = max(2, h // 16)
+        cv2.rectangle(img, (t // 2, t // 2), (w - 1 - t // 2, h - 1 - t // 2), rgb8(border), t)
+    m = int(margin * h)
+    _put_centred(img, text.upper(), (m, m, w - m, h - m), fg)
+    return img
+
+
+def licence_plate(text: str) -> np.ndarray:
+    """A white plate with a blue band on the left and black characters."""
+    img = text_panel(text, (256, 64), margin=0.14)
+    img[6:58, 6:30] = rgb8((0.1, 0.2, 0.65))
+    _put_centred(img, text.upper(), (36, 8, 250, 56), (0.05, 0.05, 0.05))
+    return img
+
+
+def sign_face(shape: str, text: str, size: int = 128) -> np.ndarray:
+    """A road-sign face: ``shape`` in {"stop", "speed", "warning", "info"} with its text."""
+    img = np.empty((size, size, 3), np.uint8)
+    red, white, black, blue, yellow = (0.8, 0.08, 0.08), (0.97, 0.97, 0.97), (0.05, 0.05, 0.05), (0.1, 0.25, 0.7), (0.98, 0.82, 0.1)
+    c = size // 2
+    img[:] = rgb8((0.6, 0.6, 0.62))   # the metal blank outside the painted shape
+    if shape == "stop":
+        pts = np.array([[c + 0.48 * size * np.cos(a), c + 0.48 * size * np.sin(a)]
+                        for a in np.pi / 8 + np.arange(8) * np.pi / 4], np.int32)
+        cv2.fillConvexPoly(img, pts, rgb8(white), cv2.LINE_AA)
+        cv2.fillConvexPoly(img, ((pts - c) * 0.9 + c).astype(np.int32), rgb8(red), cv2.LINE_AA)
+        _put_centred(img, text.upper(), (int(0.16 * size), int(0.3 * size), int(0.84 * size), int(0.7 * size)), white)
+    elif shape == "speed":
+        cv2.circle(img, (c, c), int(0.48 * size), rgb8(red), -1, cv2.LINE_AA)
+        cv2.circle(img, (c, c), int(0.38 * size), rgb8(white), -1, cv2.LINE_AA)
+        _put_centred(img, text.upper(), (int(0.25 * size), int(0.3 * size), int(0.75 * size), int(0.7 * size)), black)
+    elif shape == "warning":
+        pts = np.array([[c, int(0.06 * size)], [int(0.97 * size), int(0.9 * size)], [int(0.03 * size), int(0.9 * size)]], np.int32)
+        cv2.fillConvexPoly(img, pts, rgb8(red), cv2.LINE_AA)
+        cv2.fillConvexPoly(img, ((pts - (c, int(0.62 * size))) * 0.75 + (c, int(0.62 * size))).astype(np.int32), rgb8(yellow), cv2.LINE_AA)
+        _put_centred(img, text.upper(), (int(0.3 * size), int(0.5 * size), int(0.7 * size), int(0.8 * size)), black)
+    else:
+        img[:] = rgb8(blue)
+        cv2.rectangle(img, (4, 4), (size - 5, size - 5), rgb8(white), max(2, size // 32))
+        _put_centred(img, text.upper(), (int(0.1 * size), int(0.3 * size), int(0.9 * size), int(0.7 * size)), white)
+    return img
+
+
+def corrugated(base, size=(128, 128), period: int = 8, vertical: bool = True, rust: float = 0.0,
+               rng: np.random.Generator | None = None) -> np.ndarray:
+    """Corrugated metal (container walls, shack roofs): shaded ribs, optional rust streaks."""
+    w, h = size
+    x = np.arange(w if vertical else h)
+    shade = 0.82 + 0.18 * np.cos(2 * np.pi * x / period)
+    b = np.asarray(rgb8(base), np.float32)
+    img = (shade[None, :, None] if vertical else shade[:, None, None]) * b[None, None, :]
+    img = np.broadcast_to(img, (h, w, 3)).copy()
+    if rust > 0 and rng is not None:
+        for _ in range(int(6 * rust) + 1):
+            cx, cy = int(rng.integers(0, w)), int(rng.integers(0, h))
+            r = int(rng.integers(4, max(5, w // 8)))
+            mask = np.zeros((h, w), np.uint8)
+            cv2.ellipse(mask, (cx, cy), (r, int(r * 1.8)), 0, 0, 360, 255, -1)
+            mask = cv2.GaussianBlur(mask, (0, 0), r / 3).astype(np.float32)[..., None] / 255.0
+            img = img * (1 - 0.7 * mask) + 0.7 * mask * np.array([150, 75, 30], np.float32)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+@functools.lru_cache(maxsize=128)
+def weathered_sheet(colour: tuple, variant: int, rust: float = 0.6, period: int = 8) -> np.ndarray:
+    """A cached rusty corrugated sheet (shack walls and roofs share a few variants)."""
+    out = corrugated(colour, (64, 64), period, rust=rust, rng=_material_rng(f"sheet{colour}", variant))
+    out.setflags(write=False)
+    return out
+
+
+def container_side(id_text: str, base, size=(256, 128)) -> np.ndarray:
+    """A container door end: vertical ribs, two door seams, locking bars, the ID painted high."""
+    w, h = size
+    img = corrugated(base, size, period=10)
+    dark = tuple(int(0.55 * v) for v in rgb8(base))
+    cv2.line(img, (w // 2, 0), (w // 2, h), dark, 2)
+    for x in (w // 4 - 10, w // 4 + 10, 3 * w // 4 - 10, 3 * w // 4 + 10):
+        cv2.line(img, (x, 4), (x, h - 4), (60, 60, 60), 2)
+    light = (240, 240, 240) if sum(rgb8(base)) < 450 else (20, 20, 20)
+    cv2.rectangle(img, (w // 8, h // 10), (7 * w // 8, int(h * 0.42)), tuple(int(0.8 * v) for v in rgb8(base)), -1)
+    _put_centred(img, id_text.upper(), (w // 8 + 4, h // 10 + 2, 7 * w // 8 - 4, int(h * 0.42) - 2), light)
+    return img
+
+
+def defect_patch(kind: str, base, rng: np.random.Generator, size: int = 128) -> np.ndarray:
+    """A surface of colour ``base`` with one defect: ``crack`` (dark branching fissure),
+    ``rust`` (orange-brown blotches) or ``rot`` (dark, soft stains on wood)."""
+    b = np.asarray(rgb8(base), np.float32)
+    noise = rng.normal(0.0, 6.0, (size, size, 1)).astype(np.float32)
+    img = np.clip(b[None, None, :] + noise, 0, 255)
+    if kind == "crack":
+        img = img.astype(np.uint8)
+        p = np.array([rng.uniform(0.15, 0.3) * size, rng.uniform(0.2, 0.8) * size])
+        heading = rng.uniform(-0.5, 0.5)
+        for _ in range(14):
+            q = p + size * 0.055 * np.array([np.cos(heading), np.sin(heading)])
+            cv2.line(img, tuple(int(v) for v in p), tuple(int(v) for v in q), (25, 20, 18), max(2, size // 40), cv2.LINE_AA)
+            if rng.random() < 0.3:   # a branch
+                r = q + size * 0.12 * np.array([np.cos(heading + 1.0), np.sin(heading + 1.0)])
+                cv2.line(img, tuple(int(v) for v in q), tuple(int(v) for v in r), (40, 32, 28), max(1, size // 64), cv2.LINE_AA)
+            p = q
+            heading += rng.uniform(-0.7, 0.7)
+        return img
+    colour = np.array([160, 78, 28] if kind == "rust" else [55, 45, 30], np.float32)
+    mask = np.zeros((size, size), np.uint8)
+    for _ in range(7):
+        c = (int(rng.uniform(0.25, 0.75) * size), int(rng.uniform(0.25, 0.75) * size))
+        ax = (int(rng.uniform(0.08, 0.22) * size), int(rng.uniform(0.08, 0.22) * size))
+        cv2.ellipse(mask, c, ax, float(rng.uniform(0, 180)), 0, 360, 255, -1)
+    m = cv2.GaussianBlur(mask, (0, 0), size / 40).astype(np.float32)[..., None] / 255.0
+    speck = rng.uniform(0.75, 1.15, (size, size, 1)).astype(np.float32)
+    img = img * (1 - m) + m * colour * speck
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def wrap_blur(img: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian blur that wraps around the edges, so the result still tiles seamlessly."""
+    pad = int(3 * sigma) + 1
+    big = np.pad(img, ((pad, pad), (pad, pad)) + ((0, 0),) * (img.ndim - 2), mode="wrap")
+    return cv2.GaussianBlur(big, (0, 0), sigma)[pad:-pad, pad:-pad]
+
+
+def _material_rng(name: str, variant: int) -> np.random.Generator:
+    return np.random.default_rng(zlib.crc32(f"{name}:{variant}".encode()))
+
+
+MATERIALS = ("asphalt", "concrete", "brick", "grass", "sand", "snow", "water", "wood", "dirt",
+             "gravel", "roof_tiles", "plaster", "leaves", "pine")
+
+
+@functools.lru_cache(maxsize=64)
+def material(name: str, variant: int = 0, size: int = 128) -> np.ndarray:
+    """A tileable material texture by name (see ``MATERIALS``). The array is read-only."""
+    rng = _material_rng(name, variant)
+    s = size
+
+    def noisy(base, sigma, blur=0.0):
+        n = rng.normal(0.0, sigma, (s, s)).astype(np.float32)
+        if blur:
+            n = wrap_blur(n, blur) * (1 + blur)
+        return np.clip(np.asarray(base, np.float32)[None, None, :] + n[..., None], 0, 255)
+
+    if name == "asphalt":
+        img = noisy((72, 72, 76), 14)
+    elif name == "concrete":
+        img = noisy((165, 162, 155), 8, 1.5)
+        img[:, :2] *= 0.75
+        img[:2, :] *= 0.75
+    elif name == "brick":
+        img = np.empty((s, s, 3), np.float32)
+        img[:] = (190, 185, 175)   # mortar
+        rows, cols = 8, 4
+        bh, bw = s // rows, s // cols
+        for r in range(rows):
+            off = (bw // 2) * (r % 2)
+            for k in range(-1, cols + 1):
+                x0 = k * bw + off
+                tone = rng.uniform(0.8, 1.1)
+                cv2.rectangle(img, (x0 + 2, r * bh + 2), (x0 + bw - 2, r * bh + bh - 2),
+                              (150 * tone, 62 * tone, 45 * tone), -1)
+        img += rng.normal(0, 6, (s, s, 1)).astype(np.float32)
+    elif name == "grass":
+        img = noisy((70, 125, 50), 18, 0.8)
+    elif name == "leaves":
+        img = noisy((45, 100, 40), 25, 1.2)
+    elif name == "pine":
+        img = noisy((30, 75, 45), 15, 1.0)
+    elif name == "sand":
+        img = noisy((218, 198, 150), 9, 0.6)
+    elif name == "snow":
+        img = noisy((238, 242, 248), 5, 2.0)
+    elif name == "water":
+        img = noisy((45, 95, 140), 6, 3.0)
+        y = np.arange(s)
+        img *= (0.93 + 0.07 * np.sin(2 * np.pi * y / (s / 4)))[:, None, None]
+    elif name == "wood":
+        img = np.empty((s, s, 3), np.float32)
+        x = np.arange(s)[None, :]
+        y = np.arange(s)[:, None]
+        grain = 0.85 + 0.15 * np.sin(2 * np.pi * (x / 16.0 + 0.3 * np.sin(2 * np.pi * y / s)))
+        img[:] = np.array([140, 100, 62], np.float32)[None, None, :] * grain[..., None]
+        for k in range(0, s, s // 4):          # plank seams
+            img[:, k:k + 2] *= 0.55
+        img += rng.normal(0, 5, (s, s, 1)).astype(np.float32)
+    elif name == "dirt":
+        img = noisy((128, 100, 70), 16, 1.5)
+    elif name == "gravel":
+        img = noisy((140, 135, 125), 30, 0.5)
+    elif name == "roof_tiles":
+        img = np.empty((s, s, 3), np.float32)
+        y = np.arange(s)
+        band = 0.7 + 0.3 * ((y % (s // 8)) / (s // 8))
+        img[:] = np.array([155, 70, 50], np.float32)[None, None, :] * band[:, None, None]
+        img += rng.normal(0, 5, (s, s, 1)).astype(np.float32)
+    elif name == "plaster":
+        img = noisy((225, 218, 200), 6, 2.0)
+    else:
+        raise KeyError(f"unknown material {name!r}; known: {', '.join(MATERIALS)}")
+    out = np.clip(img, 0, 255).astype(np.uint8)
+    out.setflags(write=False)
+    return out
+
+
+def facade(wall, window=(0.25, 0.32, 0.4), floors: int = 1, cols: int = 2, size: int = 128,
+           door: bool = False) -> np.ndarray:
+    """A building wall texture covering ``floors`` x ``cols`` window bays (tile it per bay block)."""
+    img = np.empty((size, size, 3), np.uint8)
+    img[:] = rgb8(wall)
+    bh, bw = size // floors, size // cols
+    for f in range(floors):
+        for c in range(cols):
+            x0, y0 = c * bw + bw // 4, f * bh + bh // 4
+            if door and f == floors - 1 and c == 0:
+                cv2.rectangle(img, (x0, y0), (x0 + bw // 2, (f + 1) * bh - 1), (90, 60, 40), -1)
+                continue
+            cv2.rectangle(img, (x0, y0), (x0 + bw // 2, y0 + bh // 2), rgb8(window), -1)
+            cv2.rectangle(img, (x0, y0), (x0 + bw // 2, y0 + bh // 2), (235, 235, 235), max(1, size // 64))
+    return img
