@@ -77,26 +77,35 @@ def frame_times(scene: Scene, camera: Camera) -> tuple[float, float, float]:
     clock = time.process_time      # CPU time: robust to other work sharing the cores
     try:
         cid = bare.client
-        for rep in range(FRAME_REPS + 1):
-            for pose in poses:
-                t0 = clock()
-                frame = world.render(pose, camera)
-                t1 = clock()
-                view, proj = camera_matrices(pose, camera)
-                pybullet.getCameraImage(
-                    camera.width, camera.height, view, proj, renderer=pybullet.ER_TINY_RENDERER,
-                    lightDirection=list(light.sun_direction), lightColor=[1.0, 1.0, 1.0], lightDistance=100.0,
-                    shadow=int(bool(light.shadows)), lightAmbientCoeff=light.ambient,
-                    lightDiffuseCoeff=light.diffuse, lightSpecularCoeff=light.specular,
-                    flags=pybullet.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX, physicsClientId=cid)
-                t2 = clock()
-                if scene.targets:
+
+        def bare_frame(pose):
+            view, proj = camera_matrices(pose, camera)
+            pybullet.getCameraImage(
+                camera.width, camera.height, view, proj, renderer=pybullet.ER_TINY_RENDERER,
+                lightDirection=list(light.sun_direction), lightColor=[1.0, 1.0, 1.0], lightDistance=100.0,
+                shadow=int(bool(light.shadows)), lightAmbientCoeff=light.ambient,
+                lightDiffuseCoeff=light.diffuse, lightSpecularCoeff=light.specular,
+                flags=pybullet.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX, physicsClientId=cid)
+
+        for rep in range(FRAME_REPS + 1):      # the first round warms caches and is not counted
+            for j, pose in enumerate(poses):
+                # alternate which goes first so neither always finds the caches warm
+                for which in ((0, 1) if (rep + j) % 2 else (1, 0)):
+                    t0 = clock()
+                    if which == 0:
+                        world.render(pose, camera)
+                    else:
+                        bare_frame(pose)
+                    if rep:
+                        (t_world if which == 0 else t_bare).append(clock() - t0)
+        if scene.targets:
+            for rep in range(2):
+                for pose in poses:
+                    frame = world.render(pose, camera)
+                    t0 = clock()
                     world.evidence(pose, camera, scene.targets[0].id, frame=frame)
-                t3 = clock()
-                if rep:                # the first round warms caches and the isolated clients
-                    t_world.append(t1 - t0)
-                    t_bare.append(t2 - t1)
-                    t_ev.append(t3 - t2)
+                    if rep:
+                        t_ev.append(clock() - t0)
     finally:
         world.close()
         bare.close()
@@ -171,7 +180,7 @@ def main() -> str:
               "CPU time (process_time, so other work on the shared cores does not count), median over 8 poses x 4 rounds (4 around the first target at ~3x its radius, 4 high views). "
               "`World.render` returns RGB, metric depth and body/part segmentation mapped to the scene; the "
               "bare loop is the same view/projection plus the same `getCameraImage` call on a client holding "
-              "the same visual shapes. `evidence` is `World.evidence` on the passed frame (one isolated render "
+              "the same visual shapes, the two alternating which runs first. `evidence` is `World.evidence` on the passed frame (one isolated render "
               "per body in question plus the bookkeeping).", ""]
     if rows:
         lines += [f"Build time: mean of seeds {SEED} and {SEED + 1}, {N_TARGETS} target(s) a scene.", "",
