@@ -46,7 +46,7 @@ def main() -> str:
                 continue
             dt = time.perf_counter() - t0
             size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
-            rows.append(f"| {codec} ({res.encoder}, crf {DEFAULT_CRF[codec]}) | {res.episodes} | {res.frames} | "
+            rows.append(f"| {codec} ({res.encoder}{' veryfast' if codec == 'h264' else ''}, crf {DEFAULT_CRF[codec]}) | {res.episodes} | {res.frames} | "
                         f"{dt:.1f} | **{res.frames / dt:.0f}** | {size / 1e6:.1f} MB |")
     cpu = platform.processor() or platform.machine()
     return "\n".join([

@@ -170,7 +170,7 @@ class _VideoSeries:
         self.width, self.height = width, height
         self.options = {"crf": str(crf), "g": str(gop), "bf": "0"}
         if encoder == "libx264":
-            self.options.update(threads="1", preset="medium")  # fixed threads: same bytes out
+            self.options.update(threads="1", preset="veryfast")  # fixed threads: same bytes out
         if encoder == "libsvtav1":
             os.environ.setdefault("SVT_LOG", "1")  # errors only; its banner is noise on stderr
         self.limit = limit_bytes
