@@ -1,7 +1,6 @@
 """User scene files: GLB meshes made by trimesh, loaded, rendered, collided; precise errors."""
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipeline.world.collision import CollisionWorld, _quaternion_z_to, _rotation_z_to
+from pipeline.world.collision import CollisionWorld, _quaternion_z_to
 from pipeline.world.scene import Body, Part, Scene
 from pipeline.world.simulator import World
 
@@ -32,8 +32,6 @@ def world():
 def test_rotation_takes_z_to_direction():
     for d in ([1, 0, 0], [0, 0, 1], [0, 0, -1], [0.3, -0.4, 0.8]):
         d = np.asarray(d, float) / np.linalg.norm(d)
-        r = _rotation_z_to(d)
-        assert np.allclose(r @ [0, 0, 1], d) and np.allclose(r @ r.T, np.eye(3))
         w, x, y, z = _quaternion_z_to(*d)
         q = trimesh.transformations.quaternion_matrix([w, x, y, z])[:3, :3]
         assert np.allclose(q @ [0, 0, 1], d)

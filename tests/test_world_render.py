@@ -1,7 +1,6 @@
 """Rendering: real TinyRenderer frames of small scenes built from trimesh primitives."""
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest

@@ -23,20 +23,6 @@ from .scene import Scene
 GROUND_THICKNESS = 1.0
 
 
-def _rotation_z_to(d: np.ndarray) -> np.ndarray:
-    """A rotation matrix taking +z onto the unit vector ``d``."""
-    z = np.array([0.0, 0.0, 1.0])
-    c = float(np.dot(z, d))
-    if c > 1.0 - 1e-12:
-        return np.eye(3)
-    if c < -1.0 + 1e-12:
-        return np.diag([1.0, -1.0, -1.0])
-    v = np.cross(z, d)
-    s = np.linalg.norm(v)
-    k = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-    return np.eye(3) + k + k @ k * ((1.0 - c) / (s * s))
-
-
 def _quaternion_z_to(dx: float, dy: float, dz: float) -> np.ndarray:
     """Unit quaternion (w, x, y, z) rotating +z onto the unit vector ``(dx, dy, dz)``."""
     w = 1.0 + dz
