@@ -19,8 +19,7 @@ COMMAND_MODULES = [
 ]
 
 
-class UserError(Exception):
-    """Bad input: printed as one line, exit status 2, nothing written."""
+from pipeline.errors import UserError  # noqa: E402  (one class, also under ``python -m``)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -39,10 +39,14 @@ def cmd_run(args) -> int:
     from .cli import UserError
     from .runner import LocalExecutor, RayExecutor, RunLocked, Runner, summary_table
     from .spec import SpecError, load_spec
+    import annotators
     try:
         spec = load_spec(args.spec)
+        annotators.preflight(spec.annotators, ("visibility", "qa_generation", "qa_verification", "counterfactual"))
     except SpecError as e:
         raise UserError(str(e)) from None
+    except ValueError as e:
+        raise UserError(f"{args.spec}: {e}") from None
     out = Path(args.out or Path("runs") / spec.name)
     executor = RayExecutor(args.workers, args.ray_address) if args.executor == "ray" else LocalExecutor(args.workers)
     t0 = time.perf_counter()

@@ -103,10 +103,9 @@ class RunContext:
         return self._scene
 
     def target(self, unit: "Unit"):
-        t = self.scene(unit.plan).targets[unit.index]
-        if t.id != unit.id:
-            raise RuntimeError(f"scene {unit.plan.id}: target {unit.index} has id {t.id!r}, expected {unit.id!r}")
-        return t
+        """The unit's target. Its scene-local ``id`` addresses the World; ``unit.id`` names it in
+        the dataset (unique across scenes)."""
+        return self.scene(unit.plan).targets[unit.index]
 
     def world(self, plan: ScenePlan):
         """The scene's World, cached for the process (units of a scene run back to back)."""
@@ -149,11 +148,15 @@ class Stage:
         """Anything else the result depends on (e.g. human review decisions)."""
         return ""
 
+    def fingerprint(self, stage: str, rec: dict) -> str:
+        """What this stage takes from an input record; by default all of it (its key)."""
+        return rec["key"]
+
     def key(self, ctx: RunContext, unit: Unit) -> str:
         ins = []
         for s in self.inputs:
             rec = ctx.record(s, unit.id)
-            ins.append(rec["key"] if rec else None)
+            ins.append(self.fingerprint(s, rec) if rec else None)
         blob = json.dumps([CODE_VERSION, self.name, ctx.spec.part_hash(*self.sections), ins,
                            self.extra_key(ctx, unit), unit.plan.seed, unit.id])
         return hashlib.sha256(blob.encode()).hexdigest()
@@ -192,23 +195,38 @@ def _execute_in_worker(args):
 
 
 class LocalExecutor:
-    """A process pool, one worker per core by default; one worker runs in-process."""
+    """A process pool, one worker per core by default, kept for the whole run (workers keep
+    their scene cache across stages); one worker runs in-process."""
 
     def __init__(self, workers: int):
         self.workers = max(1, workers)
+        self._pool = None
 
     def map(self, spec: Spec, run_dir: Path, jobs: list[tuple[str, Unit, str]]):
+        if not jobs:
+            return
         if self.workers == 1:
-            _init_worker(spec, str(run_dir))
+            if _CTX is None or _CTX.run_dir != Path(run_dir):
+                _init_worker(spec, str(run_dir))
             for job in jobs:
                 yield execute_unit(*job)
             return
-        import multiprocessing as mp
-        with ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
-                                 initializer=_init_worker, initargs=(spec, str(run_dir))) as pool:
-            futures = [pool.submit(_execute_in_worker, job) for job in jobs]
-            for f in as_completed(futures):
-                yield f.result()
+        if self._pool is None:
+            import multiprocessing as mp
+            self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
+                                             initializer=_init_worker, initargs=(spec, str(run_dir)))
+        futures = [self._pool.submit(_execute_in_worker, job) for job in jobs]
+        for f in as_completed(futures):
+            yield f.result()
+
+    def close(self):
+        global _CTX
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+        if _CTX is not None:
+            _CTX.close()
+            _CTX = None
 
 
 class RayExecutor:
@@ -238,6 +256,9 @@ class RayExecutor:
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             yield ray.get(done[0])
+
+    def close(self):
+        pass
 
 
 @dataclass
@@ -325,6 +346,7 @@ class Runner:
                                                 wall_s=time.perf_counter() - t0))
             ctx.close()
         finally:
+            self.executor.close()
             fcntl.flock(lock, fcntl.LOCK_UN)
             lock.close()
         return self.reports

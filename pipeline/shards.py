@@ -394,7 +394,7 @@ class ShardReader:
         commands = np.zeros((n, 5))
         actions = np.zeros((n, 7))
         meta, qa = None, []
-        for _schema, channel, msg in self._reader.iter_messages(topics=topics, start_time=t0, end_time=end):
+        for _schema, channel, msg in self._reader.iter_messages(topics=topics, starting_at=t0, ending_before=end):
             topic = channel.topic
             if topic == TOPIC_IMAGE:
                 k = int(round((msg.log_time - t0) / dt))

@@ -39,7 +39,7 @@ class Flight:
     commands: np.ndarray       # (N, 5) body-frame commands, u_t takes pose t to pose t+1 (as commanded)
     actions: np.ndarray        # (N, 7) model actions with sigma_stop
     perturbed_at: int = -1     # frame index right after the jolt, -1 if none
-    variant: str = "direct"
+    variant: "Variant" = None
 
     @property
     def positions(self) -> np.ndarray:
@@ -49,16 +49,30 @@ class Flight:
         return float(np.linalg.norm(np.diff(self.positions, axis=0), axis=1).sum())
 
 
-def _geometric_path(p0: np.ndarray, p1: np.ndarray, centre: np.ndarray, s: np.ndarray, climb_first: bool):
+@dataclass(frozen=True)
+class Variant:
+    """A family of paths: which way round the target, and how high to arc over obstacles."""
+    name: str
+    long_way: bool = False
+    arc_m: float = 0.0
+
+
+# Tried in order; the first that does not collide is flown.
+VARIANTS = (Variant("direct"), Variant("arc4", arc_m=4.0), Variant("long_way", long_way=True),
+            Variant("arc8", arc_m=8.0), Variant("long_way_arc4", long_way=True, arc_m=4.0))
+
+
+def _geometric_path(p0: np.ndarray, p1: np.ndarray, centre: np.ndarray, s: np.ndarray, variant: Variant):
     """Positions along the path at shares ``s`` in [0, 1] (already time-warped)."""
     d0, d1 = p0[:2] - centre[:2], p1[:2] - centre[:2]
     r0, r1 = np.hypot(*d0), np.hypot(*d1)
     a0, a1 = math.atan2(d0[1], d0[0]), math.atan2(d1[1], d1[0])
     da = wrap_angle(a1 - a0)
+    if variant.long_way:
+        da = da - math.copysign(2 * math.pi, da) if da else 2 * math.pi
     r = r0 + (r1 - r0) * s
     a = a0 + da * s
-    sz = np.sqrt(s) if climb_first else s        # climbing first clears low occluders early
-    z = p0[2] + (p1[2] - p0[2]) * sz
+    z = p0[2] + (p1[2] - p0[2]) * s + variant.arc_m * np.sin(math.pi * s)
     return np.stack([centre[0] + r * np.cos(a), centre[1] + r * np.sin(a), z], axis=1)
 
 
@@ -71,13 +85,13 @@ def _look(pos: np.ndarray, centre: np.ndarray, uav: UAVSpec) -> tuple[float, flo
 
 
 def _plan(start: Pose, end_pos: np.ndarray, centre: np.ndarray, uav: UAVSpec, fps: float,
-          climb_first: bool, yaw_offset: float) -> list[Pose]:
+          variant: Variant, yaw_offset: float) -> list[Pose]:
     """Sample a flight from ``start`` (whose yaw is off the line of sight by ``yaw_offset``)."""
     p0 = start.position
     fine = np.linspace(0.0, 1.0, 401)
     # Duration from the limits: the peak rate of each channel over the min-jerk timing.
     s = min_jerk(fine)
-    pts = _geometric_path(p0, end_pos, centre, s, climb_first)
+    pts = _geometric_path(p0, end_pos, centre, s, variant)
     look = [_look(p, centre, uav) for p in pts]
     yaws = np.unwrap([y for y, _ in look])
     pitches = np.array([p for _, p in look])
@@ -94,7 +108,7 @@ def _plan(start: Pose, end_pos: np.ndarray, centre: np.ndarray, uav: UAVSpec, fp
     n = int(math.ceil(duration * fps)) + 1
     tau = np.linspace(0.0, 1.0, n)
     s = min_jerk(tau)
-    pts = _geometric_path(p0, end_pos, centre, s, climb_first)
+    pts = _geometric_path(p0, end_pos, centre, s, variant)
     dec = 1 - min_jerk(np.clip(tau / YAW_RECENTER_SHARE, 0, 1))
     poses = []
     pitch0 = start.pitch
@@ -127,12 +141,12 @@ def _label(poses: list[Pose], perturbed_at: int = -1, commanded: dict | None = N
 
 
 def plan_flight(start: Pose, end: Pose, centre, uav: UAVSpec, fps: float = 10.0,
-                climb_first: bool = False, yaw_offset: float = 0.0) -> Flight:
+                variant: Variant = VARIANTS[0], yaw_offset: float = 0.0) -> Flight:
     centre = np.asarray(centre, dtype=np.float64)
-    poses = _plan(start, end.position, centre, uav, fps, climb_first, yaw_offset)
+    poses = _plan(start, end.position, centre, uav, fps, variant, yaw_offset)
     poses[-1] = end
     cmds, acts = _label(poses)
-    return Flight(poses + [end] * HOVER_FRAMES, cmds, acts, variant="climb" if climb_first else "direct")
+    return Flight(poses + [end] * HOVER_FRAMES, cmds, acts, variant=variant)
 
 
 def perturb_flight(flight: Flight, end: Pose, centre, uav: UAVSpec, spec: PerturbationSpec,
@@ -153,8 +167,10 @@ def perturb_flight(flight: Flight, end: Pose, centre, uav: UAVSpec, spec: Pertur
     disturbed = Pose(p.x + jolt[0], p.y + jolt[1], max(p.z + jolt[2], uav.radius_m + 0.3),
                      wrap_angle(p.yaw + dyaw), min(max(p.pitch + dpitch, lo), hi))
     look_yaw, _ = _look(disturbed.position, np.asarray(centre, float), uav)
-    recovery = _plan(disturbed, end.position, np.asarray(centre, float), uav, fps,
-                     climb_first=flight.variant == "climb", yaw_offset=wrap_angle(disturbed.yaw - look_yaw))
+    # the recovery keeps the flight's way round, arcing no higher than what is left of its arc
+    rest = Variant(flight.variant.name, long_way=False, arc_m=flight.variant.arc_m * math.sin(math.pi * k / (flying - 1)))
+    recovery = _plan(disturbed, end.position, np.asarray(centre, float), uav, fps, rest,
+                     yaw_offset=wrap_angle(disturbed.yaw - look_yaw))
     recovery[-1] = end
     poses = before + recovery
     # at frame k the UAV commanded the step to where the unperturbed flight was going

@@ -26,11 +26,13 @@ def _count(d: dict, k: str, n: int = 1):
 class QAAnnotation(Stage):
     name = "5_qa"
     title = "QA + filters"
-    sections = ("qa", "annotators")
+    sections = ("qa",)
     inputs = ("1_initial_views", "3_endpoints", "4_trajectories")
 
     def extra_key(self, ctx, unit):
-        return decisions.digest(decisions.load(ctx.run_dir, "qa"), unit.id + "/")
+        a = ctx.spec.annotators
+        who = [a.qa_generation.identity(), a.qa_verification.identity(), a.counterfactual.identity()]
+        return repr(who) + decisions.digest(decisions.load(ctx.run_dir, "qa"), unit.id + "/")
 
     def run_unit(self, ctx, unit, inputs):
         spec = ctx.spec

@@ -2,8 +2,9 @@
 
 From every valid initial view to every selected endpoint, a kinematic flight at 10 Hz keeps the
 camera on the target (``pipeline.trajectory``). Each 10 Hz segment is checked as the capsule the
-UAV's sphere sweeps; a trajectory that touches scene geometry is re-tried once climbing first,
-then discarded and counted. A deterministic share (``perturbation.share``, 30%) of a target's
+UAV's sphere sweeps; a trajectory that touches scene geometry is re-tried along the other path
+variants of ``pipeline.trajectory.VARIANTS`` (arcing higher, the other way round), then discarded
+and counted. A deterministic share (``perturbation.share``, 30%) of a target's
 episodes, picked by hashing their ids, get a mid-flight jolt and recover. States ``s_t``, commands
 ``u_t`` and model actions ``a~_t`` (with ``sigma_stop``, see ``pipeline.trajectory``) are
 recorded per frame, and every frame is rendered into the unit's episode MCAP.
@@ -18,7 +19,7 @@ import numpy as np
 from ..runner import Stage, sha256_file
 from ..shards import Episode, ShardWriter
 from ..spec import derive_seed
-from ..trajectory import perturb_flight, plan_flight
+from ..trajectory import VARIANTS, perturb_flight, plan_flight
 from ..views import pose_from_list
 
 PERTURB_TRIES = 3
@@ -40,6 +41,14 @@ class Trajectories(Stage):
     sections = ("seed", "environments", "camera", "uav", "perturbation", "output")
     inputs = ("1_initial_views", "2_visibility", "3_endpoints")
 
+    def fingerprint(self, stage, rec):
+        # only which views survived the visibility filter matters here, not who judged them
+        if stage == "2_visibility":
+            return repr(sorted(v["id"] for v in rec["views"] if v["kept"]))
+        if stage == "3_endpoints":
+            return repr([(rec["candidates"][i]["id"], rec["candidates"][i]["pose"]) for i in rec["selected"]])
+        return rec["key"]
+
     def run_unit(self, ctx, unit, inputs):
         spec = ctx.spec
         fps = spec.output.fps
@@ -56,8 +65,8 @@ class Trajectories(Stage):
         for start, end, eid in plans:
             s, e = pose_from_list(start["pose"]), pose_from_list(end["pose"])
             flight = None
-            for climb in (False, True):
-                f = plan_flight(s, e, target.centre, spec.uav, fps, climb_first=climb,
+            for variant in VARIANTS:
+                f = plan_flight(s, e, target.centre, spec.uav, fps, variant=variant,
                                 yaw_offset=np.radians(start["yaw_offset_deg"]))
                 if world.first_collision(f.positions) is None:
                     flight = f
@@ -90,7 +99,7 @@ class Trajectories(Stage):
                         "target": unit.id, "target_category": target.category, "start": start["id"],
                         "yaw_offset_deg": start["yaw_offset_deg"], "endpoint": end["id"],
                         "perturbed": flight.perturbed_at >= 0, "perturbed_at": flight.perturbed_at,
-                        "variant": flight.variant, "path_length_m": round(flight.path_length(), 6)}
+                        "variant": flight.variant.name, "path_length_m": round(flight.path_length(), 6)}
                 states = np.array([p.state() for p in flight.poses])
                 w.write_episode(Episode(meta=meta, frames=images, states=states,
                                         commands=flight.commands, actions=flight.actions))

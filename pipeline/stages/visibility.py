@@ -14,8 +14,12 @@ from ..views import annotator_view
 class VisibilityFilter(Stage):
     name = "2_visibility"
     title = "visibility filter"
-    sections = ("visibility", "annotators")
+    sections = ("visibility",)
     inputs = ("1_initial_views",)
+
+    def extra_key(self, ctx, unit):
+        # what can change an answer, not where or how fast the model is reached
+        return repr(ctx.spec.annotators.visibility.identity())
 
     def run_unit(self, ctx, unit, inputs):
         records = inputs["1_initial_views"]["views"]
