@@ -146,6 +146,7 @@ def publish(ctx: RunContext, units) -> dict:
         stage_counts[st.name] = {"kept": kept, "dropped": drop, "failed": failed}
     stage_counts["publish"] = {"kept": len(episodes), "dropped": dropped}
     manifest = {"format": FORMAT, "name": spec.name, "spec": spec.to_dict(), "spec_hash": spec.hash(),
+                "spec_dir": spec.base_dir,
                 "camera": {"width": spec.camera.width, "height": spec.camera.height, "fov_deg": spec.camera.fov_deg},
                 "fps": spec.output.fps, "shards": shards, "episodes": episodes, "generic_vqa": vqa,
                 "splits": {t: s for t, s in sorted(splits.items())}, "stages": stage_counts, "stats": stats,

@@ -327,6 +327,11 @@ def spec_from_dict(data: dict, base_dir: str = ".", source: str = "<spec>") -> S
     return spec
 
 
+def spec_from_manifest(manifest: dict) -> Spec:
+    """The spec a run was built from (scene files resolved against the spec's folder)."""
+    return spec_from_dict(manifest["spec"], base_dir=manifest.get("spec_dir", "."), source="manifest.json: spec")
+
+
 def load_spec(path: str | Path) -> Spec:
     p = Path(path)
     if not p.is_file():
