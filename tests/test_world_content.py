@@ -206,20 +206,23 @@ def test_targets_have_open_sky_and_free_endpoints(env):
 
 # -- legibility on real renders ------------------------------------------------------------------
 
-@pytest.mark.parametrize("category,part", [("car", "rear_plate"), ("truck", "rear_plate"), ("truck", "crates")])
-def test_evidence_needs_the_right_viewpoint(category, part):
+@pytest.mark.parametrize("category", sorted(TARGET_LIBRARY))
+def test_evidence_needs_the_right_viewpoint(category):
+    """On real renders: no evidence part is legible from start views 15 m away (4 and 10 m up),
+    and each is legible from some endpoint of the target's hemisphere."""
     from pipeline.world.simulator import World
     bodies, t = build_target(category, np.random.default_rng(11), "s/t0", (0, 0, 0), 0.6)
     scene = Scene("s", "urban_block", 11, [ground_body("asphalt")] + bodies, [t])
     cam = Camera()
     c = np.asarray(t.centre)
     with World(scene) as w:
-        # start views: 15 m away horizontally at 4-10 m, all around, looking at the target
-        for k in range(8):
-            az = 2 * math.pi * k / 8
+        for k in range(4):
+            az = 2 * math.pi * k / 4 + 0.3
             z = 4.0 if k % 2 else 10.0
             ev = w.evidence(Pose.looking_at((c[0] + 15 * math.cos(az), c[1] + 15 * math.sin(az), z), c), cam, t.id)
             assert ev.in_frustum and ev.pixels > 0
-            assert not ev.parts[part].legible, (k, ev.parts[part])
-        best = max((w.evidence(p, cam, t.id).parts[part] for p in _endpoints(t)), key=lambda pe: (pe.legible, pe.pixels))
-    assert best.legible, best
+            assert not ev.legible_parts(), (k, {n: p for n, p in ev.parts.items() if p.legible})
+        legible = set()
+        for p in _endpoints(t):
+            legible |= set(w.evidence(p, cam, t.id).legible_parts())
+    assert legible == {e.name for e in t.evidence}

@@ -24,7 +24,7 @@ import numpy as np
 from . import meshes as M
 from . import textures as T
 from .scene import ENVIRONMENTS, Body, Lighting, Part, Scene, Target
-from .targets import COLOURS, DARK, GLASS, WOOD, build_target, pick, rgba
+from .targets import COLOURS, DARK, GLASS, WOOD, build_target, car_shell, pick, rgba
 
 CLEARANCE = 1.0        # metres beyond the hemisphere radius kept free around a target
 EXTENT = 50.0          # half-size of the ground square
@@ -172,11 +172,8 @@ def street_light_parts(height=6.0):
 
 def vehicle_parts(rng, colour):
     """A background car (no evidence): the library car's silhouette, simplified."""
-    col = COLOURS[colour]
-    return [P("body", [M.box((4.2, 1.76, 0.62), (0, 0, 0.6)), M.box((2.3, 1.64, 0.5), (-0.55, 0, 1.16))], col),
-            P("glass", [M.quad((0.61, 0, 1.16), (1, 0, 0.3), (0, 0, 1), 1.5, 0.4),
-                        M.quad((-0.55, 0.83, 1.18), (0, 1, 0), (0, 0, 1), 2.0, 0.38),
-                        M.quad((-0.55, -0.83, 1.18), (0, -1, 0), (0, 0, 1), 2.0, 0.38)], GLASS),
+    shell, glass = car_shell()
+    return [P("body", shell, COLOURS[colour]), P("glass", glass, GLASS),
             P("wheels", [M.cylinder(0.32, 0.22, (x, y, 0.32), sections=10, axis="y") for x in (1.35, -1.35) for y in (0.78, -0.78)], DARK)]
 
 
@@ -208,7 +205,7 @@ def add_occluders(lay: Layout, env: str, x: float, y: float, clear_r: float) -> 
              "lakeside_pier": ("tree", "wood"), "campsite": ("tree", "tree", "wood"),
              "beach": ("hut", "wood"), "snow_field": ("pine", "pine", "wood"),
              "informal_settlement": ("metal", "wood", "shackwall")}[env]
-    n = int(rng.integers(1, 3))
+    n = 2 if env in ("industrial_zone", "construction_site") else int(rng.integers(1, 3))
     az0 = float(rng.uniform(-math.pi, math.pi))
     for k in range(n):
         az = az0 + k * float(rng.uniform(1.6, 3.2))

@@ -268,18 +268,28 @@ def _colour(rng, colour, palette=VEHICLE_COLOURS) -> str:
 # ------------------------------------------------------------------------------------------------
 # the targets
 
+def car_shell(L: float = 4.2, W: float = 1.76) -> tuple[list, list]:
+    """A hatchback's body (lower box, rear deck, sloped cabin) and its windows, front at +x."""
+    cab = [(-1.75, 0.91), (0.65, 0.91), (0.05, 1.41), (-1.55, 1.41)]      # (x, z), counter-clockwise
+    shell = [M.box((L, W, 0.62), (0, 0, 0.6)), M.box((0.3, W, 0.05), (-1.95, 0, 0.935)),
+             M.prism(cab, W - 0.12, (0, 0, 0), axis="y")]
+    ws = np.array([-0.6, 0.0, 0.5])
+    glass = [M.quad((0.36, 0, 1.16), (0.5, 0, 0.6), ws, W - 0.3, 0.62),
+             M.quad((-1.66, 0, 1.16), (-0.93, 0, 0.37), (0.2, 0, 0.5), W - 0.3, 0.44),
+             M.quad((-0.65, W / 2 - 0.055, 1.17), (0, 1, 0), (0, 0, 1), 1.7, 0.34),
+             M.quad((-0.65, -W / 2 + 0.055, 1.17), (0, -1, 0), (0, 0, 1), 1.7, 0.34)]
+    return shell, glass
+
+
 def car(rng, target_id, body_id, position, yaw, colour=None):
     """A hatchback: rear licence plate (Text), hood open/closed (State), roof box colour (Attribute)."""
     cname = _colour(rng, colour)
     col = COLOURS[cname]
     a = Assembly(body_id, "target", position, yaw)
     L, W = 4.2, 1.76
-    a.add("body", [M.box((L, W, 0.62), (0, 0, 0.6)), M.box((0.9, W, 0.05), (-1.65, 0, 0.935)),
-                   M.box((2.3, W - 0.12, 0.5), (-0.55, 0, 1.16))], col)
-    a.add("glass", [M.quad((-0.55, W / 2 - 0.055, 1.18), (0, 1, 0), (0, 0, 1), 2.0, 0.38),
-                    M.quad((-0.55, -W / 2 + 0.055, 1.18), (0, -1, 0), (0, 0, 1), 2.0, 0.38),
-                    M.quad((0.61, 0, 1.16), (1, 0, 0.3), (0, 0, 1), W - 0.25, 0.4),
-                    M.quad((-1.71, 0, 1.16), (-1, 0, 0.15), (0, 0, 1), W - 0.25, 0.4)], GLASS)
+    shell, glass = car_shell(L, W)
+    a.add("body", shell, col)
+    a.add("glass", glass, GLASS)
     a.add("wheels", [wheel(x, y, 0.32, 0.22) for x in (1.35, -1.35) for y in (W / 2 - 0.1, -W / 2 + 0.1)], DARK)
     a.add("lights", [M.box((0.04, 0.3, 0.12), (L / 2, s * 0.6, 0.75)) for s in (-1, 1)]
           + [M.box((0.04, 0.25, 0.12), (-L / 2, s * 0.65, 0.78)) for s in (-1, 1)], (0.95, 0.9, 0.6))
