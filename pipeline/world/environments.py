@@ -339,6 +339,17 @@ def bg_industrial(lay: Layout, env: str) -> None:
     lay.scatter(6, 10.0, warehouse)
     lay.scatter(4, 4.0, tank)
     lay.scatter(10, 3.2, lambda x, y, a: lay.add("container", container_parts(rng, pick(rng, ("blue", "red", "green", "orange", "grey"))), x, y, a, r=3.2))
+
+    def stack(x, y, yaw):   # containers two high, as in a yard
+        parts = []
+        for i, z in enumerate((0.0, 2.59)):
+            p = container_parts(rng, pick(rng, ("blue", "red", "green", "orange", "grey", "white")))[0]
+            parts.append(P(f"level{i}", M.moved(p.mesh, (0, 0, z)), p.color, p.texture))
+        lay.add("container_stack", parts, x, y, yaw, r=3.2)
+
+    lay.scatter(6, 3.2, stack)
+    lay.scatter(6, 0.9, lambda x, y, a: lay.add("pallets", [P("pallets", [M.box((1.2, 1.0, 0.15), (0, 0, 0.075 + 0.15 * k)) for k in range(int(rng.integers(2, 6)))],
+                                                              (0.6, 0.45, 0.3))], x, y, a, r=0.9))
     lay.scatter(6, 0.5, lambda x, y, a: lay.add("pole", street_light_parts(8.0), x, y, a, r=0.5))
     lay.scatter(4, 4.0, lambda x, y, a: lay.add("fence", fence_parts(8.0, 2.2, "metal"), x, y, a, r=4.0))
 
@@ -373,6 +384,11 @@ def bg_construction(lay: Layout, env: str) -> None:
     lay.scatter(4, 3.2, lambda x, y, a: lay.add("container", container_parts(rng, pick(rng, ("blue", "green", "orange"))), x, y, a, r=3.2))
     lay.scatter(5, 4.0, lambda x, y, a: lay.add("fence", fence_parts(8.0, 2.0, "metal"), x, y, a, r=4.0))
     lay.scatter(3, 2.6, lambda x, y, a: lay.add("vehicle", vehicle_parts(rng, pick(rng, ("white", "silver", "yellow"))), x, y, a, r=2.4))
+    lay.scatter(4, 1.2, lambda x, y, a: lay.add("pipes", [P("pipes", [M.cylinder(0.3, 4.0, (0, y0, z0), 10, axis="x") for y0, z0 in
+                                                                      ((-0.62, 0.3), (0.0, 0.3), (0.62, 0.3), (-0.31, 0.82), (0.31, 0.82))],
+                                                            (0.55, 0.55, 0.58))], x, y, a, r=2.1))
+    lay.scatter(3, 0.8, lambda x, y, a: lay.add("toilet", [P("cabin", M.box((1.1, 1.1, 2.3), (0, 0, 1.15)), (0.1, 0.45, 0.75)),
+                                                           P("roof", M.box((1.2, 1.2, 0.1), (0, 0, 2.35)), (0.9, 0.9, 0.9))], x, y, a, r=0.8))
 
 
 def bg_residential(lay: Layout, env: str) -> None:
@@ -438,6 +454,9 @@ def bg_lakeside(lay: Layout, env: str) -> None:
     lay.scatter(3, 4.5, boathouse, region=(-30, -6, -EXTENT + 6, EXTENT - 6))
     lay.scatter(4, 1.0, lambda x, y, a: lay.add("bench", [P("bench", [M.box((0.5, 1.8, 0.08), (0, 0, 0.45)), M.box((0.08, 1.8, 0.5), (-0.25, 0, 0.7))], WOOD)], x, y, a, r=1.0),
                 region=(-15, -3, -EXTENT + 4, EXTENT - 4))
+    lay.scatter(6, 1.0, lambda x, y, a: lay.add("bush", [P("bush", M.transformed(M.sphere(1.0), np.diag([1.1, 0.9, 0.7, 1.0])), (0.22, 0.45, 0.18))], x, y, a, r=1.1),
+                region=(-EXTENT + 3, -3, -EXTENT + 3, EXTENT - 3))
+    lay.scatter(3, 0.3, lambda x, y, a: lay.add("pole", street_light_parts(4.5), x, y, a, r=0.5), region=(-12, -3, -EXTENT + 4, EXTENT - 4))
 
 
 def bg_campsite(lay: Layout, env: str) -> None:
@@ -474,7 +493,11 @@ def bg_beach(lay: Layout, env: str) -> None:
                              P("towel", M.box((1.8, 0.8, 0.01), (0.9, 0, 0.005)), COLOURS[pick(rng, ("blue", "pink", "green", "yellow"))])],
                 x, y, yaw, r=1.6)
 
-    lay.scatter(14, 1.6, umbrella, region=(-30, 20, -EXTENT + 3, EXTENT - 3))
+    lay.scatter(16, 1.6, umbrella, region=(-30, 20, -EXTENT + 3, EXTENT - 3))
+    # boats pulled up on the sand by the water's edge, and a few out at sea
+    lay.scatter(3, 2.6, lambda x, y, a: lay.add("boat", boat_parts(rng, float(rng.uniform(4, 5.5))), x, y, math.pi + float(rng.uniform(-0.3, 0.3)), r=2.6, z=0.3),
+                region=(20, 24, -EXTENT + 4, EXTENT - 4))
+    lay.scatter(3, 3.0, lambda x, y, a: lay.add("boat", boat_parts(rng, float(rng.uniform(4, 7))), x, y, a, r=3.0), region=(30, EXTENT - 4, -EXTENT + 4, EXTENT - 4))
     lay.scatter(5, 2.2, lambda x, y, a: lay.add("hut", hut_parts(rng), x, y, a, r=2.2), region=(-EXTENT + 3, -15, -EXTENT + 3, EXTENT - 3))
 
     def palm(x, y, yaw):

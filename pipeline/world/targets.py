@@ -13,6 +13,13 @@ it would cover, seen 53 degrees off its normal, from ``read_distance`` metres wi
 camera (224 px, 70 degree vertical field of view). Reading distances are a few metres, so evidence
 is never legible from the pipeline's start positions 12-22 m away and is legible from some
 endpoints on the target's hemisphere (radius max(2.5 m, 1.6 x target radius)).
+
+``EvidencePart.facts`` carries phrasing aids for the QA templates; every part has ``object``
+(what the target is called) and, by category: ``part`` (Text, State, Defect, Attribute: the
+part's name), ``face`` (Defect: "left side", "right side", "back", "rear"), ``asks`` (Attribute:
+"colour"), ``items`` and ``where`` (Counting: "crates", "in the truck bed"), ``who`` (Activity:
+"the person at the bench"), ``relation``, ``neighbour`` and ``frame`` (Spatial: "left of", "bin",
+"facing the bench's front"; the answer is the neighbour with its article, "a bin").
 """
 from __future__ import annotations
 
@@ -795,7 +802,7 @@ TARGET_LIBRARY: dict[str, Callable] = {
 
 
 def default_body_id(target_id: str) -> str:
-    """"urban_block-003/t1" -> "target_01"."""
+    """The body id for a target id: ``urban_block-003/t1`` -> ``target_01``."""
     tail = target_id.rsplit("/", 1)[-1]
     digits = "".join(ch for ch in tail if ch.isdigit())
     return f"target_{int(digits):02d}" if digits else "target_" + "".join(ch if ch.isalnum() else "_" for ch in tail)
