@@ -1,0 +1,144 @@
+"""The baselines of the evaluation, the checkpoint policy, and ``--policy`` parsing.
+
+- ``random``: a random flight. Each chunk flies one command drawn uniformly inside the UAV limits
+  (a random direction at a random speed up to the maximum, random yaw and gimbal rates), held for
+  the chunk so the flight goes somewhere rather than jittering in place; each step stops with
+  probability 1/50 (a mean flight of 5 s). Seeded per (seed, episode).
+- ``stay``: never moves; answered from the initial view (the paper's "Initial" passive QA, here
+  also scored on navigation, since its terminal pose is the initial one).
+- ``expert``: replays the episode's recorded states (the generated trajectory): the upper bound.
+- ``blind``: passive QA without an image; the shared answerer answers from language priors.
+  Navigation metrics are not applicable (the paper's "--").
+- a checkpoint folder of ``fgeqa train``: ``train.policy.Policy`` acts on the current view; a
+  stage-2 checkpoint with its LMAdapter answers with its own language head.
+- ``module.path:ClassName``: any ``EvalPolicy`` subclass (constructed without arguments).
+
+A ``--policy`` value may carry a label: ``pi0-small=runs/train-stage2``.
+"""
+from __future__ import annotations
+
+import importlib
+import math
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.geometry import Pose
+
+from .rollout import CHUNK, EpisodeInfo, EvalPolicy
+
+RANDOM_STOP_PROB = 1.0 / 50.0
+
+
+class RandomPolicy(EvalPolicy):
+    name = "random"
+    needs_image = False
+
+    def reset(self, episode: EpisodeInfo, question: str, seed: int = 0) -> None:
+        self.rng = np.random.default_rng(seed)
+        uav, fps = episode.uav, episode.fps
+        self.step_m = uav.max_speed_mps / fps
+        self.yaw = math.radians(uav.max_yaw_rate_dps) / fps
+        self.gimbal = math.radians(uav.max_gimbal_rate_dps) / fps
+
+    def act(self, observation: dict) -> dict:
+        r = self.rng
+        d = r.normal(size=3)
+        d /= max(float(np.linalg.norm(d)), 1e-9)
+        u = np.concatenate([d * r.uniform(0, self.step_m), [r.uniform(-self.yaw, self.yaw),
+                                                            r.uniform(-self.gimbal, self.gimbal)]])
+        stop = (r.random(CHUNK) < RANDOM_STOP_PROB).astype(np.float64)
+        return {"commands": np.tile(u, (CHUNK, 1)), "stop": stop}
+
+
+class StayPolicy(EvalPolicy):
+    name = "stay"
+    needs_image = False
+
+    def act(self, observation: dict) -> dict:
+        return {"commands": np.zeros((0, 5)), "stop": np.zeros(0)}
+
+
+class BlindPolicy(StayPolicy):
+    name = "blind"
+    navigates = False
+    blind = True
+
+
+class ExpertPolicy(EvalPolicy):
+    name = "expert"
+    needs_image = False
+
+    def reset(self, episode: EpisodeInfo, question: str, seed: int = 0) -> None:
+        self.poses = [Pose.from_state(s) for s in episode.expert_states]
+
+    def act(self, observation: dict) -> dict:
+        k = observation["step"]
+        nxt = self.poses[k + 1: k + 1 + CHUNK]
+        stop = np.zeros(len(nxt))
+        if k + 1 + CHUNK >= len(self.poses) and len(nxt):
+            stop[-1] = 1.0
+        return {"poses": nxt, "stop": stop}
+
+
+class CheckpointPolicy(EvalPolicy):
+    """A trained ScoutVLA checkpoint through ``train.policy.Policy``."""
+
+    def __init__(self, path: str | Path, device: str = "cpu"):
+        from train.policy import Policy
+        self.path = Path(path)
+        self.policy = Policy.load(self.path, device=device)
+        meta = self.policy.meta
+        self.stage = int(meta.get("stage", 1))
+        # Stage 1 trains no answers; a stage-2 model without its LMAdapter gives no calibrated ones.
+        self.answers = self.stage == 2 and bool(self.policy.cfg.model.lm_adapter)
+        self.name = self.path.name
+
+    def act(self, observation: dict) -> dict:
+        out = self.policy.act({k: observation[k] for k in ("rgb", "initial_rgb", "state", "question")},
+                              seed=observation["seed"])
+        return out
+
+    def answer(self, rgb: np.ndarray, question: str) -> str:
+        return self.policy.answer(rgb, question)
+
+
+BASELINES = {"random": RandomPolicy, "stay": StayPolicy, "expert": ExpertPolicy, "blind": BlindPolicy}
+
+
+class PolicyLoadError(ValueError):
+    pass
+
+
+def load_policy(text: str, device: str = "cpu") -> EvalPolicy:
+    """A policy from a ``--policy`` value: [LABEL=]random|stay|expert|blind|CKPT_DIR|module:Class."""
+    label, _, spec = text.partition("=") if "=" in text else ("", "", text)
+    spec = spec.strip()
+    if not spec:
+        raise PolicyLoadError(f"--policy {text!r}: empty policy")
+    if spec in BASELINES:
+        policy = BASELINES[spec]()
+    elif Path(spec).is_dir():
+        from train.trainer import TrainError
+        try:
+            policy = CheckpointPolicy(spec, device)
+        except TrainError as e:
+            raise PolicyLoadError(f"--policy {text!r}: {e}") from None
+    elif ":" in spec:
+        mod_name, _, cls_name = spec.partition(":")
+        try:
+            mod = importlib.import_module(mod_name)
+        except ImportError as e:
+            raise PolicyLoadError(f"--policy {text!r}: cannot import module {mod_name!r} ({e})") from None
+        cls = getattr(mod, cls_name, None)
+        if not (isinstance(cls, type) and issubclass(cls, EvalPolicy)):
+            raise PolicyLoadError(f"--policy {text!r}: {mod_name}.{cls_name} is not an EvalPolicy subclass")
+        policy = cls()
+        if policy.name == EvalPolicy.name:
+            policy.name = cls_name
+    else:
+        raise PolicyLoadError(f"--policy {text!r}: not a baseline ({', '.join(BASELINES)}), a checkpoint "
+                              "folder or module.path:ClassName")
+    if label:
+        policy.name = label
+    return policy

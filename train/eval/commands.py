@@ -1,0 +1,85 @@
+"""``fgeqa eval``: closed-loop evaluation of policies on a run's split."""
+from __future__ import annotations
+
+import argparse
+
+EVAL_HELP = """\
+Fly each episode of a split closed-loop in the run's simulator and score the terminal views with
+the paper's metrics: TDR, DT, ATL, QAS, QAC, SSR (mean +- std over seeds), collisions, QAC per
+category, and the terminal-view answerability table.
+
+Policies (repeat --policy or give a comma list; LABEL=POLICY names one):
+  random           random commands inside the UAV limits (seeded)
+  stay             never moves; answered from the initial view
+  expert           replays the episode's recorded trajectory (the upper bound)
+  blind            answers the question without an image (navigation metrics: --)
+  CKPT_DIR         a `fgeqa train` output folder; a stage-2 checkpoint answers with its own head
+  module:Class     your own train.eval.EvalPolicy subclass
+
+Each flight starts at the episode's initial pose; the policy acts in chunks of 10 commands at
+10 Hz, each clipped to the spec's UAV limits and swept-capsule checked (a collision ends the
+flight), re-planning after each chunk, until a stop score > 0.85 or the step cap. Policies
+without a language head are answered by the spec's shared answerer (offline: the oracle, right
+only where the terminal view makes the evidence legible); the judge panel of the spec scores.
+
+Example:
+  fgeqa eval runs/default --policy expert,stay,blind,random --seeds 3 --out runs/eval-baselines
+  fgeqa eval runs/default --policy runs/train-stage2 --policy random --out runs/eval-stage2
+
+OUT gets metrics.json, table1.md, table3.md, report.md, trajectories.png and rollouts.gif.
+"""
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("eval", help="closed-loop evaluation: TDR, DT, ATL, QAS, QAC, SSR",
+                              description=EVAL_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run", help="run folder or its manifest.json")
+    p.add_argument("--policy", action="append", required=True, metavar="POLICY",
+                   help="random|stay|expert|blind|CKPT_DIR|module:Class, optionally LABEL=...; repeatable")
+    p.add_argument("--out", required=True, help="output folder for the reports")
+    p.add_argument("--split", default="test", help="train, val, test or all (default test)")
+    p.add_argument("--seeds", type=int, default=3, help="seeds 0..K-1 (default 3)")
+    p.add_argument("--max-steps", type=int, default=0,
+                   help="step cap of a flight at 10 Hz (default: 3x the expert's frame count)")
+    p.add_argument("--episodes", type=int, default=0, help="only the first N episodes of the split (by id)")
+    p.add_argument("--qa", choices=("first", "all"), default="first",
+                   help="items: each episode's first kept QA (default) or every kept QA")
+    p.add_argument("--device", default="cpu", help="device for checkpoint policies (cpu, cuda, cuda:N)")
+    p.add_argument("--plots", type=int, default=4, help="items in the trajectory plot (default 4)")
+    p.add_argument("--gif", type=int, default=2, help="items in the rollout GIF (default 2; 0 = none)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_eval)
+
+
+def run_eval(args) -> int:
+    from pipeline.cli import UserError
+    from pipeline.manifest import ManifestError
+
+    from .baselines import PolicyLoadError, load_policy
+    from .evaluate import EvalConfig, EvalError, evaluate
+    from .report import table1, write_report
+
+    try:
+        cfg = EvalConfig(split=args.split, seeds=args.seeds, max_steps=args.max_steps, episodes=args.episodes,
+                         qa=args.qa, plot_episodes=max(0, args.plots), gif_episodes=max(0, args.gif))
+    except ValueError as e:
+        raise UserError(f"--{str(e).split(':')[0].replace('_', '-')}: {str(e).split(': ', 1)[-1]}") from None
+    if args.device.startswith("cuda"):
+        import torch
+        if not torch.cuda.is_available():
+            raise UserError(f"--device: {args.device} requested but CUDA is not available")
+    specs = [s.strip() for v in args.policy for s in v.split(",") if s.strip()]
+    if not specs:
+        raise UserError("--policy: no policy given")
+    try:
+        policies = [load_policy(s, args.device) for s in specs]
+    except PolicyLoadError as e:
+        raise UserError(str(e)) from None
+    try:
+        result = evaluate(args.run, policies, cfg, progress=not args.quiet)
+    except (EvalError, ManifestError) as e:
+        raise UserError(str(e)) from None
+    out = write_report(result, args.out)
+    print(table1(result.metrics))
+    print(f"fgeqa eval: reports in {out}")
+    return 0

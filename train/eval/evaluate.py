@@ -1,0 +1,335 @@
+"""The evaluation driver: every item of a split, every policy, every seed, then answers and judges.
+
+An *item* is one episode of the split with one of its kept QA pairs. With ``qa="first"`` (the
+default) an episode contributes its first kept QA, so every episode weighs the same; with
+``qa="all"`` every kept QA of the episode is its own item (the policy is question-conditioned, so
+each gets its own flight).
+
+For each item, policy and seed: fly it (``rollout.fly``), render the terminal view once (views are
+cached per pose, so a deterministic baseline renders it once for all seeds), measure the target's
+evidence in it, then answer:
+
+- the *shared answerer* of the run's spec (``spec.annotators.answerer``: offline, the oracle that
+  answers right only where the question's evidence part is legible) answers from the terminal view
+  for every policy without a language head, and from no image for ``blind``;
+- a policy with its own answer head (a stage-2 checkpoint) answers with it; the shared answerer's
+  answer on the same view is kept beside it (Table 3 compares them).
+
+All answers are scored at the end by the run's judge panel (``spec.annotators.judges``) in one
+batch, distinct (question, reference, answer) triples once. Seeds: a (seed, item) pair derives its
+own seed (``derive_seed``); nothing reads a global RNG, so the same inputs give the same numbers.
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter, defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.geometry import Camera, Pose
+from pipeline.manifest import load_manifest, resolve
+from pipeline.shards import ShardReader, decode_jpeg, encode_jpeg
+from pipeline.spec import derive_seed, spec_from_manifest
+
+from . import metrics
+from .rollout import EpisodeInfo, EvalPolicy, fly
+
+FORMAT = "fgeqa-eval/1"
+SPLITS = ("train", "val", "test", "all")
+
+
+class EvalError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    split: str = "test"
+    seeds: int = 3
+    max_steps: int = 0           # 0: three times the expert's frame count for each episode
+    episodes: int = 0            # 0: every episode of the split
+    qa: str = "first"            # "first" | "all"
+    plot_episodes: int = 4       # items drawn in the top-down trajectory plots
+    gif_episodes: int = 2        # items flown in the rollout GIF (seed 0)
+
+    def __post_init__(self):
+        if self.split not in SPLITS:
+            raise ValueError(f"split: must be one of {', '.join(SPLITS)}, got {self.split!r}")
+        if self.seeds < 1:
+            raise ValueError(f"seeds: must be at least 1, got {self.seeds}")
+        if self.max_steps < 0 or self.episodes < 0:
+            raise ValueError("max_steps, episodes: must not be negative")
+        if self.qa not in ("first", "all"):
+            raise ValueError(f"qa: must be 'first' or 'all', got {self.qa!r}")
+
+
+@dataclass
+class EvalResult:
+    metrics: dict                                   # what metrics.json holds
+    plots: list = field(default_factory=list)       # per plotted item: scene footprints, paths
+    gif: list = field(default_factory=list)         # per GIF item: {policy: [frames]}
+
+
+def select_items(manifest: dict, cfg: EvalConfig) -> list[tuple[dict, dict]]:
+    eps = [e for e in manifest["episodes"] if cfg.split == "all" or e["split"] == cfg.split]
+    eps = [e for e in eps if e.get("qa")]
+    eps.sort(key=lambda e: e["id"])
+    if cfg.episodes:
+        eps = eps[: cfg.episodes]
+    items = []
+    for e in eps:
+        for qa in (e["qa"][:1] if cfg.qa == "first" else e["qa"]):
+            items.append((e, qa))
+    return items
+
+
+def _target_index(ep: dict) -> int:
+    scene, _, t = ep["target"].rpartition("/")
+    if scene != ep["scene"] or not t.startswith("t") or not t[1:].isdigit():
+        raise EvalError(f"manifest.json: episode {ep['id']}: field 'target' {ep['target']!r} is not '<scene>/t<k>'")
+    return int(t[1:])
+
+
+def _footprints(scene) -> list[list[float]]:
+    out = []
+    for b in scene.bodies:
+        if b.kind == "ground":
+            continue
+        lo, hi = b.world_mesh().bounds
+        out.append([float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])])
+    return out
+
+
+def _r(x, nd=4):
+    return None if x is None else round(float(x), nd)
+
+
+def _pose_list(p: Pose) -> list[float]:
+    return [_r(p.x), _r(p.y), _r(p.z), _r(p.yaw), _r(p.pitch)]
+
+
+def _policy_type(p: EvalPolicy) -> str:
+    from .baselines import BASELINES, CheckpointPolicy
+    if not p.navigates:
+        return "Passive QA"
+    if isinstance(p, CheckpointPolicy):
+        return f"Stage-{p.stage} model"
+    for name, cls in BASELINES.items():
+        if type(p) is cls:
+            return {"expert": "Upper bound", "random": "Random"}.get(name, "Baseline")
+    return "Policy"
+
+
+def evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig = EvalConfig(),
+             progress: bool = True) -> EvalResult:
+    import annotators
+    from annotators.base import View
+    from pipeline.world import build_scene
+    from pipeline.world.simulator import World
+    from tqdm import tqdm
+
+    names = [p.name for p in policies]
+    dup = [n for n, c in Counter(names).items() if c > 1]
+    if dup:
+        raise EvalError(f"--policy: two policies are named {dup[0]!r}; label one: NAME=POLICY")
+    m = load_manifest(manifest_path)
+    spec = spec_from_manifest(m)
+    items = select_items(m, cfg)
+    if not items:
+        raise EvalError(f"{Path(m['_root']) / 'manifest.json'}: no episodes with QA in split {cfg.split!r}")
+    camera = Camera(spec.camera.width, spec.camera.height, spec.camera.fov_deg)
+    fps = float(m.get("fps", spec.output.fps))
+    cache = Path(m["_root"]) / "cache" / "vlm.sqlite"
+    answerer = annotators.build("answerer", spec.annotators.answerer, cache)
+    panel = annotators.build_panel(spec.annotators.judges, cache)
+    plans = {p.id: p for p in spec.scene_plans()}
+    own_heads = [p for p in policies if p.answers]
+    seeds = list(range(cfg.seeds))
+    gif_camera = (Camera(camera.width // 2, camera.height // 2, camera.fov_deg) if camera.width >= 160 else camera)
+
+    records: dict[str, list[dict]] = {p.name: [] for p in policies}
+    # Table 3: for each view source, answers of each answerer on the same frozen terminal views
+    t3: dict[str, dict[str, list[tuple]]] = {p.name: defaultdict(list) for p in policies if not p.blind}
+    plots, gifs = [], []
+    by_scene: dict[str, list[int]] = defaultdict(list)
+    for i, (ep, _qa) in enumerate(items):
+        by_scene[ep["scene"]].append(i)
+    readers: dict[str, ShardReader] = {}
+    bar = tqdm(total=len(items) * len(policies) * len(seeds), desc="eval", unit="flight", disable=not progress)
+    try:
+        for scene_id in sorted(by_scene):
+            plan = plans.get(scene_id)
+            if plan is None:
+                raise EvalError(f"manifest.json: scene {scene_id!r} is not in the run's spec")
+            scene = build_scene(plan.environment, plan.seed, plan.id, plan.n_targets, plan.scene_file or None)
+            with World(scene, renderer=spec.camera.renderer, uav_radius=spec.uav.radius_m) as world:
+                for i in by_scene[scene_id]:
+                    ep, qa = items[i]
+                    k = _target_index(ep)
+                    if k >= len(scene.targets):
+                        raise EvalError(f"manifest.json: episode {ep['id']}: target {ep['target']!r} not in the scene")
+                    target = scene.targets[k]
+                    if ep["shard"] not in readers:
+                        readers[ep["shard"]] = ShardReader(resolve(m, ep["shard"]))
+                    episode = readers[ep["shard"]].episode(ep["id"])
+                    initial_rgb = episode.rgb(0)
+                    info = EpisodeInfo(id=ep["id"], scene=scene_id, target=ep["target"],
+                                       target_category=ep.get("target_category", target.category),
+                                       start=Pose.from_state(episode.states[0]),
+                                       expert_states=np.asarray(episode.states, dtype=np.float64),
+                                       expert_path_length_m=float(ep.get("path_length_m", 0.0)),
+                                       camera=camera, uav=spec.uav, fps=fps)
+                    max_steps = cfg.max_steps or 3 * info.expert_frames
+                    views: dict[tuple, tuple] = {}
+
+                    def terminal(pose: Pose):
+                        key = (pose.x, pose.y, pose.z, pose.yaw, pose.pitch)
+                        if key not in views:
+                            frame = world.render(pose, camera)
+                            ev = world.evidence(pose, camera, target.id, frame=frame)
+                            views[key] = (encode_jpeg(frame.rgb), frame.rgb, ev)
+                        return views[key]
+
+                    item_paths = {}
+                    flown: list[tuple[EvalPolicy, int, object, tuple]] = []
+                    for policy in policies:
+                        for seed in seeds:
+                            s = derive_seed(seed, "eval", ep["id"], qa["id"])
+                            ro = fly(policy, info, qa["question"], world, initial_rgb, s, max_steps)
+                            flown.append((policy, seed, ro, terminal(ro.terminal)))
+                            if seed == 0 and policy.navigates:
+                                item_paths[policy.name] = ro
+                            bar.update(1)
+
+                    # answers: shared answerer (batched per item), own heads, Table 3 panel
+                    shared_in = [(None if p.blind else View(rgb=tv[1], pose=ro.terminal, camera=camera,
+                                                            target=target, evidence=tv[2],
+                                                            view_id=f"{ep['id']}/{p.name}/seed{seed}"),
+                                  qa["question"]) for p, seed, ro, tv in flown]
+                    shared = answerer.answer(shared_in)
+                    blind_answer = answerer.answer([(None, qa["question"])])[0]
+                    for (p, seed, ro, tv), ans_shared in zip(flown, shared):
+                        ev = tv[2]
+                        rgb_seen = decode_jpeg(tv[0])
+                        own = p.answer(rgb_seen, qa["question"]) if p.answers else None
+                        rec = {
+                            "episode": ep["id"], "qa": qa["id"], "category": qa["category"],
+                            "question": qa["question"], "reference": qa["answer"], "seed": seed,
+                            "end": ro.end, "collided": ro.collided, "steps": ro.steps, "renders": ro.renders,
+                            "path_length_m": _r(ro.path_length()),
+                            "expert_path_length_m": _r(info.expert_path_length_m),
+                            "terminal_pose": _pose_list(ro.terminal),
+                            "detected": bool(ev.in_frustum), "distance_m": _r(ev.distance),
+                            "visible_fraction": _r(ev.visible_fraction),
+                            "legible_parts": ev.legible_parts(),
+                            "evidence_legible": bool(qa.get("evidence") in ev.legible_parts()),
+                            "answer": own if p.answers else ans_shared,
+                            "answer_source": "own" if p.answers else ("blind" if p.blind else "shared"),
+                            "answer_shared": ans_shared,
+                        }
+                        records[p.name].append(rec)
+                        if p.blind:
+                            continue
+                        row = t3[p.name]
+                        row["shared"].append((qa["question"], qa["answer"], ans_shared))
+                        row["blind"].append((qa["question"], qa["answer"], blind_answer))
+                        for h in own_heads:
+                            a = own if h is p else h.answer(rgb_seen, qa["question"])
+                            row[h.name].append((qa["question"], qa["answer"], a))
+                    if len(plots) < cfg.plot_episodes:
+                        plots.append({"episode": ep["id"], "question": qa["question"],
+                                      "target": [float(c) for c in target.centre],
+                                      "footprints": _footprints(scene),
+                                      "expert": np.asarray(episode.states)[:, :3].tolist(),
+                                      "paths": {n: [list(q.position) for q in ro.poses] for n, ro in item_paths.items()},
+                                      "ends": {n: ro.end for n, ro in item_paths.items()}})
+                    if len(gifs) < cfg.gif_episodes:
+                        frames = {}
+                        for n, ro in item_paths.items():
+                            poses = ro.poses[::2] + ([ro.poses[-1]] if (len(ro.poses) - 1) % 2 else [])
+                            frames[n] = [world.render(q, gif_camera).rgb for q in poses]
+                        gifs.append({"episode": ep["id"], "question": qa["question"], "frames": frames})
+    finally:
+        bar.close()
+        for r in readers.values():
+            r.close()
+
+    # -- judging: every distinct (question, reference, answer) once -------------------------------
+    triples = set()
+    for recs in records.values():
+        for r in recs:
+            triples.add((r["question"], r["reference"], r["answer"]))
+            triples.add((r["question"], r["reference"], r["answer_shared"]))
+    for row in t3.values():
+        for lst in row.values():
+            triples.update(lst)
+    order = sorted(triples)
+    scored = dict(zip(order, panel.score(order))) if order else {}
+
+    out_policies = {}
+    for p in policies:
+        recs = records[p.name]
+        for r in recs:
+            ps = scored[(r["question"], r["reference"], r["answer"])]
+            r["score"], r["scores"], r["correct"] = _r(ps.mean), list(ps.scores), bool(ps.correct)
+            r["success"] = bool(r["detected"] and r["correct"])
+            sh = scored[(r["question"], r["reference"], r["answer_shared"])]
+            r["score_shared"], r["correct_shared"] = _r(sh.mean), bool(sh.correct)
+        per_seed = [metrics.summarize([r for r in recs if r["seed"] == s], p.navigates) for s in seeds]
+        entry = {"type": _policy_type(p), "navigates": p.navigates, "answers": "own" if p.answers else
+                 ("blind" if p.blind else "shared"),
+                 "per_seed": [{k: _r(v) if isinstance(v, float) else v for k, v in s.items()} for s in per_seed],
+                 "summary": _round_tree(metrics.aggregate(per_seed)),
+                 "per_category": _round_tree(metrics.per_category(recs)),
+                 "end_reasons": dict(sorted(Counter(r["end"] for r in recs).items())),
+                 "episodes": recs}
+        if p.answers:
+            alt = [dict(r, score=r["score_shared"], correct=r["correct_shared"]) for r in recs]
+            alt_seed = [metrics.summarize([r for r in alt if r["seed"] == s], p.navigates) for s in seeds]
+            entry["shared_answerer"] = {"per_seed": [{k: _r(v) if isinstance(v, float) else v for k, v in s.items()}
+                                                     for s in alt_seed],
+                                        "summary": _round_tree(metrics.aggregate(alt_seed))}
+        out_policies[p.name] = entry
+
+    answerer_label = _answerer_label(spec.annotators.answerer)
+    t3_out = {"answerers": ["shared", "blind"] + [h.name for h in own_heads],
+              "answerer_labels": {"shared": answerer_label, "blind": f"{answerer_label}, no image",
+                                  **{h.name: f"{h.name} (own head)" for h in own_heads}},
+              "rows": {}}
+    for src, row in t3.items():
+        cols = {a: metrics.answer_summary([scored[t].mean for t in lst]) for a, lst in row.items()}
+        seeing = [c for a, c in cols.items() if a != "blind" and c["qas"] is not None]
+        cols["mean"] = {"qas": sum(c["qas"] for c in seeing) / len(seeing) if seeing else None,
+                        "qac": sum(c["qac"] for c in seeing) / len(seeing) if seeing else None}
+        t3_out["rows"][src] = _round_tree(cols)
+
+    result = {
+        "format": FORMAT, "run": m.get("name", ""), "spec_hash": m.get("spec_hash", ""),
+        "split": cfg.split, "seeds": seeds, "qa": cfg.qa,
+        "max_steps": cfg.max_steps or "3x expert frames", "items": len(items),
+        "episodes": len({e["id"] for e, _ in items}),
+        "answerer": answerer_label, "judges": [j.name for j in panel.judges],
+        "stop_threshold": 0.85,
+        "policies": out_policies,
+        "terminal_view_answerability": t3_out,
+    }
+    agreement = panel.agreement(list(scored.values()))
+    if agreement:
+        result["judge_agreement"] = _round_tree(agreement)
+    return EvalResult(metrics=result, plots=plots, gif=gifs)
+
+
+def _answerer_label(cfg) -> str:
+    return "oracle answerer" if cfg.backend == "oracle" else f"{cfg.backend}:{cfg.model}"
+
+
+def _round_tree(x, nd=4):
+    if isinstance(x, float):
+        return None if math.isnan(x) else round(x, nd)
+    if isinstance(x, dict):
+        return {k: _round_tree(v, nd) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_round_tree(v, nd) for v in x]
+    return x

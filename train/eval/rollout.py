@@ -1,0 +1,205 @@
+"""The closed loop: a policy flies an episode in the simulator, in receding horizon.
+
+Each episode starts at its recorded initial pose. The policy is asked for a chunk of commands
+(10 at 10 Hz for the compact model); the chunk is executed one command at a time, each clipped to
+the UAV limits of the run's spec (speed, yaw rate, gimbal rate, gimbal range — the limits the
+generated trajectories respect), each 10 Hz segment checked as a swept capsule of the UAV's radius
+against the scene. Then the policy re-plans from where the chunk left it.
+
+An episode ends when
+
+- ``stop``: a command is executed whose stop score exceeds ``STOP_THRESHOLD`` (0.85). The score
+  is read *after* its command runs: in the training labels the score crosses 0.85 on the step that
+  arrives at the endpoint, so that step is still flown;
+- ``collision``: a segment touches scene geometry; the UAV stays at the last free pose, which is
+  the terminal pose, and the collision is counted;
+- ``step_cap``: the step budget is spent (default three times the expert's frame count).
+
+Only what the policy needs is rendered: the current view at each re-plan for an image policy,
+nothing for a policy that declares ``needs_image = False``. The terminal view is rendered once by
+the evaluation (``train.eval.evaluate``).
+
+Plug-in point: subclass ``EvalPolicy`` (importable as ``train.eval.EvalPolicy``) and pass
+``--policy my_module:MyPolicy`` to ``fgeqa eval``. See the class docstring.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.geometry import STOP_THRESHOLD, Camera, Pose, wrap_angle
+from pipeline.shards import decode_jpeg, encode_jpeg
+from pipeline.spec import UAVSpec
+
+CHUNK = 10                  # the paper's action horizon
+
+
+@dataclass(frozen=True)
+class EpisodeInfo:
+    """What an evaluation episode is: handed to ``EvalPolicy.reset``.
+
+    ``expert_states`` is the recorded expert trajectory (privileged: the ``expert`` baseline
+    replays it; a fair policy ignores it)."""
+
+    id: str
+    scene: str
+    target: str                  # the unit id "<scene_id>/t<k>"
+    target_category: str
+    start: Pose
+    expert_states: np.ndarray    # (N, 6)
+    expert_path_length_m: float
+    camera: Camera
+    uav: UAVSpec
+    fps: float
+
+    @property
+    def expert_frames(self) -> int:
+        return len(self.expert_states)
+
+
+class EvalPolicy:
+    """Base class of every policy ``fgeqa eval`` runs (baselines, checkpoints, your own).
+
+    Override ``act`` (and ``reset`` when the policy keeps per-episode state). Class attributes:
+
+    - ``needs_image``: render the current view for ``act`` (False: ``observation["rgb"]`` is None);
+    - ``navigates``: False for passive question answerers, whose navigation metrics are reported
+      as not applicable (the paper's "--");
+    - ``blind``: the shared answerer answers without an image (language priors only);
+    - ``answers``: True when ``answer`` gives the policy's own answer (a language head); else the
+      shared answerer of the run's spec answers from the terminal view (the paper's protocol for
+      navigation-only policies).
+
+    ``act(observation)`` gets ``rgb`` (current view, (H, W, 3) uint8, JPEG round-tripped like the
+    training frames, or None), ``initial_rgb`` (the episode's first recorded frame), ``state``
+    ((6,) s_t), ``question``, ``step`` (steps flown so far) and ``seed`` (an int for this re-plan:
+    derive any randomness from it, never from a global RNG). It returns a dict with ``commands``
+    ((H, 5) body-frame u_t at 10 Hz) and ``stop`` ((H,) scores in [0, 1]); like ``Policy.act`` it
+    may also carry ``actions`` (H, 7). A replaying policy may return ``poses`` (a list of Pose)
+    instead of commands: they are flown as given (collision-checked, not clipped).
+    """
+
+    name = "policy"
+    needs_image = True
+    navigates = True
+    blind = False
+    answers = False
+
+    def reset(self, episode: EpisodeInfo, question: str, seed: int = 0) -> None:
+        """Called before each episode (and each seed of it)."""
+
+    def act(self, observation: dict) -> dict:
+        raise NotImplementedError
+
+    def answer(self, rgb: np.ndarray, question: str) -> str:
+        """The policy's own short answer about the terminal view (only when ``answers``)."""
+        raise NotImplementedError
+
+
+@dataclass
+class Rollout:
+    poses: list[Pose]            # from the initial pose to the terminal pose, one per step flown
+    end: str                     # "stop" | "collision" | "step_cap"
+    renders: int = 0             # views rendered for the policy
+    chunks: int = 0
+
+    @property
+    def terminal(self) -> Pose:
+        return self.poses[-1]
+
+    @property
+    def steps(self) -> int:
+        return len(self.poses) - 1
+
+    @property
+    def collided(self) -> bool:
+        return self.end == "collision"
+
+    def path_length(self) -> float:
+        if len(self.poses) < 2:
+            return 0.0
+        p = np.array([q.position for q in self.poses])
+        return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Per-step bounds at the control rate, from the spec's UAV limits."""
+
+    step_m: float
+    yaw_rad: float
+    gimbal_rad: float
+    gimbal_lo: float
+    gimbal_hi: float
+
+    @staticmethod
+    def from_uav(uav: UAVSpec, fps: float) -> "Limits":
+        return Limits(uav.max_speed_mps / fps, math.radians(uav.max_yaw_rate_dps) / fps,
+                      math.radians(uav.max_gimbal_rate_dps) / fps,
+                      math.radians(uav.gimbal_range_deg[0]), math.radians(uav.gimbal_range_deg[1]))
+
+    def apply(self, pose: Pose, command) -> Pose:
+        """Execute ``command`` from ``pose`` within the limits (translation scaled, not cut per axis,
+        so the direction is kept)."""
+        u = np.asarray(command, dtype=np.float64)
+        if not np.all(np.isfinite(u)):
+            u = np.zeros(5)
+        t = u[:3]
+        n = float(np.linalg.norm(t))
+        if n > self.step_m:
+            t = t * (self.step_m / n)
+        dpsi = float(np.clip(wrap_angle(u[3]), -self.yaw_rad, self.yaw_rad))
+        dth = float(np.clip(u[4], -self.gimbal_rad, self.gimbal_rad))
+        nxt = pose.apply([t[0], t[1], t[2], dpsi, dth])
+        pitch = min(max(nxt.pitch, self.gimbal_lo), self.gimbal_hi)
+        return Pose(nxt.x, nxt.y, nxt.z, nxt.yaw, pitch)
+
+
+def observe(rgb: np.ndarray) -> np.ndarray:
+    """What the policy sees: the render through the same JPEG round trip as the training frames."""
+    return decode_jpeg(encode_jpeg(rgb))
+
+
+def fly(policy: EvalPolicy, episode: EpisodeInfo, question: str, world, initial_rgb: np.ndarray,
+        seed: int, max_steps: int) -> Rollout:
+    """Fly one episode closed-loop (see the module docstring); ``seed`` is this (seed, episode)'s."""
+    from pipeline.spec import derive_seed
+    limits = Limits.from_uav(episode.uav, episode.fps)
+    policy.reset(episode, question, seed)
+    pose = episode.start
+    out = Rollout([pose], "step_cap")
+    while out.steps < max_steps:
+        rgb = None
+        if policy.needs_image:
+            rgb = initial_rgb if out.steps == 0 else observe(world.render(pose, episode.camera).rgb)
+            out.renders += out.steps > 0
+        obs = {"rgb": rgb, "initial_rgb": initial_rgb, "state": pose.state(), "question": question,
+               "step": out.steps, "seed": derive_seed(seed, "chunk", str(out.chunks)) & 0x7FFF_FFFF}
+        chunk = policy.act(obs)
+        out.chunks += 1
+        stops = np.asarray(chunk.get("stop", []), dtype=np.float64).reshape(-1)
+        if "poses" in chunk:
+            targets = list(chunk["poses"])
+            steps = [None] * len(targets)
+        else:
+            steps = list(np.asarray(chunk["commands"], dtype=np.float64).reshape(-1, 5))
+            targets = [None] * len(steps)
+        if not steps:
+            out.end = "stop"        # an empty chunk: nothing more to do
+            return out
+        for k, (u, target) in enumerate(zip(steps, targets)):
+            nxt = target if target is not None else limits.apply(pose, u)
+            if world.segment_collides(pose.position, nxt.position):
+                out.end = "collision"
+                return out
+            pose = nxt
+            out.poses.append(pose)
+            if k < len(stops) and stops[k] > STOP_THRESHOLD:
+                out.end = "stop"
+                return out
+            if out.steps >= max_steps:
+                return out
+    return out
+
