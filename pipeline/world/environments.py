@@ -604,7 +604,8 @@ def generate(environment: str, seed: int, scene_id: str, n_targets: int = 1) -> 
         for attempt in range(40):
             x, y, yaw = _target_spot(environment, category, attempt, rng)
             bodies, target = build_target(category, trng if attempt == 0 else np.random.default_rng([seed, env_no, 1000 + k, attempt]),
-                                          f"{scene_id}/t{k}", (x, y, 0.0), yaw, body_id=f"target_{k:02d}")
+                                          f"{scene_id}/t{k}", (x, y, 0.0), yaw, body_id=f"target_{k:02d}",
+                                          setting=environment)
             r = hemisphere_radius(target) + CLEARANCE
             if lay.fits(target.centre[0], target.centre[1], r, margin=4.0):
                 break

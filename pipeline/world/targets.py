@@ -199,6 +199,18 @@ def figure(rng: np.random.Generator, body_id: str, position, yaw: float, activit
 
 
 NEIGHBOURS = ("a bin", "a planter", "a fire hydrant", "a traffic cone", "a crate", "a backpack", "a water bottle")
+# what may stand next to a target in each environment (any of NEIGHBOURS elsewhere)
+SETTING_NEIGHBOURS = {
+    "urban_block": ("a bin", "a planter", "a fire hydrant", "a traffic cone"),
+    "industrial_zone": ("a bin", "a traffic cone", "a crate", "a fire hydrant"),
+    "construction_site": ("a traffic cone", "a crate", "a bin"),
+    "residential": ("a bin", "a planter", "a fire hydrant", "a backpack"),
+    "lakeside_pier": ("a bin", "a backpack", "a crate", "a planter"),
+    "campsite": ("a backpack", "a crate", "a bin", "a water bottle"),
+    "beach": ("a backpack", "a crate", "a bin", "a water bottle"),
+    "snow_field": ("a backpack", "a crate", "a bin"),
+    "informal_settlement": ("a crate", "a bin", "a backpack", "a traffic cone"),
+}
 
 
 def neighbour_object(rng: np.random.Generator, body_id: str, position, yaw: float,
@@ -247,10 +259,11 @@ def spatial_evidence(host: Assembly, neigh: Assembly, kind: str, relation: str, 
 RELATIONS = (("left of", (0.0, -1.0)), ("right of", (0.0, 1.0)), ("behind", (-1.0, 0.0)))
 
 
-def place_neighbour(rng, host: Assembly, base_id: str, obj: str, dist: float, relations=RELATIONS):
+def place_neighbour(rng, host: Assembly, base_id: str, obj: str, dist: float, setting=None, relations=RELATIONS):
     rel, (dx, dy) = pick(rng, relations)
     nb, na, kind = neighbour_object(rng, base_id + "_neighbour", host.to_world((dx * dist, dy * dist, 0.0)),
-                                    host.yaw + float(rng.uniform(-0.4, 0.4)))
+                                    host.yaw + float(rng.uniform(-0.4, 0.4)),
+                                    kind=pick(rng, SETTING_NEIGHBOURS.get(setting, NEIGHBOURS)))
     return nb, spatial_evidence(host, na, kind, rel, obj)
 
 
@@ -288,7 +301,7 @@ def car_shell(L: float = 4.2, W: float = 1.76) -> tuple[list, list]:
     return shell, glass
 
 
-def car(rng, target_id, body_id, position, yaw, colour=None):
+def car(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     """A hatchback: rear licence plate (Text), hood open/closed (State), roof box colour (Attribute)."""
     cname = _colour(rng, colour)
     col = COLOURS[cname]
@@ -322,7 +335,7 @@ def car(rng, target_id, body_id, position, yaw, colour=None):
     return [a.body()], _target(a, target_id, "car", ev, cname)
 
 
-def truck(rng, target_id, body_id, position, yaw, colour=None):
+def truck(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     """A flatbed truck: crates in the bed (Counting, from above), rear plate (Text), a defect on
     one bed wall (Defect)."""
     cname = _colour(rng, colour, ("red", "blue", "white", "green", "orange", "yellow"))
@@ -366,7 +379,7 @@ def truck(rng, target_id, body_id, position, yaw, colour=None):
     return [a.body()], _target(a, target_id, "truck", ev, cname)
 
 
-def bicycle(rng, target_id, body_id, position, yaw, colour=None):
+def bicycle(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     """A bicycle: helmet on the saddle (Attribute), fruit in the front basket (Counting), a
     neighbour object (Spatial)."""
     cname = _colour(rng, colour, ("red", "blue", "black", "green", "white", "yellow"))
@@ -399,7 +412,7 @@ def bicycle(rng, target_id, body_id, position, yaw, colour=None):
     spots = [(bx - 0.1, -0.07), (bx + 0.1, 0.07), (bx - 0.1, 0.07), (bx + 0.1, -0.07)]
     a.add("basket_items", [M.sphere(0.065, (x, y, bz + 0.075)) for x, y in spots[:n]], COLOURS["orange"])
     bodies = [a.body()]
-    nb, spatial = place_neighbour(rng, a, body_id, "bicycle", 1.1)
+    nb, spatial = place_neighbour(rng, a, body_id, "bicycle", 1.1, setting)
     ev = [
         a.evidence("helmet", "Attribute Recognition", "part_colour", helmet_c, "helmet", (0, 0, 1), read_distance=3.0,
                    max_angle=75, object="bicycle", part="helmet on the saddle", asks="colour"),
@@ -410,7 +423,7 @@ def bicycle(rng, target_id, body_id, position, yaw, colour=None):
     return bodies + [nb], _target(a, target_id, "bicycle", ev, cname)
 
 
-def basketball(rng, target_id, body_id, position, yaw, colour=None):
+def basketball(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     """A basketball on a towel: towel colour (Attribute), balls in a crate beside it
     (Counting), a neighbour object (Spatial)."""
     a = Assembly(body_id, "target", position, yaw)
@@ -448,7 +461,7 @@ SIGN_PLATES = ("except buses", "no parking", "school zone", "7-19 h", "2 h max",
                "slow down", "no entry", "bus stop", "one way")
 
 
-def road_sign(rng, target_id, body_id, position, yaw, colour=None):
+def road_sign(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     """A sign on a pole, facing +x: supplementary plate text (Text), a defect on the back of the
     sign (Defect), the colour of the reflective band on the pole (Attribute)."""
     a = Assembly(body_id, "target", position, yaw)
@@ -476,7 +489,7 @@ def road_sign(rng, target_id, body_id, position, yaw, colour=None):
     return [a.body()], _target(a, target_id, "road_sign", ev, "grey")
 
 
-def excavator(rng, target_id, body_id, position, yaw, colour=None):
+def excavator(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     """A tracked excavator, arm towards +x: bucket raised/lowered (State), machine ID on the
     house (Text), a defect on the counterweight or house side (Defect), a worker's activity."""
     cname = _colour(rng, colour, ("yellow", "orange"))
@@ -526,7 +539,7 @@ def excavator(rng, target_id, body_id, position, yaw, colour=None):
 PIER_SIGNS = ("pier 3", "dock b", "no diving", "no fishing", "pier 7", "boats only", "jetty 2")
 
 
-def wooden_pier(rng, target_id, body_id, position, yaw, colour=None):
+def wooden_pier(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     """A wooden pier running out along +x (the land end at -x): crates on the deck (Counting),
     the sign at its end (Text), a defect on one post (Defect), a person at the end (Activity)."""
     a = Assembly(body_id, "target", position, yaw)
@@ -573,7 +586,7 @@ def wooden_pier(rng, target_id, body_id, position, yaw, colour=None):
     return [a.body(), fb], _target(a, target_id, "wooden_pier", ev, "brown")
 
 
-def shipping_container(rng, target_id, body_id, position, yaw, colour=None):
+def shipping_container(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     """A 20 ft container, doors at -x: doors open/closed (State), container ID on the left side
     (Text), a rust or crack patch on one side (Defect)."""
     cname = _colour(rng, colour, ("red", "blue", "green", "orange", "grey", "brown", "white"))
@@ -615,7 +628,7 @@ def shipping_container(rng, target_id, body_id, position, yaw, colour=None):
     return [a.body()], _target(a, target_id, "shipping_container", ev, cname)
 
 
-def bench(rng, target_id, body_id, position, yaw, colour=None):
+def bench(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     """A park bench facing +x: a person on or by it (Activity), a neighbour (Spatial), the
     colour of a bag on the seat (Attribute)."""
     cname = _colour(rng, colour, ("brown", "green", "grey", "blue"))
@@ -642,7 +655,7 @@ def bench(rng, target_id, body_id, position, yaw, colour=None):
         fa.parts = fb.parts
     else:
         fb, fa = figure(rng, body_id + "_person", a.to_world((1.9, -0.6, 0)), yaw + math.pi, activity)
-    nb, spatial = place_neighbour(rng, a, body_id, "bench", 1.5)
+    nb, spatial = place_neighbour(rng, a, body_id, "bench", 1.5, setting)
     ev = [
         activity_evidence(fa, "person", activity, "bench", "the person at the bench"),
         spatial,
@@ -653,7 +666,7 @@ def bench(rng, target_id, body_id, position, yaw, colour=None):
     return [a.body(), fb, nb], _target(a, target_id, "bench", ev, cname, exclude=("bag",))
 
 
-def tent(rng, target_id, body_id, position, yaw, colour=None):
+def tent(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     """A ridge tent, entrance at +x: flap open/closed (State), a camper's activity (Activity),
     the colour of the backpack by the entrance (Attribute)."""
     cname = _colour(rng, colour, ("orange", "green", "blue", "red", "yellow"))
@@ -693,7 +706,7 @@ SHOP_SIGNS = ("spaza shop", "tuck shop", "salon", "phone repair", "shoe repair",
               "airtime", "fresh bread", "car wash")
 
 
-def shack(rng, target_id, body_id, position, yaw, colour=None):
+def shack(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     """A corrugated-iron shack, door at +x: door open/closed (State), tyres holding the roof
     down (Counting, from above), the painted sign (Text), a resident's activity (Activity)."""
     cname = _colour(rng, colour, ("blue", "green", "red", "grey", "yellow"))
@@ -746,7 +759,7 @@ def shack(rng, target_id, body_id, position, yaw, colour=None):
     return [a.body(), fb], _target(a, target_id, "shack", ev, cname)
 
 
-def cabin(rng, target_id, body_id, position, yaw, colour=None):
+def cabin(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     """A log cabin with a gable roof, door at +x: the number board by the door (Text), skis
     leaning on the front wall (Counting), a defect on one wall (Defect), a person (Activity)."""
     a = Assembly(body_id, "target", position, yaw)
@@ -809,9 +822,12 @@ def default_body_id(target_id: str) -> str:
 
 
 def build_target(category: str, rng: np.random.Generator, target_id: str, position, yaw: float,
-                 colour: str | None = None, body_id: str | None = None) -> tuple[list[Body], Target]:
+                 colour: str | None = None, body_id: str | None = None,
+                 setting: str | None = None) -> tuple[list[Body], Target]:
     """Build one target of ``category`` at ``position`` (on the ground) facing ``yaw``.
 
+    ``colour`` fixes its dominant colour (a name in ``COLOURS``), ``body_id`` its body's id
+    (default from ``target_id``), ``setting`` (an environment name) what may stand next to it.
     Returns the target's body (id ``Target.body_id``) first, then auxiliary bodies."""
     if category not in TARGET_LIBRARY:
         raise KeyError(f"unknown target category {category!r}; known: {', '.join(sorted(TARGET_LIBRARY))}")
@@ -819,4 +835,4 @@ def build_target(category: str, rng: np.random.Generator, target_id: str, positi
         raise KeyError(f"unknown colour {colour!r}; known: {', '.join(COLOURS)}")
     bid = body_id or default_body_id(target_id)
     pos = tuple(float(v) for v in position)
-    return TARGET_LIBRARY[category](rng, target_id, bid, pos, float(yaw), colour)
+    return TARGET_LIBRARY[category](rng, target_id, bid, pos, float(yaw), colour, setting)
