@@ -1,0 +1,96 @@
+"""Batch paths for teams: decisions in from a CSV, aggregated decisions out to a CSV.
+
+Import: a CSV with a header row ``item,decision[,note|answer|reason]`` (or no header, the same
+columns by position). Per kind the decisions are those of ``log.DECISIONS``; the third column is
+the corrected answer for a QA ``correct`` (at most 32 characters), the reason for a QA ``reject`` or
+an episode ``defective``, and a free note otherwise. A row naming an item the run does not have,
+or with an invalid decision, is reported with its line number and skipped; the others are logged
+as one batch of the importing reviewer (one ``u`` in a review screen takes the import back).
+
+Export: the decisions in force after quorum (``log.aggregate``), one row per item:
+``item,decision,answer,reason,reviewers`` (reviewers joined by ``;``), sorted by item, written to a
+temporary name and renamed.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import os
+import sys
+from pathlib import Path
+
+from .log import DECISIONS, MAX_ANSWER_CHARS, ReviewLog, aggregate
+
+
+def _user_error(msg: str):
+    from pipeline.errors import UserError
+    return UserError(msg)
+
+
+def import_csv(run_dir: Path, kind: str, reviewer: str, path: Path, known: set[str], err=None) -> tuple[int, int]:
+    """Log the CSV's decisions; returns (imported, skipped)."""
+    err = err or sys.stderr
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise _user_error(f"{path}: no such file") from None
+    except UnicodeDecodeError:
+        raise _user_error(f"{path}: not UTF-8 text") from None
+    rows = list(csv.reader(io.StringIO(text)))
+    header = None
+    if rows and rows[0] and rows[0][0].strip().lower() == "item":
+        header = [h.strip().lower() for h in rows[0]]
+        if len(header) < 2 or header[1] != "decision":
+            raise _user_error(f"{path}: line 1: expected the columns item,decision[,note|answer|reason]")
+    entries, skipped = [], 0
+    for n, row in enumerate(rows, 1):
+        if n == 1 and header is not None:
+            continue
+        if not row or not any(c.strip() for c in row):
+            continue
+
+        def skip(why):
+            nonlocal skipped
+            skipped += 1
+            print(f"{path}: line {n}: {why}, skipped", file=err)
+        item = row[0].strip()
+        decision = row[1].strip().lower() if len(row) > 1 else ""
+        extra = row[2].strip() if len(row) > 2 else ""
+        if item not in known:
+            skip(f"unknown {kind} item id {item!r}")
+            continue
+        if decision not in DECISIONS[kind]:
+            skip(f"decision {decision!r} is not one of {', '.join(DECISIONS[kind])}")
+            continue
+        e = {"item": item, "decision": decision}
+        if kind == "qa" and decision == "correct":
+            if not extra or len(extra) > MAX_ANSWER_CHARS:
+                skip(f"a correction needs an answer of 1..{MAX_ANSWER_CHARS} characters")
+                continue
+            e["answer"] = extra
+        elif (kind == "qa" and decision == "reject") or (kind == "episodes" and decision == "defective"):
+            e["reason"] = extra
+        elif extra:
+            e["note"] = extra
+        e["note"] = e.get("note", "") or f"imported from {path.name}:{n}"
+        entries.append(e)
+    if entries:
+        ReviewLog(run_dir, kind).decide(reviewer, entries)
+    return len(entries), skipped
+
+
+def export_csv(run_dir: Path, kind: str, path: Path) -> int:
+    agg = aggregate(run_dir, kind)
+    path = Path(path)
+    if path.parent and not path.parent.is_dir():
+        raise _user_error(f"{path}: folder {path.parent} does not exist")
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["item", "decision", "answer", "reason", "reviewers"])
+    for item, d in sorted(agg.items()):
+        w.writerow([item, d["decision"], d.get("answer", ""), d.get("reason", ""), ";".join(d["reviewers"])])
+    tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
+    tmp.write_text(buf.getvalue())
+    os.replace(tmp, path)
+    return len(agg)

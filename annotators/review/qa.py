@@ -1,0 +1,169 @@
+"""``fgeqa review qa``: the human validation round of the QA filters.
+
+One QA at a time: the initial views of the episodes flying to its endpoint beside the terminal
+view, then the question, the short answer, the reasoning and every automatic filter's verdict
+(self-consistency on the terminal view; counterfactual per episode on its initial view). ``a``
+accepts, ``r`` rejects with a reason picked by number, ``c`` corrects the answer (typed, at most
+32 characters, Enter saves). A decision moves to the next QA; the screen opens at the first QA the
+reviewer has not decided.
+"""
+from __future__ import annotations
+
+from .endpoints import load_rgb
+from .items import STAGE1, STAGE3
+from .log import MAX_ANSWER_CHARS, QA_REASONS, aggregate
+from .screen import Canvas, ReviewScreen
+
+TEXT_ROWS = 11
+
+
+class QAScreen(ReviewScreen):
+    kind = "qa"
+
+    def __init__(self, data, log, reviewer, mode, include_all: bool = False):
+        super().__init__(data, log, reviewer, mode)
+        self.items = data.qa_items(include_all=include_all)
+        self.input = None     # None | "reason" | "correct"
+        self.typed = ""
+        self._agg = None
+
+    def n_items(self):
+        return len(self.items)
+
+    def item_title(self, i):
+        return f"QA {i + 1}/{len(self.items)} {self.items[i]['id']}" if self.items else "no QA"
+
+    def item_done(self, i):
+        return self.log.replay.decision(self.reviewer, self.items[i]["id"]) is not None
+
+    def goto_item(self, item_id):
+        for i, q in enumerate(self.items):
+            if q["id"] == item_id:
+                self.pos = i
+
+    def in_force(self) -> dict:
+        if self._agg is None or self._agg[0] != self.log.replay.seq:
+            self._agg = (self.log.replay.seq, aggregate(self.data.run, "qa"))
+        return self._agg[1]
+
+    # -- drawing --------------------------------------------------------------------------------
+    def draw_body(self, cv: Canvas, top: int, height: int):
+        it = self.items[self.pos]
+        qa = it["qa"]
+        views = []   # (rgb, caption, verdict, style)
+        for e in it["episodes"][:3]:
+            v = e["start_view"]
+            if v is None:
+                continue
+            rgb = load_rgb(str(self.data.image_path(STAGE1, v["image"])))
+            verdict = ("counterfactual ✓ needs refinement" if e["kept"] else "✗ answerable here: dropped")
+            views.append((rgb, f"initial {v['id'].split('/', 2)[-1]}", verdict, "ok" if e["kept"] else "bad"))
+        c = it["candidate"]
+        if c is not None:
+            rgb = load_rgb(str(self.data.image_path(STAGE3, c["image"])))
+            sc = qa.get("filters", {}).get("self_consistency", {})
+            views.append((rgb, f"terminal {c['id'].split('/')[-1]} (endpoint)",
+                          f"self-consistency {'✓' if sc.get('ok') else '✗'}", "ok" if sc.get("ok") else "bad"))
+        img_rows = max(3, height - TEXT_ROWS - 2)
+        n = max(1, len(views))
+        tw = (cv.width - 2 * (n - 1)) // n
+        for k, (rgb, cap, verdict, style) in enumerate(views):
+            x = k * (tw + 2)
+            used_c, used_r = cv.image(top, x, rgb, tw, img_rows)
+            cv.text(top + used_r, x, cap, "bold", tw)
+            cv.text(top + used_r + 1, x, verdict, style, tw)
+        y = top + img_rows + 2
+        w = cv.width - 2
+        cv.text(y, 1, f"{qa.get('category', '')}", "bold")
+        y += 1
+        y += cv.wrap(y, 1, f"Q: {qa['question']}", w, 2, "bold")
+        cv.text(y, 1, f"A: {qa['answer']}", "ok")
+        y += 1
+        y += cv.wrap(y, 1, f"reasoning: {qa.get('reasoning', '')}", w, 2, "dim")
+        f = qa.get("filters", {})
+        sc = f.get("self_consistency", {})
+        kept = sum(e["kept"] for e in it["episodes"])
+        cv.text(y, 1, f"filters: self-consistency {'✓' if sc.get('ok') else '✗'} ({sc.get('source', '?')}: "
+                      f"{sc.get('reason', '')}) · counterfactual: kept in {kept}/{len(it['episodes'])} episodes", "", w)
+        y += 1
+        d = self.in_force().get(it["id"])
+        force = "automatic verdicts (no reviewer decision in force)" if d is None else (
+            f"{d['decision']}" + (f" → {d['answer']!r}" if d.get("answer") else "")
+            + (f" ({d['reason']})" if d.get("reason") else "") + f" by {', '.join(d['reviewers'])}")
+        cv.text(y, 1, f"in force: {force}", "", w)
+        y += 1
+        mine = self.log.replay.decision(self.reviewer, it["id"])
+        cv.text(y, 1, "your decision: " + ("none yet" if mine is None else mine["decision"]
+                + (f" → {mine.get('answer')!r}" if mine.get("answer") else "")
+                + (f" ({mine.get('reason')})" if mine.get("reason") else "")),
+                "warn" if mine is None else "bold", w)
+        y += 1
+        if self.input == "reason":
+            opts = "  ".join(f"{i + 1} {r}" for i, r in enumerate(QA_REASONS))
+            cv.text(y, 1, f"reject because: {opts}   (Esc cancels)", "cur", w)
+        elif self.input == "correct":
+            cv.text(y, 1, f"corrected answer (≤{MAX_ANSWER_CHARS} chars): {self.typed}_   (Enter saves, Esc cancels)", "cur", w)
+
+    def footer(self):
+        return "a accept · r reject… · c correct the answer · u undo · n/p next/prev · s skip · ? help · q quit"
+
+    def help_lines(self):
+        return [("a", "accept the QA as it is"),
+                ("r", "reject it; then a number picks the reason: " + ", ".join(
+                    f"{i + 1} {r}" for i, r in enumerate(QA_REASONS))),
+                ("c", f"correct the short answer: type it (at most {MAX_ANSWER_CHARS} characters), Enter saves"),
+                ("views", "initial views (one per episode) must NOT answer the question; the terminal view must")]
+
+    # -- keys -----------------------------------------------------------------------------------
+    def handle(self, key: str) -> bool:
+        it = self.items[self.pos]
+        if self.input == "reason":
+            if key.isdigit() and 1 <= int(key) <= len(QA_REASONS):
+                self.input = None
+                self.log.decide(self.reviewer, [{"item": it["id"], "decision": "reject", "reason": QA_REASONS[int(key) - 1]}])
+                self.message = f"rejected ({QA_REASONS[int(key) - 1]})"
+                self.advance()
+            elif key in ("esc", "q"):
+                self.input = None
+            else:
+                self.message = f"pick a reason 1-{len(QA_REASONS)}, or Esc"
+            return True
+        if self.input == "correct":
+            if key == "enter":
+                ans = self.typed.strip()
+                self.input = None
+                if ans:
+                    self.log.decide(self.reviewer, [{"item": it["id"], "decision": "correct", "answer": ans}])
+                    self.message = f"corrected: {ans!r}"
+                    self.advance()
+            elif key == "esc":
+                self.input = None
+            elif key == "backspace":
+                self.typed = self.typed[:-1]
+            elif key == "space":
+                self.typed = (self.typed + " ")[:MAX_ANSWER_CHARS]
+            elif len(key) == 1 and key.isprintable():
+                if len(self.typed) >= MAX_ANSWER_CHARS:
+                    self.message = f"at most {MAX_ANSWER_CHARS} characters"
+                else:
+                    self.typed += key
+            return True
+        if key == "a":
+            self.log.decide(self.reviewer, [{"item": it["id"], "decision": "accept"}])
+            self.message = "accepted"
+            self.advance()
+            return True
+        if key == "r":
+            self.input = "reason"
+            return True
+        if key == "c":
+            self.input, self.typed = "correct", ""
+            return True
+        if key == "enter":
+            self.advance()
+            return True
+        r = self.common_key(key)
+        if r is None:
+            self.message = f"unknown key {key!r} — ? for help"
+            return True
+        return r
