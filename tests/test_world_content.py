@@ -196,7 +196,7 @@ def test_targets_have_open_sky_and_free_endpoints(env):
             above = np.array([t.centre[0], t.centre[1], top + 2.0])   # a 1.5 m ball 0.5 m over the top
             assert not world.segment_collides(above, above, radius=1.5), (env, seed, t.category)
             # open sky: a UAV can climb straight up from just over the target
-            assert not world.segment_collides(above - (0, 0, 1.0), above + (0, 0, 15.0)), (env, seed, t.category)
+            assert not world.segment_collides(above - (0, 0, 1.0), above + (0, 0, 35.0)), (env, seed, t.category)
             # most hemisphere endpoints are free for a UAV of radius 0.4 m (some may touch the
             # target's own figure or neighbour, or the target itself at 20 degrees)
             free = [not world.segment_collides(p.position, p.position) for p in _endpoints(t)]

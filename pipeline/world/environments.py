@@ -375,7 +375,12 @@ def bg_construction(lay: Layout, env: str) -> None:
         lay.add("building", [P("concrete", slabs + cols, (0.7, 0.7, 0.68)), P("scaffolding", scaff, (0.85, 0.5, 0.1))],
                 x, y, 0.0, r=0.5 * max(w, d) * 1.3)
 
-    lay.scatter(1, 3.0, crane, region=(-40, 40, -40, 40))
+    # the crane's jib sweeps 20 m around its mast: keep that circle off the targets' sky
+    for _ in range(40):
+        x, y = float(rng.uniform(-40, 40)), float(rng.uniform(-40, 40))
+        if lay.fits(x, y, 2.0) and all(math.hypot(x - cx, y - cy) > 21.0 + cr for cx, cy, cr in lay.clear):
+            crane(x, y, float(rng.uniform(-math.pi, math.pi)))
+            break
     lay.scatter(3, 9.0, frame)
     lay.scatter(6, 2.5, lambda x, y, a: lay.add("dirt_pile", [P("dirt", M.cone(float(rng.uniform(1.5, 3)), float(rng.uniform(1.2, 2.5)), (0, 0, 0), 12), (0.45, 0.34, 0.22))], x, y, a, r=2.5))
     barrier = lambda x, y, a: lay.add("barrier", [P("red", [M.box((0.3, 1.0, 0.8), (0, 0, 0.4)), M.box((0.3, 1.0, 0.8), (0, 2.0, 0.4))], (0.85, 0.1, 0.1)),
