@@ -81,8 +81,8 @@ def measure(device: str = "cpu", steps: int = 40, batch_size: int | None = None)
     s2_rate = (r + 1) / (r / rates["action"] + 1 / rates["language"])
     need = max(rates.values())
     frames = 20_000
-    est_s1 = tc.steps * B / rates["all"]
-    est_s2 = tc.steps * B / s2_rate
+    est_s1 = tc.stage1_steps * B / rates["all"]
+    est_s2 = tc.stage2_steps * B / s2_rate
     dev = torch.cuda.get_device_name(0) if device.startswith("cuda") else f"CPU, {torch.get_num_threads()} threads"
     lines = [
         "## Trainer (compact ScoutVLA)", "",
@@ -98,8 +98,9 @@ def measure(device: str = "cpu", steps: int = 40, batch_size: int | None = None)
         f"| DataLoader alone, 1 worker | {loader[1]:.1f} |",
         f"| DataLoader alone, 2 workers | {loader[2]:.1f} |", "",
         f"DataLoader (1 worker) / fastest training consumer: {loader[1] / need:.1f}x (target >= 3x).", "",
-        f"Estimated default run with the default schedule ({tc.steps} steps x batch {B} per stage, "
-        f"~{tc.steps * B / frames:.1f} epochs of a {frames}-frame run): stage 1 {est_s1 / 60:.1f} min, "
+        f"Estimated default run with the default schedule ({tc.stage1_steps} + {tc.stage2_steps} steps x "
+        f"batch {B}; stage 1 ~{tc.stage1_steps * B / frames:.1f} epochs of a {frames}-frame run): "
+        f"stage 1 {est_s1 / 60:.1f} min, "
         f"stage 2 {est_s2 / 60:.1f} min, total {(est_s1 + est_s2) / 60:.1f} min (target < 30 min on 2 CPU cores).",
         "",
     ]
@@ -111,4 +112,5 @@ def main() -> str:
 
 
 if __name__ == "__main__":
+    sys.path[0] = str(ROOT)   # run as a script: `train` must be the package, not this file
     print(main())

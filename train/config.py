@@ -52,7 +52,9 @@ class DataConfig:
 @dataclass(frozen=True)
 class TrainConfig:
     stage: int = 1
-    steps: int = 600
+    steps: int = 0                   # 0 = the stage's default below
+    stage1_steps: int = 1500         # ~2.4 epochs of a 20k-frame run at batch 32
+    stage2_steps: int = 1200
     batch_size: int = 32
     lr: float = 1e-3                 # peak; language-step semantic params use this in stage 2
     stage2_lr: float = 5e-4

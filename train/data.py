@@ -57,40 +57,27 @@ def _sample_rng(seed: int, key: int, n: int) -> np.random.Generator:
     return np.random.default_rng([seed, epoch, index])
 
 
-class _FrameStore:
-    """Per-process cache of each episode's JPEG bytes (opened lazily, so each worker has its own)."""
-
-    def __init__(self, manifest: dict):
-        self.manifest = manifest
-        self.readers: dict[str, ShardReader] = {}
-        self.frames: dict[str, list[bytes]] = {}
-
-    def frame_bytes(self, ep: dict, k: int) -> bytes:
-        eid = ep["id"]
-        if eid not in self.frames:
-            shard = ep["shard"]
-            if shard not in self.readers:
-                self.readers[shard] = ShardReader(resolve(self.manifest, shard))
-            self.frames[eid] = self.readers[shard].episode(eid).frames
-        return self.frames[eid][k]
-
-    def __getstate__(self):  # workers start with an empty cache and their own file handles
-        return {"manifest": self.manifest, "readers": {}, "frames": {}}
-
-
 def split_episodes(manifest: dict, split: str) -> list[dict]:
     return [e for e in manifest["episodes"] if e["split"] == split]
 
 
-def read_trajectories(manifest: dict, episodes: list[dict]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """States and actions of each episode, read without images."""
-    out, readers = {}, {}
+def load_episodes(manifest: dict, split: str, progress: bool = False) -> list:
+    """Every episode of ``split`` read once, frames kept as JPEG bytes (about the shards' size in
+    memory). Reading is sequential per shard; DataLoader workers share the bytes by fork, and
+    decoding a frame is cheap next to a training step."""
+    from tqdm import tqdm
+    meta = split_episodes(manifest, split)
+    if not meta:
+        raise ValueError(f"manifest has no episodes in split {split!r}")
+    out, readers = [], {}
     try:
-        for ep in episodes:
+        for ep in tqdm(meta, desc=f"reading {split} episodes", disable=not progress, leave=False):
             if ep["shard"] not in readers:
                 readers[ep["shard"]] = ShardReader(resolve(manifest, ep["shard"]))
-            e = readers[ep["shard"]].episode(ep["id"], images=False)
-            out[ep["id"]] = (e.states, e.actions)
+            e = readers[ep["shard"]].episode(ep["id"])
+            e.meta = dict(e.meta, **ep)   # the manifest's view (split, kept QA) wins
+            e.qa = ep.get("qa") or []
+            out.append(e)
     finally:
         for r in readers.values():
             r.close()
@@ -98,20 +85,17 @@ def read_trajectories(manifest: dict, episodes: list[dict]) -> dict[str, tuple[n
 
 
 class ActionDataset(Dataset):
-    def __init__(self, manifest: dict, split: str, tokenizer_json: str, image_size: int,
+    def __init__(self, manifest: dict, episodes: list, tokenizer_json: str, image_size: int,
                  horizon: int, max_question_tokens: int, normalization: str = "mean_std", seed: int = 0):
-        self.episodes = split_episodes(manifest, split)
-        if not self.episodes:
-            raise ValueError(f"manifest has no episodes in split {split!r}")
-        traj = read_trajectories(manifest, self.episodes)
+        """``episodes``: from :func:`load_episodes` (or a split name, to read them here)."""
+        self.episodes = load_episodes(manifest, episodes) if isinstance(episodes, str) else episodes
         self.state_norm = Normalizer(manifest["stats"]["observation.state"], normalization)
         self.action_norm = Normalizer(manifest["stats"]["action"], normalization)
-        self.states = [self.state_norm(traj[e["id"]][0]) for e in self.episodes]
-        self.actions = [self.action_norm(traj[e["id"]][1]) for e in self.episodes]
+        self.states = [self.state_norm(e.states) for e in self.episodes]
+        self.actions = [self.action_norm(e.actions) for e in self.episodes]
         self.index = np.array([(j, k) for j, s in enumerate(self.states) for k in range(len(s))], np.int64)
         self.tokenizer_json, self._tok = tokenizer_json, None
         self.image_size, self.horizon, self.max_q, self.seed = image_size, horizon, max_question_tokens, seed
-        self.store = _FrameStore(manifest)
         self._initial: dict[int, np.ndarray] = {}
 
     def __len__(self) -> int:
@@ -130,11 +114,11 @@ class ActionDataset(Dataset):
         return self._tok
 
     def image(self, j: int, k: int) -> np.ndarray:
-        return resize_image(decode_jpeg(self.store.frame_bytes(self.episodes[j], k)), self.image_size)
+        return resize_image(self.episodes[j].rgb(k), self.image_size)
 
     def __getitem__(self, key: int) -> dict:
         j, k = self.index[int(key) % len(self.index)]
-        ep, acts = self.episodes[j], self.actions[j]
+        acts = self.actions[j]
         if j not in self._initial:
             self._initial[j] = self.image(j, 0)
         n = len(acts)
@@ -142,7 +126,7 @@ class ActionDataset(Dataset):
         m = min(self.horizon, n - k)
         chunk[:m] = acts[k:k + m]
         mask = np.arange(self.horizon) < m
-        qas = ep.get("qa") or []
+        qas = self.episodes[j].qa
         if qas:
             question = qas[int(_sample_rng(self.seed, key, len(self.index)).integers(len(qas)))]["question"]
         else:
@@ -157,13 +141,15 @@ class ActionDataset(Dataset):
 class LanguageDataset(Dataset):
     """(terminal view, question, short answer) from the split's QA, plus the generic VQA."""
 
-    def __init__(self, manifest: dict, split: str, tokenizer_json: str, image_size: int,
+    def __init__(self, manifest: dict, episodes: list, tokenizer_json: str, image_size: int,
                  max_question_tokens: int, max_answer_tokens: int, vqa_samples: list[dict] | None = None):
-        self.episodes = split_episodes(manifest, split)
-        self.items = []   # (episode index or -1, vqa index or -1, question, answer)
-        for j, ep in enumerate(self.episodes):
-            for qa in ep.get("qa") or []:
-                self.items.append((j, -1, qa["question"], qa["answer"]))
+        episodes = load_episodes(manifest, episodes) if isinstance(episodes, str) else episodes
+        self.items = []   # (terminal-view index or -1, vqa index or -1, question, answer)
+        self.terminal = []   # JPEG bytes of each episode's last frame
+        for ep in episodes:
+            for qa in ep.qa:
+                self.items.append((len(self.terminal), -1, qa["question"], qa["answer"]))
+            self.terminal.append(ep.frames[-1])
         self.vqa_images = []
         for s in vqa_samples or []:
             self.items.append((-1, len(self.vqa_images), s["question"], s["answer"]))
@@ -172,7 +158,6 @@ class LanguageDataset(Dataset):
             raise ValueError(f"manifest has no QA or generic VQA samples for split {split!r}")
         self.tokenizer_json, self._tok = tokenizer_json, None
         self.image_size, self.max_q, self.max_a = image_size, max_question_tokens, max_answer_tokens
-        self.store = _FrameStore(manifest)
 
     def __len__(self) -> int:
         return len(self.items)
@@ -184,13 +169,9 @@ class LanguageDataset(Dataset):
 
     tok = ActionDataset.tok
 
-    def terminal_view(self, j: int) -> np.ndarray:
-        ep = self.episodes[j]
-        return decode_jpeg(self.store.frame_bytes(ep, ep["frames"] - 1))
-
     def __getitem__(self, key: int) -> dict:
         j, v, question, answer = self.items[int(key) % len(self.items)]
-        rgb = self.terminal_view(j) if j >= 0 else decode_jpeg(self.vqa_images[v])
+        rgb = decode_jpeg(self.terminal[j] if j >= 0 else self.vqa_images[v])
         q_ids, q_mask = self.tok.question(question, self.max_q)
         a_in, a_tgt, a_mask = self.tok.answer(answer, self.max_a)
         return {"image": torch.from_numpy(resize_image(rgb, self.image_size)),

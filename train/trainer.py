@@ -42,7 +42,7 @@ from pipeline.manifest import load_manifest
 
 from .config import Config
 from .data import (ActionDataset, LanguageDataset, StepBatches, action_inputs, language_inputs,
-                   load_vqa)
+                   load_episodes, load_vqa)
 from .lora import is_lora_param
 from .model import ScoutVLA, is_action_param, is_adapter_param
 from .tokenizer import TextTokenizer, manifest_texts, train_tokenizer
@@ -279,6 +279,8 @@ def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | P
         cfg = cfg.replace(model={"vocab_size": tok.vocab_size})
     if tc.stage == 2 and init is None and resume_from is None:
         raise TrainError("stage 2 needs --init CKPT (a stage-1 checkpoint folder)")
+    if not cfg.train.steps:   # the stage's default length, recorded concretely in the checkpoint
+        cfg = cfg.replace(train={"steps": cfg.train.stage1_steps if cfg.train.stage == 1 else cfg.train.stage2_steps})
     tc = cfg.train
 
     torch.manual_seed(tc.seed)
@@ -322,12 +324,16 @@ def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | P
     loaders = {}
     ratio = tc.action_per_language
     kinds = ["all"] if tc.stage == 1 else ["action", "language"]
+    try:
+        episodes = load_episodes(manifest, "train", progress=progress and rank == 0)
+    except ValueError as e:
+        raise TrainError(f"{manifest['_root']}/manifest.json: episodes: {e}") from None
     for i, kind in enumerate(kinds):
         if kind in ("all", "action"):
-            ds = ActionDataset(manifest, "train", tok.to_json(), mc.image_size, mc.action_horizon,
+            ds = ActionDataset(manifest, episodes, tok.to_json(), mc.image_size, mc.action_horizon,
                                mc.max_question_tokens, cfg.data.normalization, tc.seed)
         else:
-            ds = LanguageDataset(manifest, "train", tok.to_json(), mc.image_size, mc.max_question_tokens,
+            ds = LanguageDataset(manifest, episodes, tok.to_json(), mc.image_size, mc.max_question_tokens,
                                  mc.max_answer_tokens, vqa)
         sampler = StepBatches(len(ds), B, tc.seed, steps_of_kind_before(tc.stage, start_step, ratio, kind),
                               steps_of_kind_before(tc.stage, tc.steps, ratio, kind), rank, world, stream=i)
