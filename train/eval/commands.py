@@ -45,6 +45,8 @@ def register(subparsers) -> None:
     p.add_argument("--qa", choices=("first", "all"), default="first",
                    help="items: each episode's first kept QA (default) or every kept QA")
     p.add_argument("--device", default="cpu", help="device for checkpoint policies (cpu, cuda, cuda:N)")
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch CPU threads for checkpoint policies (default 1: a batch of one is fastest so)")
     p.add_argument("--plots", type=int, default=4, help="items in the trajectory plot (default 4)")
     p.add_argument("--gif", type=int, default=2, help="items in the rollout GIF (default 2; 0 = none)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -55,7 +57,7 @@ def run_eval(args) -> int:
     from pipeline.cli import UserError
     from pipeline.manifest import ManifestError
 
-    from .baselines import PolicyLoadError, load_policy
+    from .baselines import BASELINES, PolicyLoadError, load_policy
     from .evaluate import EvalConfig, EvalError, evaluate
     from .report import table1, write_report
 
@@ -68,9 +70,14 @@ def run_eval(args) -> int:
         import torch
         if not torch.cuda.is_available():
             raise UserError(f"--device: {args.device} requested but CUDA is not available")
+    if args.threads < 1:
+        raise UserError(f"--threads: must be at least 1, got {args.threads}")
     specs = [s.strip() for v in args.policy for s in v.split(",") if s.strip()]
     if not specs:
         raise UserError("--policy: no policy given")
+    if any(s.rpartition("=")[2] not in BASELINES for s in specs):
+        import torch
+        torch.set_num_threads(args.threads)
     try:
         policies = [load_policy(s, args.device) for s in specs]
     except PolicyLoadError as e:

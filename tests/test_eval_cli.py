@@ -1,0 +1,168 @@
+"""``fgeqa eval`` end to end on the tiny depot run: baselines, a plug-in policy, a trained checkpoint,
+determinism, the reports, and bad input."""
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+import yaml
+from PIL import Image
+
+sys.path.insert(0, str(Path(__file__).parent))
+from depot_scene import make_depot  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+PLUGIN = textwrap.dedent('''
+    import numpy as np
+    from train.eval import EvalPolicy
+
+    class Dive(EvalPolicy):
+        """Flies straight down into the ground."""
+        needs_image = False
+        def act(self, obs):
+            return {"commands": np.tile([0.0, 0.0, -1.0, 0.0, 0.0], (10, 1)), "stop": np.zeros(10)}
+
+    class Parrot(EvalPolicy):
+        """Stays, looks at each re-plan's image, and answers with its own (fixed) head."""
+        answers = True
+        def act(self, obs):
+            assert obs["rgb"].dtype == np.uint8 and obs["rgb"].ndim == 3
+            return {"commands": np.zeros((1, 5)), "stop": np.ones(1)}
+        def answer(self, rgb, question):
+            return "kx4 27b"
+''')
+
+
+def fgeqa(*args, env_extra=None):
+    env = dict(os.environ, PYTHONUNBUFFERED="1", **(env_extra or {}))
+    return subprocess.run([sys.executable, "-m", "pipeline.cli", *map(str, args)], cwd=ROOT, env=env,
+                          capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def depot(tmp_path_factory):
+    root = tmp_path_factory.mktemp("evaldepot")
+    spec = make_depot(root / "spec")
+    r = fgeqa("run", spec, "--out", root / "run", "--workers", "1", "--quiet")
+    assert r.returncode == 0, r.stdout + r.stderr
+    (root / "plugins").mkdir()
+    (root / "plugins" / "my_policies.py").write_text(PLUGIN)
+    return root
+
+
+@pytest.fixture(scope="module")
+def baselines(depot):
+    outs = []
+    for k in range(2):
+        out = depot / f"eval{k}"
+        r = fgeqa("eval", depot / "run", "--policy", "expert,stay,blind,random", "--policy", "my_policies:Dive",
+                  "--policy", "parrot=my_policies:Parrot", "--split", "all", "--seeds", "2", "--out", out,
+                  "--quiet", env_extra={"PYTHONPATH": str(depot / "plugins")})
+        assert r.returncode == 0, r.stdout + r.stderr
+        outs.append(out)
+    return outs
+
+
+def _summary(metrics, name, key):
+    v = metrics["policies"][name]["summary"][key]
+    return None if v is None else v["mean"]
+
+
+def test_baselines_behave(baselines):
+    m = json.loads((baselines[0] / "metrics.json").read_text())
+    assert m["items"] == 2 and m["seeds"] == [0, 1] and m["split"] == "all"
+    assert _summary(m, "expert", "tdr") == 100.0
+    assert _summary(m, "expert", "ssr") >= _summary(m, "stay", "ssr")
+    assert _summary(m, "expert", "ssr") > _summary(m, "random", "ssr")
+    for name in ("stay", "blind"):        # text questions: the initial view / no view cannot answer
+        cats = m["policies"][name]["per_category"]
+        assert cats["Text Recognition"]["qac"] == 0.0
+    assert m["policies"]["blind"]["summary"]["tdr"] is None           # passive QA: "--"
+    assert _summary(m, "stay", "atl") == 0.0
+    ep = m["policies"]["expert"]["episodes"][0]
+    assert ep["path_length_m"] == pytest.approx(ep["expert_path_length_m"], rel=1e-3)
+    assert ep["answer_source"] == "shared" and ep["evidence_legible"]
+
+
+def test_plugin_policies(baselines):
+    m = json.loads((baselines[0] / "metrics.json").read_text())
+    dive = m["policies"]["Dive"]
+    assert dive["type"] == "Policy" and dive["end_reasons"] == {"collision": 4}
+    assert dive["summary"]["collision_rate"]["mean"] == 100.0
+    parrot = m["policies"]["parrot"]
+    assert parrot["answers"] == "own" and "shared_answerer" in parrot
+    assert all(e["answer"] == "kx4 27b" for e in parrot["episodes"])
+    assert parrot["summary"]["qac"]["mean"] == 100.0                  # its own (fixed) answers
+    assert parrot["shared_answerer"]["summary"]["qac"]["mean"] == 0.0  # the initial view shows no plate
+    # it stayed: its SSR is bounded by detection in the initial view
+    assert parrot["summary"]["ssr"]["mean"] == parrot["summary"]["tdr"]["mean"]
+    t3 = m["terminal_view_answerability"]
+    assert t3["answerers"] == ["shared", "blind", "parrot"]
+    assert t3["rows"]["expert"]["shared"]["qac"] == 100.0 and t3["rows"]["expert"]["blind"]["qac"] == 0.0
+    assert "blind" not in t3["rows"]
+
+
+def test_same_seeds_same_numbers(baselines):
+    a, b = ((o / "metrics.json").read_bytes() for o in baselines)
+    assert a == b
+
+
+def test_reports(baselines):
+    out = baselines[0]
+    t1 = (out / "table1.md").read_text().splitlines()
+    assert t1[0] == "| Type | Method | SSR (%) ↑ | TDR (%) ↑ | DT (m) ↓ | ATL (m) | QAS ↑ | QAC (%) ↑ |"
+    rows = {line.split("|")[2].strip(): line for line in t1[2:] if line.startswith("|")}
+    assert set(rows) == {"expert", "stay", "blind", "random", "Dive", "parrot (own answers)",
+                         "parrot (shared answerer)"}
+    assert "100.00 ± 0.00" in rows["expert"] and rows["blind"].count("--") == 4
+    t3 = (out / "table3.md").read_text()
+    assert "| View source | Metric | oracle answerer |" in t3 and "parrot (own head)" in t3
+    assert "QAC (%) per question category" in (out / "report.md").read_text()
+    with Image.open(out / "trajectories.png") as im:
+        assert im.size[0] > 300
+    with Image.open(out / "rollouts.gif") as im:
+        assert im.n_frames > 5
+    assert not [p for p in out.parent.iterdir() if ".partial-" in p.name]
+
+
+def test_bad_input(depot, tmp_path):
+    r = fgeqa("eval", depot / "run", "--policy", "randomm", "--split", "all", "--out", tmp_path / "x")
+    assert r.returncode == 2 and "--policy 'randomm'" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    r = fgeqa("eval", depot / "run", "--policy", "stay", "--out", tmp_path / "y")   # the depot has no test split
+    assert r.returncode == 2 and "no episodes with QA in split 'test'" in r.stderr
+    r = fgeqa("eval", tmp_path / "nowhere", "--policy", "stay", "--out", tmp_path / "z")
+    assert r.returncode == 2 and "no such manifest" in r.stderr
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists() and not (tmp_path / "z").exists()
+
+
+def test_checkpoint_policy(depot, tmp_path):
+    """A tiny checkpoint trained with the trainer's CLI for a few steps: it flies and answers."""
+    from pipeline.cli import main
+    from train.config import tiny_config
+    cfg = tiny_config(steps=4, save_every=4).to_dict()
+    cfg["train"].pop("stage")
+    (tmp_path / "tiny.yaml").write_text(yaml.safe_dump({"model": cfg["model"], "train": cfg["train"]}))
+    run = depot / "run"
+    assert main(["train", str(run), "--stage", "1", "--out", str(tmp_path / "s1"), "--config",
+                 str(tmp_path / "tiny.yaml"), "--quiet"]) == 0
+    assert main(["train", str(run), "--stage", "2", "--init", str(tmp_path / "s1"), "--out", str(tmp_path / "s2"),
+                 "--config", str(tmp_path / "tiny.yaml"), "--quiet"]) == 0
+    outs = []
+    for k in range(2):
+        out = tmp_path / f"e{k}"
+        assert main(["eval", str(run), "--policy", f"s2={tmp_path / 's2'}", "--policy", f"s1={tmp_path / 's1'}",
+                     "--split", "all", "--seeds", "1", "--max-steps", "30", "--gif", "0", "--out", str(out),
+                     "--quiet"]) == 0
+        outs.append(out)
+    assert (outs[0] / "metrics.json").read_bytes() == (outs[1] / "metrics.json").read_bytes()
+    m = json.loads((outs[0] / "metrics.json").read_text())
+    s1, s2 = m["policies"]["s1"], m["policies"]["s2"]
+    assert s1["type"] == "Stage-1 model" and s1["answers"] == "shared"
+    assert s2["type"] == "Stage-2 model" and s2["answers"] == "own" and "shared_answerer" in s2
+    for e in s1["episodes"] + s2["episodes"]:
+        assert e["steps"] <= 30 and e["end"] in ("stop", "collision", "step_cap")
+    assert m["terminal_view_answerability"]["answerers"] == ["shared", "blind", "s2"]
