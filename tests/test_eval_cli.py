@@ -129,14 +129,18 @@ def test_reports(baselines):
     assert not [p for p in out.parent.iterdir() if ".partial-" in p.name]
 
 
-def test_bad_input(depot, tmp_path):
-    r = fgeqa("eval", depot / "run", "--policy", "randomm", "--split", "all", "--out", tmp_path / "x")
-    assert r.returncode == 2 and "--policy 'randomm'" in r.stderr and len(r.stderr.strip().splitlines()) == 1
-    r = fgeqa("eval", depot / "run", "--policy", "stay", "--out", tmp_path / "y")   # the depot has no test split
-    assert r.returncode == 2 and "no episodes with QA in split 'test'" in r.stderr
-    r = fgeqa("eval", tmp_path / "nowhere", "--policy", "stay", "--out", tmp_path / "z")
-    assert r.returncode == 2 and "no such manifest" in r.stderr
-    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists() and not (tmp_path / "z").exists()
+def test_bad_input(depot, tmp_path, capsys):
+    from pipeline.cli import main
+    assert main(["eval", str(depot / "run"), "--policy", "randomm", "--split", "all", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "--policy 'randomm'" in err and len(err.strip().splitlines()) == 1
+    assert main(["eval", str(depot / "run"), "--policy", "stay", "--out", str(tmp_path / "y")]) == 2  # no test split
+    assert "no episodes with QA in split 'test'" in capsys.readouterr().err
+    assert main(["eval", str(tmp_path / "nowhere"), "--policy", "stay", "--out", str(tmp_path / "z")]) == 2
+    assert "no such manifest" in capsys.readouterr().err
+    assert main(["eval", str(depot / "run"), "--policy", "stay,stay", "--split", "all", "--out", str(tmp_path / "w")]) == 2
+    assert "label one" in capsys.readouterr().err
+    assert not any((tmp_path / d).exists() for d in "xyzw")
 
 
 def test_checkpoint_policy(depot, tmp_path):
