@@ -271,8 +271,8 @@ class ReviewScreen:
             self.pos += 1
         else:
             left = sum(not self.item_done(i) for i in range(self.n_items()))
-            self.message = ("all done — q to quit" if not left else
-                            f"last item; {left} still undecided (s jumps to them)")
+            note = "all done — q to quit" if not left else f"last item; {left} still undecided (s jumps to them)"
+            self.message = f"{self.message} · {note}" if self.message else note
 
     def goto_item(self, item_id: str) -> None:
         pass
