@@ -118,6 +118,13 @@ def test_endpoint_review_toggle_undo_quit_resume_then_rerun(run):
     finish(ch)
     ch = spawn("endpoints", run, "--reviewer", "alice")
     ch.expect("target 2/2 depot-000/t1")   # resumes at the first target not confirmed
+    ch.send("?")
+    ch.expect("Keys — review endpoints")
+    ch.send("x")                            # any key closes the help
+    ch.expect("auto suggests: 2 6")
+    ch.send("p")
+    ch.expect("target 1/2 depot-000/t0")
+    ch.expect("keep: 4 5 6 7")
     finish(ch)
     mine = Replay(read_entries(log_path(run, "endpoints"))).items_of("alice")
     assert sorted(mine) == [f"{T0}/c{i:02d}" for i in range(8)]

@@ -53,9 +53,9 @@ def plot_trajectory(states: np.ndarray, perturbed_at: int, target_xy, title: str
     ax = fig.add_subplot(111)
     x, y = states[:, 0], states[:, 1]
     yaw = np.arctan2(states[:, 3], states[:, 4])
-    ax.plot(x, y, "-", color="#3b6fd4", lw=2, label="path")
+    ax.plot(x, y, "-", color="#3b6fd4", lw=3, label="path")
     if 0 <= perturbed_at < len(x):
-        ax.plot(x[perturbed_at:], y[perturbed_at:], "-", color="#f08c00", lw=2, label="after perturbation")
+        ax.plot(x[perturbed_at:], y[perturbed_at:], "-", color="#f08c00", lw=3, label="after perturbation")
         ax.plot([x[perturbed_at]], [y[perturbed_at]], "X", color="#e03131", ms=12, label=f"perturbation (f{perturbed_at})")
     step = max(1, len(x) // 12)
     ax.quiver(x[::step], y[::step], np.cos(yaw[::step]), np.sin(yaw[::step]), color="#555", width=0.004,

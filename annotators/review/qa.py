@@ -67,12 +67,14 @@ class QAScreen(ReviewScreen):
         img_rows = max(3, height - TEXT_ROWS - 2)
         n = max(1, len(views))
         tw = (cv.width - 2 * (n - 1)) // n
+        used = 0
         for k, (rgb, cap, verdict, style) in enumerate(views):
             x = k * (tw + 2)
-            used_c, used_r = cv.image(top, x, rgb, tw, img_rows)
-            cv.text(top + used_r, x, cap, "bold", tw)
-            cv.text(top + used_r + 1, x, verdict, style, tw)
-        y = top + img_rows + 2
+            _, r = cv.image(top, x, rgb, tw, img_rows)
+            used = max(used, r)
+            cv.text(top + r, x, cap, "bold", tw)
+            cv.text(top + r + 1, x, verdict, style, tw)
+        y = top + used + 3
         w = cv.width - 2
         cv.text(y, 1, f"{qa.get('category', '')}", "bold")
         y += 1

@@ -13,6 +13,7 @@ import select
 import shutil
 import sys
 import textwrap
+import time
 
 import numpy as np
 
@@ -158,9 +159,17 @@ class Terminal:
     def read_key(self, timeout: float | None = None) -> str | None:
         """The next key ('a', 'enter', 'left', ...), None on timeout, 'eof' when input ended."""
         if not self._buf:
-            r, _, _ = select.select([self.fd], [], [], timeout)
-            if not r:
-                return None
+            deadline = None if timeout is None else time.monotonic() + timeout
+            size0 = self.size()
+            while True:
+                step = 0.25 if deadline is None else max(0.0, min(0.25, deadline - time.monotonic()))
+                r, _, _ = select.select([self.fd], [], [], step)
+                if r:
+                    break
+                if self.tty and self.size() != size0:
+                    return "resize"    # the window changed: redraw at the new size
+                if deadline is not None and time.monotonic() >= deadline:
+                    return None
             data = os.read(self.fd, 256)
             if not data:
                 return "eof"
@@ -277,7 +286,7 @@ class ReviewScreen:
     def goto_item(self, item_id: str) -> None:
         pass
 
-    def run(self, term: Terminal, timeout_key=None) -> int:
+    def run(self, term: Terminal) -> int:
         self.pos = self.first_undone()
         while True:
             w, h = term.size()
@@ -285,6 +294,8 @@ class ReviewScreen:
             key = term.read_key(self.key_timeout())
             if key is None:
                 self.on_timeout()
+                continue
+            if key == "resize":
                 continue
             if self.show_help:
                 self.show_help = False
