@@ -170,3 +170,6 @@ def test_checkpoint_policy(depot, tmp_path):
     for e in s1["episodes"] + s2["episodes"]:
         assert e["steps"] <= 30 and e["end"] in ("stop", "collision", "step_cap")
     assert m["terminal_view_answerability"]["answerers"] == ["shared", "blind", "s2"]
+    t2 = (outs[0] / "table2.md").read_text().splitlines()
+    row1 = next(r for r in t2 if r.startswith("| s1 "))
+    assert row1.count("--") == 3 and "--" not in next(r for r in t2 if r.startswith("| s2 "))

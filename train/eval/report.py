@@ -3,6 +3,7 @@
 OUT/
   metrics.json        every number: per policy, per seed, per item (see ``evaluate``)
   table1.md           end-to-end performance in the layout of the paper's Table 1 (mean +- std)
+  table2.md           trained checkpoints only, in the layout of the ablation table (Table 2)
   table3.md           terminal-view answerability (Table 3): rows view sources, columns answerers
   report.md           both tables, collision rates, end reasons and QAC per question category
   trajectories.png    top-down paths (expert vs each policy) for the first items, target marked
@@ -47,6 +48,21 @@ def table1(metrics: dict) -> str:
                  f"QA per episode: {metrics['qa']}), seeds {len(metrics['seeds'])}; answers of policies without "
                  f"a language head by the {metrics['answerer']}; judges: {', '.join(metrics['judges'])}. "
                  "\"--\": not applicable (no navigation).")
+    return "\n".join(lines) + "\n"
+
+
+def table2(metrics: dict) -> str | None:
+    """The ablation layout (Table 2): trained models only; QA metrics "--" without an answer head."""
+    models = {n: p for n, p in metrics["policies"].items() if p["type"].startswith("Stage-")}
+    if not models:
+        return None
+    lines = ["| Model | " + " | ".join(c for _, c in T1_COLS) + " |", "| --- |" + " ---: |" * len(T1_COLS)]
+    for name, p in models.items():
+        own = p["answers"] == "own"
+        cells = [_ms(p["summary"][k]) if own or k in ("tdr", "dt", "atl") else "--" for k, _ in T1_COLS]
+        lines.append(f"| {name} ({p['type'].lower()}) | " + " | ".join(cells) + " |")
+    lines += ["", "\"--\": the model gives no calibrated short answers (no stage-2 language head), so SSR "
+              "and the QA metrics are not applicable; Table 1 scores its views with the shared answerer."]
     return "\n".join(lines) + "\n"
 
 
@@ -160,9 +176,13 @@ def write_report(result: EvalResult, out_dir: str | Path) -> Path:
         t1, t3 = table1(m), table3(m)
         (stage / "table1.md").write_text(t1)
         (stage / "table3.md").write_text(t3)
-        parts = ["# Evaluation", "", "## End-to-end active perception (Table 1 layout)", "", t1,
-                 "## Terminal-view answerability (Table 3 layout)", "", t3, "## Collisions and categories", "",
-                 details(m)]
+        t2 = table2(m)
+        parts = ["# Evaluation", "", "## End-to-end active perception (Table 1 layout)", "", t1]
+        if t2:
+            (stage / "table2.md").write_text(t2)
+            parts += ["## Trained models (Table 2 layout)", "", t2]
+        parts += ["## Terminal-view answerability (Table 3 layout)", "", t3, "## Collisions and categories", "",
+                  details(m)]
         if result.plots:
             plot_trajectories(result.plots, stage / "trajectories.png")
             parts += ["## Trajectories", "", "![top-down trajectories](trajectories.png)", ""]
