@@ -84,6 +84,8 @@ def cmd_review(args) -> int:
     data = RunData(Path(args.run), kind)
     if args.reviewer is not None and not REVIEWER_RE.match(args.reviewer):
         raise UserError(f"--reviewer: {args.reviewer!r}: use 1-64 letters, digits or _ . @ -")
+    if args.reviewer in ("auto", "human"):
+        raise UserError(f"--reviewer: {args.reviewer!r} is reserved for the pipeline's automated decisions")
     done = False
     if args.import_csv:
         if not args.reviewer:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .log import EPISODE_REASONS, aggregate, reviews_dir
+from .log import EPISODE_REASONS, decide_item, load_quorum, reviews_dir
 from .screen import Canvas, ReviewScreen
 
 KEY_FRAMES = 6
@@ -90,7 +90,7 @@ class EpisodeScreen(ReviewScreen):
         self.items = data.episode_items()
         self.choosing = False
         self._readers = {}
-        self._agg = None
+        self._quorum = None
         self.plots = reviews_dir(data.run) / "plots"
 
     def n_items(self):
@@ -125,10 +125,12 @@ class EpisodeScreen(ReviewScreen):
                                self.plots / f"{it['id'].replace('/', '__')}.png")
         return idx, frames, plot
 
-    def in_force(self):
-        if self._agg is None or self._agg[0] != self.log.replay.seq:
-            self._agg = (self.log.replay.seq, aggregate(self.data.run, "episodes"))
-        return self._agg[1]
+    def in_force(self, item: str) -> dict | None:
+        """The decision in force now (this session's view of the log: its start plus our own decisions)."""
+        if self._quorum is None:
+            self._quorum = load_quorum(self.data.run, "episodes")
+        votes = self.log.replay.votes(item)
+        return decide_item("episodes", votes, self._quorum) if votes else None
 
     def draw_body(self, cv: Canvas, top: int, height: int):
         it = self.items[self.pos]
@@ -162,7 +164,7 @@ class EpisodeScreen(ReviewScreen):
         for q in it["qa"][:3]:
             lines.append((f"Q: {q['question']}", ""))
             lines.append((f"   A: {q['answer']}", "ok"))
-        d = self.in_force().get(it["id"])
+        d = self.in_force(it["id"])
         lines.append(("", ""))
         lines.append(("in force: " + ("auto (published)" if d is None else
                       f"{d['decision']}" + (f" ({d['reason']})" if d.get("reason") else "")

@@ -26,9 +26,8 @@ class Target:
     record: dict
     candidates: list[dict] = field(default_factory=list)
 
-    @property
-    def ids(self) -> list[str]:
-        return [c["id"] for c in self.candidates]
+    def __post_init__(self):
+        self.ids = [c["id"] for c in self.candidates]
 
 
 class RunData:

@@ -121,6 +121,7 @@ class Replay:
 
     def __init__(self, entries=()):
         self.stacks: dict[tuple[str, str], list[tuple[int, dict]]] = {}
+        self.by_reviewer: dict[str, set[str]] = {}   # item -> reviewers with a decision in force
         self.seq = 0
         for e in entries:
             self.apply(e)
@@ -134,12 +135,18 @@ class Replay:
                 st.pop()
                 if not st:
                     del self.stacks[k]
+                    self.by_reviewer[e["item"]].discard(e["reviewer"])
         else:
             self.stacks.setdefault(k, []).append((self.seq, e))
+            self.by_reviewer.setdefault(e["item"], set()).add(e["reviewer"])
 
     def decision(self, reviewer: str, item: str) -> dict | None:
         st = self.stacks.get((reviewer, item))
         return st[-1][1] if st else None
+
+    def votes(self, item: str) -> dict[str, dict]:
+        """{reviewer: entry in force} for one item."""
+        return {r: self.stacks[(r, item)][-1][1] for r in sorted(self.by_reviewer.get(item, ()))}
 
     def by_item(self) -> dict[str, dict[str, dict]]:
         """{item: {reviewer: entry in force}}."""
@@ -307,14 +314,32 @@ def decide_item(kind: str, votes: dict[str, dict], quorum: Quorum) -> dict | Non
     return out
 
 
+def _stamp(p: Path):
+    try:
+        st = p.stat()
+        return st.st_size, st.st_mtime_ns
+    except FileNotFoundError:
+        return None
+
+
+_AGG: dict[tuple, tuple[tuple, dict]] = {}
+
+
 def aggregate(run_dir: Path, kind: str) -> dict[str, dict]:
-    """Items with a decision in force after quorum (see the module docstring), by item id."""
+    """Items with a decision in force after quorum (see the module docstring), by item id.
+    Cached per process until the log or ``review.yaml`` changes (the stages ask once per unit);
+    the per-item dicts are shared between calls and must not be mutated."""
     run_dir = Path(run_dir)
-    quorum = load_quorum(run_dir, kind)
-    by_item = Replay(read_entries(log_path(run_dir, kind))).by_item()
-    out = {}
-    for item in sorted(by_item):
-        d = decide_item(kind, by_item[item], quorum)
-        if d is not None:
-            out[item] = d
-    return out
+    path = log_path(run_dir, kind)
+    stamp = (_stamp(path), _stamp(reviews_dir(run_dir) / CONFIG))
+    hit = _AGG.get((str(run_dir), kind))
+    if hit is None or hit[0] != stamp:
+        quorum = load_quorum(run_dir, kind)
+        by_item = Replay(read_entries(path)).by_item()
+        out = {}
+        for item in sorted(by_item):
+            d = decide_item(kind, by_item[item], quorum)
+            if d is not None:
+                out[item] = d
+        hit = _AGG[(str(run_dir), kind)] = (stamp, out)
+    return dict(hit[1])   # a fresh outer dict; the per-item dicts are shared: read them, do not mutate

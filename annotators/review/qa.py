@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from .endpoints import load_rgb
 from .items import STAGE1, STAGE3
-from .log import MAX_ANSWER_CHARS, QA_REASONS, aggregate
+from .log import MAX_ANSWER_CHARS, QA_REASONS, decide_item, load_quorum
 from .screen import Canvas, ReviewScreen
 
 TEXT_ROWS = 11
@@ -25,7 +25,7 @@ class QAScreen(ReviewScreen):
         self.items = data.qa_items(include_all=include_all)
         self.input = None     # None | "reason" | "correct"
         self.typed = ""
-        self._agg = None
+        self._quorum = None
 
     def n_items(self):
         return len(self.items)
@@ -41,10 +41,12 @@ class QAScreen(ReviewScreen):
             if q["id"] == item_id:
                 self.pos = i
 
-    def in_force(self) -> dict:
-        if self._agg is None or self._agg[0] != self.log.replay.seq:
-            self._agg = (self.log.replay.seq, aggregate(self.data.run, "qa"))
-        return self._agg[1]
+    def in_force(self, item: str) -> dict | None:
+        """The decision in force now (this session's view of the log: its start plus our own decisions)."""
+        if self._quorum is None:
+            self._quorum = load_quorum(self.data.run, "qa")
+        votes = self.log.replay.votes(item)
+        return decide_item("qa", votes, self._quorum) if votes else None
 
     # -- drawing --------------------------------------------------------------------------------
     def draw_body(self, cv: Canvas, top: int, height: int):
@@ -88,7 +90,7 @@ class QAScreen(ReviewScreen):
         cv.text(y, 1, f"filters: self-consistency {'✓' if sc.get('ok') else '✗'} ({sc.get('source', '?')}: "
                       f"{sc.get('reason', '')}) · counterfactual: kept in {kept}/{len(it['episodes'])} episodes", "", w)
         y += 1
-        d = self.in_force().get(it["id"])
+        d = self.in_force(it["id"])
         force = "automatic verdicts (no reviewer decision in force)" if d is None else (
             f"{d['decision']}" + (f" → {d['answer']!r}" if d.get("answer") else "")
             + (f" ({d['reason']})" if d.get("reason") else "") + f" by {', '.join(d['reviewers'])}")

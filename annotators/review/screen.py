@@ -70,7 +70,7 @@ class Canvas:
             return 0, 0
         c, r = termimage.fit_cells(rgb.shape[0], rgb.shape[1], cols, rows)
         if self.mode in ("halfblock", "ascii"):
-            lines = termimage.halfblock(rgb, c, r) if self.mode == "halfblock" else termimage.ascii_art(rgb, c, r)
+            lines = _cells(self.mode, rgb, c, r)
             for i, ln in enumerate(lines):
                 self.rows[row + i].append((col, ln, "\0raw" + str(c)))
         else:
@@ -104,6 +104,22 @@ class Canvas:
 
     def plain(self) -> str:
         return "\n".join(self._line(segs, True).rstrip() for segs in self.rows).rstrip("\n") + "\n"
+
+
+_CELLS: dict = {}
+
+
+def _cells(mode: str, rgb: np.ndarray, c: int, r: int) -> list[str]:
+    """Half-block (or ASCII) lines of an image, cached: redrawing a screen re-sends the same views."""
+    key = (mode, id(rgb), rgb.shape, c, r)
+    hit = _CELLS.get(key)
+    if hit is not None and hit[0] is rgb:
+        return hit[1]
+    lines = termimage.halfblock(rgb, c, r) if mode == "halfblock" else termimage.ascii_art(rgb, c, r)
+    if len(_CELLS) > 512:
+        _CELLS.clear()
+    _CELLS[key] = (rgb, lines)
+    return lines
 
 
 KEYS = {"\r": "enter", "\n": "enter", "\x7f": "backspace", "\x08": "backspace", "\t": "tab", " ": "space",
@@ -210,7 +226,10 @@ class ReviewScreen:
 
     def frame(self, width: int, height: int) -> Canvas:
         cv = Canvas(width, height, self.mode)
-        done = sum(self.item_done(i) for i in range(self.n_items()))
+        seq = self.log.replay.seq
+        if getattr(self, "_done", (None,))[0] != seq:
+            self._done = (seq, sum(self.item_done(i) for i in range(self.n_items())))
+        done = self._done[1]
         head = (f" fgeqa review {self.kind} · {self.data.run.name} · reviewer {self.reviewer} · "
                 f"{self.item_title(self.pos)} · done {done}/{self.n_items()} ")
         cv.text(0, 0, head.ljust(width), "head")
