@@ -1,7 +1,6 @@
 """``fgeqa review endpoints|qa|episodes|status``."""
 from __future__ import annotations
 
-import argparse
 import re
 import sys
 from pathlib import Path
@@ -39,17 +38,17 @@ def register(sub) -> None:
                                    + EPILOG)
     rs = p.add_subparsers(dest="review_command", metavar="KIND")
     for kind, (short, long) in KIND_HELP.items():
-        k = rs.add_parser(kind, help=short, description=long, epilog=EPILOG,
-                          formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        k = rs.add_parser(kind, help=short, description=long, epilog=EPILOG)
         k.add_argument("run", help="run folder (built by `fgeqa run SPEC --out RUN`)")
         k.add_argument("--reviewer", help="your name as it goes into the log (letters, digits, _ . @ -)")
         k.add_argument("--import", dest="import_csv", metavar="CSV",
                        help="log the decisions of a CSV (item,decision[,note|answer|reason]) instead of the screen")
         k.add_argument("--export", metavar="CSV", help="write the aggregated decisions to a CSV and exit")
         k.add_argument("--images", choices=["auto", "halfblock", "kitty", "iterm", "sixel", "ascii"], default="auto",
-                       help="how views are drawn (auto: from TERM, TERM_PROGRAM, KITTY_WINDOW_ID, FGEQA_IMAGES)")
+                       help="how views are drawn (default auto: from TERM, TERM_PROGRAM, KITTY_WINDOW_ID, "
+                            "FGEQA_IMAGES; half-blocks unless the terminal says it shows pixels)")
         k.add_argument("--plain", action="store_true",
-                       help="print the first screen as plain text (images as ASCII) and exit")
+                       help="print the first screen as plain text (images as ASCII) and exit (for docs and scripts)")
         k.add_argument("--size", default=None, metavar="COLSxROWS", help="screen size (default: the terminal's)")
         if kind == "qa":
             k.add_argument("--all", action="store_true",

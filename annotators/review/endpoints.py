@@ -60,11 +60,16 @@ def layout(n: int, width: int, height: int, aspect: float = 1.0) -> tuple[int, i
     return 1, 1, max(MIN_TILE_W, width), max(2, height - CAPTION)
 
 
-def pre_scores(c: dict, ascii_only: bool = False) -> tuple[str, str]:
+def pre_scores(c: dict, ascii_only: bool = False, width: int = 999) -> tuple[str, str]:
+    """Two caption lines: visible fraction, occlusion, elevation/azimuth (dropped when narrow);
+    then the legible evidence parts."""
     ev = c["evidence"]
     occ = c.get("occlusion", 1 - ev["unoccluded"])
     deg = "" if ascii_only else "°"
-    line = f"vis {ev['visible_fraction']:.2f} occ {occ:.2f} {c.get('elevation_deg', 0):.0f}{deg}/{c.get('azimuth_deg', 0):.0f}{deg}"
+    line = f"vis {ev['visible_fraction']:.2f} occ {occ:.2f}"
+    angles = f" {c.get('elevation_deg', 0):.0f}{deg}/{c.get('azimuth_deg', 0):.0f}{deg}"
+    if len(line) + len(angles) <= width:
+        line += angles
     leg = ", ".join(c.get("legible", [])) or ("-" if ascii_only else "—")
     return line, ("BLOCKED " if c.get("blocked") else "") + "legible: " + leg
 
@@ -173,7 +178,7 @@ class EndpointScreen(ReviewScreen):
             label = f"{'✓ keep' if kept else '✗ reject':<8}{'•' if mine else ' '}"
             cv.text(y + ir, x + len(tag) + 1, label, "ok" if kept else "bad", tw - len(tag) - 1)
             cv.text(y + ir, x + len(tag) + 11, f"auto {'✓' if c.get('auto') else '✗'}", "dim", tw - len(tag) - 11)
-            l1, l2 = pre_scores(c)
+            l1, l2 = pre_scores(c, width=tw)
             cv.text(y + ir + 1, x, l1, "", tw)
             cv.text(y + ir + 2, x, l2, "bad" if c.get("blocked") else "", tw)
 
