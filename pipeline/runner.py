@@ -170,8 +170,20 @@ class Stage:
 _CTX: RunContext | None = None
 
 
-def _init_worker(spec: Spec, run_dir: str) -> None:
+def _die_with_parent() -> None:
+    """A worker must not outlive a killed run and race the rerun on the same unit (Linux)."""
+    try:
+        import ctypes
+        import signal
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def _init_worker(spec: Spec, run_dir: str, pool_worker: bool = False) -> None:
     global _CTX
+    if pool_worker:
+        _die_with_parent()
     _CTX = RunContext(spec, Path(run_dir))
 
 
@@ -214,7 +226,7 @@ class LocalExecutor:
         if self._pool is None:
             import multiprocessing as mp
             self._pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
-                                             initializer=_init_worker, initargs=(spec, str(run_dir)))
+                                             initializer=_init_worker, initargs=(spec, str(run_dir), True))
         futures = [self._pool.submit(_execute_in_worker, job) for job in jobs]
         for f in as_completed(futures):
             yield f.result()
@@ -268,6 +280,8 @@ class StageReport:
     skipped: int = 0
     failed: int = 0
     frames: int = 0
+    new_frames: int = 0          # frames rendered by this run (frames/s counts these)
+    render_s: float = 0.0        # time inside the renderer, summed over the units this run did
     wall_s: float = 0.0
     dropped: dict = field(default_factory=dict)
     kept: int = 0
@@ -332,6 +346,8 @@ class Runner:
                 for summary in self.executor.map(self.spec, self.run_dir, jobs):
                     report.done += 1
                     _merge(report, summary)
+                    report.new_frames += summary.get("frames", 0)
+                    report.render_s += summary.get("render_s", 0.0)
                     bar.update(1)
                 bar.close()
                 report.wall_s = time.perf_counter() - t0
@@ -345,6 +361,11 @@ class Runner:
                                                 kept=pub["episodes"], dropped=pub["dropped"],
                                                 wall_s=time.perf_counter() - t0))
             ctx.close()
+            # timings of this invocation, for benchmarks; not part of the dataset (never hashed)
+            write_json_atomic(self.run_dir / "run_report.json",
+                              {"workers": getattr(self.executor, "workers", None),
+                               "executor": type(self.executor).__name__,
+                               "stages": [r.__dict__ for r in self.reports]})
         finally:
             self.executor.close()
             fcntl.flock(lock, fcntl.LOCK_UN)
@@ -357,6 +378,6 @@ def summary_table(reports: list[StageReport]) -> str:
             "| --- | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: |"]
     for r in reports:
         dropped = ", ".join(f"{k}: {v}" for k, v in sorted(r.dropped.items())) or "-"
-        fps = f"{r.frames / r.wall_s:.1f}" if r.frames and r.wall_s > 0 and r.done else "-"
+        fps = f"{r.new_frames / r.wall_s:.1f}" if r.new_frames and r.wall_s > 0 else "-"
         rows.append(f"| {r.title} | {r.done} | {r.skipped} | {r.failed} | {r.kept} | {dropped} | {r.frames} | {fps} | {r.wall_s:.1f} |")
     return "\n".join(rows)

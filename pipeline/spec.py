@@ -44,8 +44,8 @@ class StartSpec:
     """Phase 1: where episodes begin. The paper hands over from a macroscopic search agent: the
     target has just entered the view, from a distance."""
     per_target: int = 2                                   # start locations per target
-    distance_m: tuple[float, float] = (12.0, 22.0)        # horizontal distance to the target
-    altitude_m: tuple[float, float] = (4.0, 10.0)         # height above ground
+    distance_m: tuple[float, float] = (8.0, 16.0)         # horizontal distance to the target
+    altitude_m: tuple[float, float] = (4.0, 9.0)          # height above ground
     yaw_offsets_deg: tuple[float, ...] = (0.0, 15.0, -15.0, 30.0, -30.0)  # from the line of sight
     min_clearance_m: float = 1.0                          # free space around a start, beyond the UAV radius
     attempts: int = 64                                    # candidate positions tried per start

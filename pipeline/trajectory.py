@@ -51,19 +51,30 @@ class Flight:
 
 @dataclass(frozen=True)
 class Variant:
-    """A family of paths: which way round the target, and how high to arc over obstacles."""
+    """A family of paths. ``orbit`` paths circle the target (which way round, how high an arc);
+    ``lift`` paths are a cubic Bezier that rises straight up from the start, crosses above the
+    obstacles and comes straight down onto the endpoint (for street canyons and tree cover)."""
     name: str
     long_way: bool = False
     arc_m: float = 0.0
+    lift_m: float = 0.0        # > 0: a lift path, its control points this far above the higher end
 
 
 # Tried in order; the first that does not collide is flown.
 VARIANTS = (Variant("direct"), Variant("arc4", arc_m=4.0), Variant("long_way", long_way=True),
-            Variant("arc8", arc_m=8.0), Variant("long_way_arc4", long_way=True, arc_m=4.0))
+            Variant("lift6", lift_m=6.0), Variant("arc8", arc_m=8.0), Variant("lift12", lift_m=12.0),
+            Variant("long_way_arc8", long_way=True, arc_m=8.0), Variant("lift20", lift_m=20.0),
+            Variant("lift30", lift_m=30.0))
 
 
 def _geometric_path(p0: np.ndarray, p1: np.ndarray, centre: np.ndarray, s: np.ndarray, variant: Variant):
     """Positions along the path at shares ``s`` in [0, 1] (already time-warped)."""
+    if variant.lift_m > 0:
+        top = max(p0[2], p1[2]) + variant.lift_m
+        c1 = np.array([p0[0], p0[1], top])
+        c2 = np.array([p1[0], p1[1], top])
+        t = s[:, None]
+        return ((1 - t) ** 3) * p0 + 3 * ((1 - t) ** 2) * t * c1 + 3 * (1 - t) * t ** 2 * c2 + t ** 3 * p1
     d0, d1 = p0[:2] - centre[:2], p1[:2] - centre[:2]
     r0, r1 = np.hypot(*d0), np.hypot(*d1)
     a0, a1 = math.atan2(d0[1], d0[0]), math.atan2(d1[1], d1[0])
@@ -168,7 +179,9 @@ def perturb_flight(flight: Flight, end: Pose, centre, uav: UAVSpec, spec: Pertur
                      wrap_angle(p.yaw + dyaw), min(max(p.pitch + dpitch, lo), hi))
     look_yaw, _ = _look(disturbed.position, np.asarray(centre, float), uav)
     # the recovery keeps the flight's way round, arcing no higher than what is left of its arc
-    rest = Variant(flight.variant.name, long_way=False, arc_m=flight.variant.arc_m * math.sin(math.pi * k / (flying - 1)))
+    left = math.sin(math.pi * k / (flying - 1))
+    rest = Variant(flight.variant.name, long_way=False, arc_m=flight.variant.arc_m * left,
+                   lift_m=flight.variant.lift_m * left)
     recovery = _plan(disturbed, end.position, np.asarray(centre, float), uav, fps, rest,
                      yaw_offset=wrap_angle(disturbed.yaw - look_yaw))
     recovery[-1] = end

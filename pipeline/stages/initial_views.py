@@ -1,7 +1,7 @@
 """Phase 1: sub-optimal initial views.
 
 A start location stands where a macroscopic search would hand over: some distance from the
-target, at altitude, in free air. The base yaw is the line of sight from the start to the target;
+target, at altitude, in free air with open sky above it. The base yaw is the line of sight from the start to the target;
 offsets of 0, +-15 and +-30 degrees give five poses per start, the gimbal pitched toward the
 target. Every pose is rendered and its evidence (what it shows of the target) recorded.
 """
@@ -15,6 +15,9 @@ from ..geometry import Pose, wrap_angle
 from ..runner import Stage
 from ..spec import derive_seed
 from ..views import save_view, view_record
+
+
+OPEN_SKY_M = 25.0
 
 
 def start_positions(world, target, spec, rng) -> list[np.ndarray]:
@@ -32,7 +35,8 @@ def start_positions(world, target, spec, rng) -> list[np.ndarray]:
             p = np.array([cx + d * math.cos(a), cy + d * math.sin(a), rng.uniform(*s.altitude_m)])
             if max(abs(p[0]), abs(p[1])) > world.scene.extent - need:
                 continue
-            if world.clearance(p) >= need:
+            # open sky above: a flight can always climb out before crossing to the target
+            if world.clearance(p) >= need and not world.segment_collides(p, p + [0.0, 0.0, OPEN_SKY_M]):
                 starts.append(p)
                 break
     return starts

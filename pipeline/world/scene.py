@@ -9,8 +9,12 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass, field
 
+import typing
+
 import numpy as np
-import trimesh
+
+if typing.TYPE_CHECKING:  # trimesh is imported where meshes are made, not to read scene data
+    import trimesh
 
 # The seven question categories of the paper, in its order.
 CATEGORIES = (
@@ -73,6 +77,7 @@ class Body:
 
     def world_mesh(self, part: Part | None = None) -> trimesh.Trimesh:
         """The body (or one part) in world coordinates."""
+        import trimesh
         parts = [part] if part is not None else self.parts
         m = trimesh.util.concatenate([p.mesh for p in parts]) if len(parts) > 1 else parts[0].mesh.copy()
         m.apply_transform(self.transform())
