@@ -134,21 +134,21 @@ class OutputSpec:
 
 @dataclass(frozen=True)
 class Spec:
-    name: str = "dataset"
-    seed: int = 0
-    environments: tuple[EnvironmentSpec, ...] = tuple(EnvironmentSpec(e) for e in ENVIRONMENTS)
-    starts: StartSpec = field(default_factory=StartSpec)
-    camera: CameraSpec = field(default_factory=CameraSpec)
-    visibility: VisibilitySpec = field(default_factory=VisibilitySpec)
-    hemisphere: HemisphereSpec = field(default_factory=HemisphereSpec)
-    endpoints: EndpointSpec = field(default_factory=EndpointSpec)
-    uav: UAVSpec = field(default_factory=UAVSpec)
-    perturbation: PerturbationSpec = field(default_factory=PerturbationSpec)
-    qa: QASpec = field(default_factory=QASpec)
-    splits: SplitSpec = field(default_factory=SplitSpec)
-    annotators: AnnotatorsConfig = field(default_factory=AnnotatorsConfig)
-    generic_vqa: GenericVQASpec = field(default_factory=GenericVQASpec)
-    output: OutputSpec = field(default_factory=OutputSpec)
+    name: str = "dataset"           # the run folder defaults to runs/<name>
+    seed: int = 0                   # every unit's seed derives from it and the unit's id
+    environments: tuple[EnvironmentSpec, ...] = tuple(EnvironmentSpec(e) for e in ENVIRONMENTS)  # scenes to build
+    starts: StartSpec = field(default_factory=StartSpec)              # phase 1
+    camera: CameraSpec = field(default_factory=CameraSpec)            # every render
+    visibility: VisibilitySpec = field(default_factory=VisibilitySpec)  # phase 2
+    hemisphere: HemisphereSpec = field(default_factory=HemisphereSpec)  # phase 3 candidates
+    endpoints: EndpointSpec = field(default_factory=EndpointSpec)     # phase 3 review
+    uav: UAVSpec = field(default_factory=UAVSpec)                     # limits for flights and collision
+    perturbation: PerturbationSpec = field(default_factory=PerturbationSpec)  # recovery samples
+    qa: QASpec = field(default_factory=QASpec)                        # QA generation
+    splits: SplitSpec = field(default_factory=SplitSpec)              # by target
+    annotators: AnnotatorsConfig = field(default_factory=AnnotatorsConfig)  # who answers each question
+    generic_vqa: GenericVQASpec = field(default_factory=GenericVQASpec)  # LLaVA-Instruct mix-in
+    output: OutputSpec = field(default_factory=OutputSpec)            # shards
     base_dir: str = field(default="", metadata={"internal": True})  # folder of the spec file
 
     # -- derived -------------------------------------------------------------------------
@@ -343,3 +343,58 @@ def load_spec(path: str | Path) -> Spec:
     if data is not None and not isinstance(data, dict):
         raise SpecError(f"{p}: the spec must be a mapping of fields")
     return spec_from_dict(data or {}, base_dir=str(p.parent.resolve()), source=str(p))
+
+
+def schema_markdown() -> str:
+    """The spec's fields, types, defaults and comments as Markdown (manifests/README.md)."""
+    import inspect
+    import re
+    from annotators.config import AnnotatorConfig, JudgePanelConfig
+
+    def section(cls, title: str) -> list[str]:
+        doc = inspect.getdoc(cls) or ""
+        out = [f"### `{title}`", ""]
+        if doc and not doc.startswith(cls.__name__ + "("):
+            out += [doc, ""]
+        out += ["| field | type | default | meaning |", "| --- | --- | --- | --- |"]
+        comments = {}
+        for line in inspect.getsource(cls).splitlines():
+            m = re.match(r"\s+(\w+):\s*[^=#]+(?:=[^#]*)?#\s*(.*)$", line)
+            if m:
+                comments[m.group(1)] = m.group(2).strip()
+        hints = typing.get_type_hints(cls)
+        for f in dataclasses.fields(cls):
+            if f.metadata.get("internal"):
+                continue
+            if f.default is not dataclasses.MISSING:
+                default = f.default
+            elif f.default_factory is not dataclasses.MISSING:
+                default = f.default_factory()
+            else:
+                default = ""
+            if dataclasses.is_dataclass(default):
+                shown = "see below"
+            elif isinstance(default, tuple) and default and dataclasses.is_dataclass(default[0]):
+                shown = "see below"
+            else:
+                shown = f"`{json.dumps(default)}`"
+            tp = getattr(hints[f.name], "__name__", str(hints[f.name]).replace("typing.", ""))
+            out.append(f"| `{f.name}` | {tp} | {shown} | {comments.get(f.name, '')} |")
+        return out + [""]
+
+    lines = ["# Dataset specs", "",
+             "A spec is a YAML file; every field has a default and a file states only what it changes. "
+             "`fgeqa run` checks it before writing anything and names the file and field of any mistake.",
+             "Shipped: `default.yaml` (the embedded default, `make dataset`) and `smoke.yaml` (all five "
+             "stages in well under a minute).", "",
+             "This page is generated from `pipeline/spec.py` (`python -c 'from pipeline.spec import "
+             "schema_markdown; print(schema_markdown())' > manifests/README.md`).", ""]
+    lines += section(Spec, "top level")
+    for f in dataclasses.fields(Spec):
+        tp = typing.get_type_hints(Spec)[f.name]
+        if dataclasses.is_dataclass(tp):
+            lines += section(tp, f.name)
+    lines += section(EnvironmentSpec, "environments[]")
+    lines += section(AnnotatorConfig, "annotators.<question> (visibility, qa_generation, qa_verification, counterfactual, answerer)")
+    lines += section(JudgePanelConfig, "annotators.judges")
+    return "\n".join(lines).rstrip() + "\n"

@@ -243,3 +243,9 @@ def test_invalid_spec_exits_naming_the_field_and_writes_nothing(tmp_path, patch,
     assert r.returncode == 2
     assert str(spec) in r.stderr and needle in r.stderr, r.stderr
     assert not out.exists()
+
+
+def test_spec_schema_page_is_up_to_date():
+    from pipeline.spec import schema_markdown
+    assert (ROOT / "manifests" / "README.md").read_text() == schema_markdown(), \
+        "regenerate manifests/README.md (see its header)"
