@@ -55,7 +55,7 @@ def train_rates(manifest: Path, out: Path, cfg, device: str, steps: int) -> dict
     train(manifest, out / "s2", s2, init=out / "s1", device=device, progress=False)
     rates = {}
     for stage in ("s1", "s2"):
-        rows = list(csv.DictReader((out / stage / "loss.csv").open()))[8:]
+        rows = list(csv.DictReader((out / stage / "loss.csv").open()))[6:]
         for kind in sorted({r["kind"] for r in rows}):
             # samples/s from the wall time between logged steps: includes waiting for data
             xs = [float(r["samples_per_s"]) for r in rows if r["kind"] == kind]
@@ -64,7 +64,7 @@ def train_rates(manifest: Path, out: Path, cfg, device: str, steps: int) -> dict
     return rates
 
 
-def measure(device: str = "cpu", steps: int = 40, batch_size: int | None = None) -> str:
+def measure(device: str = "cpu", steps: int = 26, batch_size: int | None = None) -> str:
     import torch
     from train.config import Config
     cfg = Config()
@@ -88,7 +88,7 @@ def measure(device: str = "cpu", steps: int = 40, batch_size: int | None = None)
         "## Trainer (compact ScoutVLA)", "",
         f"Data: {source}. Device: {dev}. Compact config (image {cfg.model.image_size}px, width "
         f"{cfg.model.width}, depth {cfg.model.depth}, expert width {cfg.model.expert_width}), batch {B}, "
-        f"{steps} steps per stage (first 8 dropped). Command: `python -m bench` "
+        f"{steps} steps per stage (first 6 dropped). Command: `python -m bench` "
         f"(or `python bench/train_gpu.py` on a GPU).", "",
         "| what | samples/s |", "|---|---:|",
         f"| stage 1 training (flow matching, everything trainable) | {rates['all']:.1f} |",

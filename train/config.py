@@ -75,7 +75,8 @@ class TrainConfig:
     keep_checkpoints: int = 2
     log_every: int = 1
     workers: int = 1
-    threads: int = 0                 # torch intra-op threads; 0 = torch's default
+    threads: int = 1                 # torch intra-op threads (0 = torch default); 1 keeps a 2-core
+                                     # machine from thrashing between OpenMP threads and data workers
 
 
 @dataclass(frozen=True)
