@@ -53,8 +53,8 @@ class DataConfig:
 class TrainConfig:
     stage: int = 1
     steps: int = 0                   # 0 = the stage's default below
-    stage1_steps: int = 1500         # ~2.4 epochs of a 20k-frame run at batch 32
-    stage2_steps: int = 1200
+    stage1_steps: int = 1200         # ~2.4 epochs of a 16k-frame train split at batch 32
+    stage2_steps: int = 1000
     batch_size: int = 32
     lr: float = 1e-3                 # peak; language-step semantic params use this in stage 2
     stage2_lr: float = 5e-4

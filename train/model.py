@@ -291,7 +291,9 @@ class ScoutVLA(nn.Module):
         return F.cross_entropy(logits[am], tgt[am])
 
     @torch.no_grad()
-    def greedy(self, batch, bos_id: int, eos_id: int, max_tokens: int) -> list[list[int]]:
+    def greedy(self, batch, bos_id: int, eos_id: int, max_tokens: int,
+               banned: tuple[int, ...] = ()) -> list[list[int]]:
+        """Greedy decoding (temperature 0); ``banned`` ids (pad, bos, separators) are never emitted."""
         cache, valid = self.prefix(batch)
         B = valid.shape[0]
         ids = torch.full((B, 1), bos_id, dtype=torch.long, device=valid.device)
@@ -302,7 +304,10 @@ class ScoutVLA(nn.Module):
         for i in range(max_tokens):
             one = torch.ones(B, 1, 1, dtype=torch.bool, device=valid.device)
             logits, new = self.answer_logits(cache, ctx_valid, ids, start + i, one)
-            nxt = logits[:, -1].argmax(-1)
+            last = logits[:, -1]
+            if banned:
+                last = last.index_fill(1, torch.tensor(banned, device=last.device), float("-inf"))
+            nxt = last.argmax(-1)
             for b in range(B):
                 if not done[b]:
                     if int(nxt[b]) == eos_id:

@@ -79,5 +79,6 @@ class Policy:
         q_ids, q_mask = self._question(question)
         b = {"image": self._image(rgb), "q_ids": q_ids, "q_mask": q_mask}
         ids = self.model.greedy(language_inputs(b, self.cfg.model.image_slots, self.device),
-                                self.tok.bos_id, self.tok.eos_id, max_tokens)[0]
+                                self.tok.bos_id, self.tok.eos_id, max_tokens,
+                                banned=(self.tok.pad_id, self.tok.unk_id, self.tok.bos_id, self.tok.sep_id))[0]
         return self.tok.decode(ids)[:32]
