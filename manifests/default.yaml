@@ -25,3 +25,8 @@ splits:
   test: 0.2
 output:
   episodes_per_shard: 64
+# Generic VQA mixed into the language stage. The shipped fixture is a small file in the
+# LLaVA-Instruct-150K layout; point these at the real JSON and a COCO image folder to use it.
+generic_vqa:
+  json: ../annotators/fixtures/llava_mini/llava_instruct_mini.json
+  images: ../annotators/fixtures/llava_mini/images
