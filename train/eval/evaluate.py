@@ -85,6 +85,15 @@ def select_items(manifest: dict, cfg: EvalConfig) -> list[tuple[dict, dict]]:
     return items
 
 
+def _spread(items: list[tuple[dict, dict]], n: int) -> list[int]:
+    """``n`` item indices, one target after another (the first item of each target first)."""
+    firsts, rest, seen = [], [], set()
+    for i, (ep, _) in enumerate(items):
+        (rest if ep["target"] in seen else firsts).append(i)
+        seen.add(ep["target"])
+    return (firsts + rest)[:n]
+
+
 def _target_index(ep: dict) -> int:
     scene, _, t = ep["target"].rpartition("/")
     if scene != ep["scene"] or not t.startswith("t") or not t[1:].isdigit():
@@ -156,6 +165,8 @@ def evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig = EvalCo
     by_scene: dict[str, list[int]] = defaultdict(list)
     for i, (ep, _qa) in enumerate(items):
         by_scene[ep["scene"]].append(i)
+    plot_ids = set(_spread(items, cfg.plot_episodes))
+    gif_ids = set(_spread(items, cfg.gif_episodes))
     readers: dict[str, ShardReader] = {}
     bar = tqdm(total=len(items) * len(policies) * len(seeds), desc="eval", unit="flight", disable=not progress)
     try:
@@ -238,14 +249,14 @@ def evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig = EvalCo
                         for h in own_heads:
                             a = own if h is p else h.answer(rgb_seen, qa["question"])
                             row[h.name].append((qa["question"], qa["answer"], a))
-                    if len(plots) < cfg.plot_episodes:
+                    if i in plot_ids:
                         plots.append({"episode": ep["id"], "question": qa["question"],
                                       "target": [float(c) for c in target.centre],
                                       "footprints": _footprints(scene),
                                       "expert": np.asarray(episode.states)[:, :3].tolist(),
                                       "paths": {n: [list(q.position) for q in ro.poses] for n, ro in item_paths.items()},
                                       "ends": {n: ro.end for n, ro in item_paths.items()}})
-                    if len(gifs) < cfg.gif_episodes:
+                    if i in gif_ids:
                         frames = {}
                         for n, ro in item_paths.items():
                             poses = ro.poses[::2] + ([ro.poses[-1]] if (len(ro.poses) - 1) % 2 else [])
