@@ -258,7 +258,6 @@ class RayExecutor:
 
         @ray.remote
         def task(spec, run_dir, job):
-            global _CTX
             if _CTX is None or _CTX.run_dir != Path(run_dir):
                 _init_worker(spec, run_dir)
             return execute_unit(*job)

@@ -5,7 +5,6 @@ import dataclasses
 import math
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from .geometry import Pose

@@ -155,7 +155,7 @@ class LanguageDataset(Dataset):
             self.items.append((-1, len(self.vqa_images), s["question"], s["answer"]))
             self.vqa_images.append(s["image"])
         if not self.items:
-            raise ValueError(f"manifest has no QA or generic VQA samples for split {split!r}")
+            raise ValueError(f"manifest has no QA or generic VQA samples for this split")
         self.tokenizer_json, self._tok = tokenizer_json, None
         self.image_size, self.max_q, self.max_a = image_size, max_question_tokens, max_answer_tokens
 

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .log import EPISODE_REASONS, decide_item, load_quorum, reviews_dir
-from .screen import Canvas, ReviewScreen
+from .log import EPISODE_REASONS, reviews_dir
+from .screen import Canvas, ItemReviewScreen
 
 KEY_FRAMES = 6
 
@@ -82,30 +82,15 @@ def plot_trajectory(states: np.ndarray, perturbed_at: int, target_xy, title: str
     return rgb
 
 
-class EpisodeScreen(ReviewScreen):
+class EpisodeScreen(ItemReviewScreen):
     kind = "episodes"
+    noun = "episode"
 
     def __init__(self, data, log, reviewer, mode):
-        super().__init__(data, log, reviewer, mode)
-        self.items = data.episode_items()
+        super().__init__(data, log, reviewer, mode, data.episode_items())
         self.choosing = False
         self._readers = {}
-        self._quorum = None
         self.plots = reviews_dir(data.run) / "plots"
-
-    def n_items(self):
-        return len(self.items)
-
-    def item_title(self, i):
-        return f"episode {i + 1}/{len(self.items)} {self.items[i]['id']}" if self.items else "no episodes"
-
-    def item_done(self, i):
-        return self.log.replay.decision(self.reviewer, self.items[i]["id"]) is not None
-
-    def goto_item(self, item_id):
-        for i, e in enumerate(self.items):
-            if e["id"] == item_id:
-                self.pos = i
 
     @functools.lru_cache(maxsize=8)
     def loaded(self, i: int):
@@ -124,13 +109,6 @@ class EpisodeScreen(ReviewScreen):
                                f"{it['id']} · {meta.get('path_length_m', 0):.1f} m",
                                self.plots / f"{it['id'].replace('/', '__')}.png")
         return idx, frames, plot
-
-    def in_force(self, item: str) -> dict | None:
-        """The decision in force now (this session's view of the log: its start plus our own decisions)."""
-        if self._quorum is None:
-            self._quorum = load_quorum(self.data.run, "episodes")
-        votes = self.log.replay.votes(item)
-        return decide_item("episodes", votes, self._quorum) if votes else None
 
     def draw_body(self, cv: Canvas, top: int, height: int):
         it = self.items[self.pos]

@@ -11,42 +11,20 @@ from __future__ import annotations
 
 from .endpoints import load_rgb
 from .items import STAGE1, STAGE3
-from .log import MAX_ANSWER_CHARS, QA_REASONS, decide_item, load_quorum
-from .screen import Canvas, ReviewScreen
+from .log import MAX_ANSWER_CHARS, QA_REASONS
+from .screen import Canvas, ItemReviewScreen
 
 TEXT_ROWS = 11
 
 
-class QAScreen(ReviewScreen):
+class QAScreen(ItemReviewScreen):
     kind = "qa"
+    noun = "QA"
 
     def __init__(self, data, log, reviewer, mode, include_all: bool = False):
-        super().__init__(data, log, reviewer, mode)
-        self.items = data.qa_items(include_all=include_all)
+        super().__init__(data, log, reviewer, mode, data.qa_items(include_all=include_all))
         self.input = None     # None | "reason" | "correct"
         self.typed = ""
-        self._quorum = None
-
-    def n_items(self):
-        return len(self.items)
-
-    def item_title(self, i):
-        return f"QA {i + 1}/{len(self.items)} {self.items[i]['id']}" if self.items else "no QA"
-
-    def item_done(self, i):
-        return self.log.replay.decision(self.reviewer, self.items[i]["id"]) is not None
-
-    def goto_item(self, item_id):
-        for i, q in enumerate(self.items):
-            if q["id"] == item_id:
-                self.pos = i
-
-    def in_force(self, item: str) -> dict | None:
-        """The decision in force now (this session's view of the log: its start plus our own decisions)."""
-        if self._quorum is None:
-            self._quorum = load_quorum(self.data.run, "qa")
-        votes = self.log.replay.votes(item)
-        return decide_item("qa", votes, self._quorum) if votes else None
 
     # -- drawing --------------------------------------------------------------------------------
     def draw_body(self, cv: Canvas, top: int, height: int):

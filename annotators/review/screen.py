@@ -328,3 +328,36 @@ class ReviewScreen:
 
     def on_timeout(self) -> None:
         pass
+
+
+class ItemReviewScreen(ReviewScreen):
+    """A screen over a flat list of items (QA pairs, episodes), one decision per item."""
+
+    noun = "item"
+
+    def __init__(self, data, log, reviewer: str, mode: str, items: list[dict]):
+        super().__init__(data, log, reviewer, mode)
+        self.items = items
+        self._quorum = None
+
+    def n_items(self):
+        return len(self.items)
+
+    def item_title(self, i):
+        return f"{self.noun} {i + 1}/{len(self.items)} {self.items[i]['id']}" if self.items else f"no {self.kind}"
+
+    def item_done(self, i):
+        return self.log.replay.decision(self.reviewer, self.items[i]["id"]) is not None
+
+    def goto_item(self, item_id):
+        for i, it in enumerate(self.items):
+            if it["id"] == item_id:
+                self.pos = i
+
+    def in_force(self, item: str) -> dict | None:
+        """The decision in force now (this session's view of the log: its start plus our own decisions)."""
+        from .log import decide_item, load_quorum
+        if self._quorum is None:
+            self._quorum = load_quorum(self.data.run, self.kind)
+        votes = self.log.replay.votes(item)
+        return decide_item(self.kind, votes, self._quorum) if votes else None

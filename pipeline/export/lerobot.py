@@ -18,7 +18,6 @@ where that question can be answered.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -31,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..runner import sha256_file
 from . import ExportError
 
 CODEBASE_VERSION = "v3.0"
@@ -335,12 +335,6 @@ def _qa_rows(qa_list: list[dict]) -> list[dict]:
     return rows
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _select_episodes(manifest: dict, split: str, manifest_path: str) -> list[dict]:
@@ -438,7 +432,7 @@ def _write(manifest: dict, mpath: str, episodes: list[dict], root: Path, config:
             if not path.is_file():
                 raise ExportError(f"{mpath}: shard {rel!r}: no such file {path}")
             want = (shard_meta.get(rel) or {}).get("sha256")
-            if want and _sha256(path) != want:
+            if want and sha256_file(path) != want:
                 raise ExportError(f"{path}: sha256 differs from the manifest's (shard changed or damaged)")
             try:
                 readers[rel] = ShardReader(path)
