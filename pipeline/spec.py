@@ -387,8 +387,7 @@ def schema_markdown() -> str:
              "`fgeqa run` checks it before writing anything and names the file and field of any mistake.",
              "Shipped: `default.yaml` (the embedded default, `make dataset`) and `smoke.yaml` (all five "
              "stages in well under a minute).", "",
-             "This page is generated from `pipeline/spec.py` (`python -c 'from pipeline.spec import "
-             "schema_markdown; print(schema_markdown())' > manifests/README.md`).", ""]
+             "This page is generated from `pipeline/spec.py`: `python -m pipeline.spec > manifests/README.md`.", ""]
     lines += section(Spec, "top level")
     for f in dataclasses.fields(Spec):
         tp = typing.get_type_hints(Spec)[f.name]
@@ -398,3 +397,8 @@ def schema_markdown() -> str:
     lines += section(AnnotatorConfig, "annotators.<question> (visibility, qa_generation, qa_verification, counterfactual, answerer)")
     lines += section(JudgePanelConfig, "annotators.judges")
     return "\n".join(lines).rstrip() + "\n"
+
+
+if __name__ == "__main__":
+    import sys
+    sys.stdout.write(schema_markdown())
