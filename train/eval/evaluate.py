@@ -102,11 +102,14 @@ def _target_index(ep: dict) -> int:
 
 
 def _footprints(scene) -> list[list[float]]:
+    """Axis-aligned xy boxes of the scene's standing bodies, for the top-down plots."""
     out = []
     for b in scene.bodies:
         if b.kind == "ground":
             continue
         lo, hi = b.world_mesh().bounds
+        if hi[2] - lo[2] < 0.5:       # flat ground cover (roads, water, decks) would hide the map
+            continue
         out.append([float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])])
     return out
 

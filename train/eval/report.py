@@ -116,7 +116,7 @@ def plot_trajectories(plots: list[dict], path: Path) -> None:
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for ax, pl in zip(axes.flat, plots):
         for x0, y0, x1, y1 in pl["footprints"]:
-            ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.8", zorder=0))
+            ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.75", alpha=0.5, lw=0, zorder=0))
         e = np.asarray(pl["expert"])
         ax.plot(e[:, 0], e[:, 1], "k--", lw=2, label="expert (recorded)")
         for j, (name, pts) in enumerate(pl["paths"].items()):
