@@ -38,6 +38,8 @@ from .rollout import EpisodeInfo, EvalPolicy, fly
 
 FORMAT = "fgeqa-eval/1"
 SPLITS = ("train", "val", "test", "all")
+GIF_FRAMES = 40             # at most this many frames per GIF item (the flights are subsampled)
+GIF_TILE_PX = 96            # tile width in the GIF
 
 
 class EvalError(ValueError):
@@ -159,7 +161,8 @@ def evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig = EvalCo
     plans = {p.id: p for p in spec.scene_plans()}
     own_heads = [p for p in policies if p.answers]
     seeds = list(range(cfg.seeds))
-    gif_camera = (Camera(camera.width // 2, camera.height // 2, camera.fov_deg) if camera.width >= 160 else camera)
+    scale = min(1.0, GIF_TILE_PX / camera.width)
+    gif_camera = Camera(max(16, round(camera.width * scale)), max(16, round(camera.height * scale)), camera.fov_deg)
 
     records: dict[str, list[dict]] = {p.name: [] for p in policies}
     # Table 3: for each view source, answers of each answerer on the same frozen terminal views
@@ -261,8 +264,9 @@ def evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig = EvalCo
                                       "ends": {n: ro.end for n, ro in item_paths.items()}})
                     if i in gif_ids:
                         frames = {}
+                        stride = max(1, math.ceil(max(len(ro.poses) for ro in item_paths.values()) / GIF_FRAMES))
                         for n, ro in item_paths.items():
-                            poses = ro.poses[::2] + ([ro.poses[-1]] if (len(ro.poses) - 1) % 2 else [])
+                            poses = ro.poses[::stride] + ([ro.poses[-1]] if (len(ro.poses) - 1) % stride else [])
                             frames[n] = [world.render(q, gif_camera).rgb for q in poses]
                         gifs.append({"episode": ep["id"], "question": qa["question"], "frames": frames})
     finally:
