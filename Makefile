@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 RUN ?= runs/default
 
-.PHONY: venv dataset smoke test bench train export clean
+.PHONY: venv dataset smoke test bench train eval export clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -31,6 +31,9 @@ bench: venv
 train: venv
 	$(BIN)/fgeqa train $(RUN)/manifest.json --stage 1 --out runs/train-stage1
 	$(BIN)/fgeqa train $(RUN)/manifest.json --stage 2 --init runs/train-stage1 --out runs/train-stage2
+
+eval: venv
+	$(BIN)/fgeqa eval $(RUN) --policy expert,stay,blind,random --policy compact-stage2=runs/train-stage2 --seeds 3 --out runs/eval-default
 
 export: venv
 	$(BIN)/fgeqa export lerobot $(RUN) runs/lerobot-default

@@ -57,6 +57,9 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         print(f"bench: running {name} ...", file=sys.stderr, flush=True)
         body = mod.main()
+        if not isinstance(body, str):   # a benchmark that cannot run here (e.g. no GPU) says so itself
+            print(f"bench: {name} gave no section (nothing measured on this machine)", file=sys.stderr)
+            continue
         print(f"bench: {name} done in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
         text = out.read_text() if out.exists() else ""
         tmp = out.with_name(f".{out.name}.tmp{os.getpid()}")

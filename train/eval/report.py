@@ -61,8 +61,10 @@ def table2(metrics: dict) -> str | None:
         own = p["answers"] == "own"
         cells = [_ms(p["summary"][k]) if own or k in ("tdr", "dt", "atl") else "--" for k, _ in T1_COLS]
         lines.append(f"| {name} ({p['type'].lower()}) | " + " | ".join(cells) + " |")
-    lines += ["", "\"--\": the model gives no calibrated short answers (no stage-2 language head), so SSR "
-              "and the QA metrics are not applicable; Table 1 scores its views with the shared answerer."]
+    if any(p["answers"] != "own" for p in models.values()):
+        lines += ["", "\"--\": a model without a trained answer head (a stage-1 checkpoint, or one trained "
+                  "--no-lmadapter) gives no short answers of its own, so SSR and the QA metrics are not "
+                  "applicable; Table 1 scores its views with the shared answerer."]
     return "\n".join(lines) + "\n"
 
 
