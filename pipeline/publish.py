@@ -19,7 +19,7 @@ import numpy as np
 
 from . import decisions
 from .manifest import FORMAT
-from .runner import CODE_VERSION, RunContext, sha256_file, write_json_atomic
+from .runner import CODE_VERSION, RunContext, sha256_file, source_digest, write_json_atomic
 from .shards import ShardReader, ShardWriter
 
 
@@ -50,7 +50,7 @@ def publish(ctx: RunContext, units) -> dict:
     vqa_key = ""
     if spec.generic_vqa.json:
         vqa_key = sha256_file(Path(spec.base_dir) / spec.generic_vqa.json)
-    key = hashlib.sha256(json.dumps([CODE_VERSION, spec.part_hash("splits", "output", "generic_vqa", "seed"),
+    key = hashlib.sha256(json.dumps([CODE_VERSION, source_digest(("pipeline.publish", "pipeline.shards")), spec.part_hash("splits", "output", "generic_vqa", "seed"),
                                      [(u.id, recs4[u.id]["key"], recs5[u.id]["key"]) for u in units],
                                      decisions.digest(review, ""), vqa_key]).encode()).hexdigest()
     manifest_path = run / "manifest.json"

@@ -26,8 +26,29 @@ from pathlib import Path
 
 from .spec import ScenePlan, Spec
 
-# Bumped when a stage's output format or algorithm changes, so old records are not reused.
-CODE_VERSION = "1"
+# Bumped when a record's layout changes. The code a stage runs is hashed into its key as well
+# (``Stage.code``), so a changed generator or renderer reruns what it affects.
+CODE_VERSION = "2"
+WORLD_CODE = ("pipeline.world", "pipeline.geometry", "pipeline.views")
+ANNOTATOR_CODE = ("annotators",)
+
+_digests: dict[tuple[str, ...], str] = {}
+
+
+def source_digest(modules: tuple[str, ...]) -> str:
+    """sha256 of the source of the named modules (a package: the .py files directly in it)."""
+    if modules not in _digests:
+        import importlib.util
+        h = hashlib.sha256()
+        for name in modules:
+            spec = importlib.util.find_spec(name)
+            origin = Path(spec.origin)
+            files = sorted(origin.parent.glob("*.py")) if origin.name == "__init__.py" else [origin]
+            for f in files:
+                h.update(f.name.encode())
+                h.update(f.read_bytes())
+        _digests[modules] = h.hexdigest()
+    return _digests[modules]
 
 
 class RunLocked(Exception):
@@ -143,6 +164,7 @@ class Stage:
     title: str = ""                # for progress bars and the summary
     sections: tuple[str, ...] = ()  # the spec sections it reads (its provenance)
     inputs: tuple[str, ...] = ()    # the stages whose records of the same unit it reads
+    code: tuple[str, ...] = ()      # modules whose source decides its output (besides its own)
 
     def extra_key(self, ctx: RunContext, unit: Unit) -> str:
         """Anything else the result depends on (e.g. human review decisions)."""
@@ -157,7 +179,8 @@ class Stage:
         for s in self.inputs:
             rec = ctx.record(s, unit.id)
             ins.append(self.fingerprint(s, rec) if rec else None)
-        blob = json.dumps([CODE_VERSION, self.name, ctx.spec.part_hash(*self.sections), ins,
+        code = source_digest(self.code + (type(self).__module__,))
+        blob = json.dumps([CODE_VERSION, code, self.name, ctx.spec.part_hash(*self.sections), ins,
                            self.extra_key(ctx, unit), unit.plan.seed, unit.id])
         return hashlib.sha256(blob.encode()).hexdigest()
 

@@ -54,7 +54,7 @@ class TrainConfig:
     stage: int = 1
     steps: int = 0                   # 0 = the stage's default below
     stage1_steps: int = 1200         # ~2.4 epochs of a 16k-frame train split at batch 32
-    stage2_steps: int = 1000
+    stage2_steps: int = 3000         # 750 language steps: fewer leave the answer head babbling
     batch_size: int = 32
     lr: float = 1e-3                 # peak; language-step semantic params use this in stage 2
     stage2_lr: float = 5e-4

@@ -18,7 +18,7 @@ import numpy as np
 
 from .. import decisions
 from ..geometry import Pose
-from ..runner import Stage
+from ..runner import WORLD_CODE, Stage, source_digest
 from ..views import save_view, view_record
 
 
@@ -58,12 +58,14 @@ class Endpoints(Stage):
     name = "3_endpoints"
     title = "endpoints + review"
     sections = ("seed", "environments", "camera", "hemisphere", "endpoints", "uav")
+    code = WORLD_CODE
 
     def extra_key(self, ctx, unit):
         return decisions.digest(decisions.load(ctx.run_dir, "endpoints"), unit.id + "/")
 
     def render_key(self, ctx, unit) -> str:
-        blob = json.dumps([ctx.spec.part_hash("seed", "environments", "camera", "hemisphere", "uav"), unit.id])
+        blob = json.dumps([source_digest(self.code + (type(self).__module__,)),
+                           ctx.spec.part_hash("seed", "environments", "camera", "hemisphere", "uav"), unit.id])
         return hashlib.sha256(blob.encode()).hexdigest()
 
     def candidates(self, ctx, unit) -> list[dict]:

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from ..geometry import Pose, wrap_angle
-from ..runner import Stage
+from ..runner import WORLD_CODE, Stage
 from ..spec import derive_seed
 from ..views import save_view, view_record
 
@@ -46,6 +46,7 @@ class InitialViews(Stage):
     name = "1_initial_views"
     title = "initial views"
     sections = ("seed", "environments", "starts", "camera", "uav")
+    code = WORLD_CODE
 
     def run_unit(self, ctx, unit, inputs):
         spec = ctx.spec

@@ -15,7 +15,7 @@ Every filter's verdict is kept in the record, so a dataset's QA can be audited.
 from __future__ import annotations
 
 from .. import decisions
-from ..runner import Stage
+from ..runner import ANNOTATOR_CODE, Stage
 from ..views import annotator_view
 
 
@@ -27,6 +27,7 @@ class QAAnnotation(Stage):
     name = "5_qa"
     title = "QA + filters"
     sections = ("qa",)
+    code = ANNOTATOR_CODE
     inputs = ("1_initial_views", "3_endpoints", "4_trajectories")
 
     def extra_key(self, ctx, unit):

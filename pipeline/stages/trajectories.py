@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from ..runner import Stage, sha256_file
+from ..runner import WORLD_CODE, Stage, sha256_file
 from ..shards import Episode, ShardWriter
 from ..spec import derive_seed
 from ..trajectory import VARIANTS, perturb_flight, plan_flight
@@ -39,6 +39,7 @@ class Trajectories(Stage):
     name = "4_trajectories"
     title = "trajectories"
     sections = ("seed", "environments", "camera", "uav", "perturbation", "output")
+    code = WORLD_CODE + ("pipeline.trajectory", "pipeline.shards")
     inputs = ("1_initial_views", "2_visibility", "3_endpoints")
 
     def fingerprint(self, stage, rec):

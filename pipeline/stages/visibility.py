@@ -7,7 +7,7 @@ the annotator failed on — recorded with its reason, never accepted silently.
 """
 from __future__ import annotations
 
-from ..runner import Stage
+from ..runner import ANNOTATOR_CODE, Stage
 from ..views import annotator_view
 
 
@@ -15,6 +15,7 @@ class VisibilityFilter(Stage):
     name = "2_visibility"
     title = "visibility filter"
     sections = ("visibility",)
+    code = ANNOTATOR_CODE
     inputs = ("1_initial_views",)
 
     def extra_key(self, ctx, unit):
