@@ -54,6 +54,12 @@ def main() -> str:
         f"| stage 4 frames/s, 2 workers | {fps2:.1f} ({fps2 / fps1:.2f}x) | >= 1.7x |",
         f"| whole bench spec, 1 / 2 workers | {wall1:.0f} s / {wall2:.0f} s | |",
     ]
+    return "\n".join(lines + default_run_section())
+
+
+def default_run_section() -> list[str]:
+    """The full default run, from the report ``make dataset`` leaves in runs/default."""
+    lines = []
     rep = ROOT / "runs" / "default" / "run_report.json"
     man = ROOT / "runs" / "default" / "manifest.json"
     if rep.is_file() and man.is_file():
@@ -71,7 +77,7 @@ def main() -> str:
             lines.append(f"| {s['title']} | {s['wall_s']:.1f} | {fps} |")
     else:
         lines += ["", "Full default run: not measured (run `make dataset` first)."]
-    return "\n".join(lines)
+    return lines
 
 
 if __name__ == "__main__":
