@@ -20,22 +20,17 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench import existing_run
+
 ROOT = Path(__file__).resolve().parents[1]
 COMMAND = "python -m bench eval"
 EPISODES = 8
 
 
-def _shown(path) -> str:
-    """A run's path as a reader of BENCHMARKS.md should see it: relative to the repository."""
-    p = Path(path).resolve()
-    root = Path(__file__).resolve().parent.parent
-    return str(p.relative_to(root)) if p.is_relative_to(root) else p.name
-
-
 def pick_run(tmp: Path) -> tuple[Path, str]:
-    for cand in (os.environ.get("FGEQA_BENCH_RUN"), ROOT / "runs/default", ROOT / "runs/smoke"):
-        if cand and (Path(cand) / "manifest.json").is_file():
-            return Path(cand), _shown(cand)
+    found = existing_run()
+    if found:
+        return found
     sys.path.insert(0, str(ROOT / "tests"))
     from depot_scene import make_depot
     spec = make_depot(tmp / "spec")

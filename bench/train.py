@@ -7,26 +7,20 @@ and says which. ``bench/train_gpu.py`` runs the same measurement on a GPU.
 from __future__ import annotations
 
 import csv
-import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+from bench import existing_run
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _shown(path) -> str:
-    """A run's path as a reader of BENCHMARKS.md should see it: relative to the repository."""
-    p = Path(path).resolve()
-    root = Path(__file__).resolve().parent.parent
-    return str(p.relative_to(root)) if p.is_relative_to(root) else p.name
-
-
 def pick_run(tmp: Path) -> tuple[Path, str]:
-    for cand in (os.environ.get("FGEQA_BENCH_RUN"), ROOT / "runs/default", ROOT / "runs/smoke"):
-        if cand and (Path(cand) / "manifest.json").is_file():
-            return Path(cand) / "manifest.json", _shown(cand)
+    found = existing_run()
+    if found:
+        return found[0] / "manifest.json", found[1]
     sys.path.insert(0, str(ROOT / "tests"))
     from synthetic_run import make_run
     return make_run(tmp / "run", n_episodes=16, frames=60), "synthetic (tests/synthetic_run.py, 16 episodes)"
