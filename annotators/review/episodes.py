@@ -190,11 +190,4 @@ class EpisodeScreen(ItemReviewScreen):
         if key == "d":
             self.choosing = True
             return True
-        if key == "enter":
-            self.advance()
-            return True
-        r = self.common_key(key)
-        if r is None:
-            self.message = f"unknown key {key!r} — ? for help"
-            return True
-        return r
+        return self.other_key(key)

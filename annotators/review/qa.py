@@ -141,11 +141,4 @@ class QAScreen(ItemReviewScreen):
         if key == "c":
             self.input, self.typed = "correct", ""
             return True
-        if key == "enter":
-            self.advance()
-            return True
-        r = self.common_key(key)
-        if r is None:
-            self.message = f"unknown key {key!r} — ? for help"
-            return True
-        return r
+        return self.other_key(key)

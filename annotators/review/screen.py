@@ -354,6 +354,17 @@ class ItemReviewScreen(ReviewScreen):
             if it["id"] == item_id:
                 self.pos = i
 
+    def other_key(self, key: str) -> bool:
+        """Enter goes on; the keys every screen shares; anything else is reported, not fatal."""
+        if key == "enter":
+            self.advance()
+            return True
+        r = self.common_key(key)
+        if r is None:
+            self.message = f"unknown key {key!r} — ? for help"
+            return True
+        return r
+
     def in_force(self, item: str) -> dict | None:
         """The decision in force now (this session's view of the log: its start plus our own decisions)."""
         from .log import decide_item, load_quorum
