@@ -260,48 +260,54 @@ class OracleQAGenerator(QAGenerator):
         return out
 
 
+def _judge_each(items: list[tuple[View, QA]], judge) -> list[Verdict]:
+    """``judge(view, qa, part)`` for each item, ``part`` the evidence part the QA rests on (or
+    None); a view without ground truth is a failure, never a yes or a no."""
+    out = []
+    for v, qa in items:
+        if v.evidence is None:
+            out.append(Verdict.failure("no ground-truth evidence for this view", SOURCE))
+        else:
+            out.append(judge(v, qa, match_part(v.target, qa.question, qa.evidence)))
+    return out
+
+
 class OracleQAVerifier(QAVerifier):
     """Verified iff the QA's evidence part is legible in the view and the answer is its truth."""
 
     def verify(self, items: list[tuple[View, QA]]) -> list[Verdict]:
-        out = []
-        for v, qa in items:
-            if v.evidence is None:
-                out.append(Verdict.failure("no ground-truth evidence for this view", SOURCE))
-                continue
-            part = match_part(v.target, qa.question, qa.evidence)
-            if part is None:
-                out.append(Verdict(ok=False, label="unverifiable", source=SOURCE,
-                                   reason="the question matches no evidence part of the target"))
-            elif not _legible(v, part.name):
-                out.append(Verdict(ok=False, label="unverifiable", source=SOURCE,
-                                   reason=f"evidence part {part.name} is not legible in this view"))
-            elif not same_answer(qa.answer, part.answer):
-                out.append(Verdict(ok=False, label="wrong answer", source=SOURCE,
-                                   reason=f"the view shows {part.answer!r}, not {qa.answer!r}"))
-            else:
-                out.append(Verdict(ok=True, label="verified", score=1.0, source=SOURCE,
-                                   reason=f"evidence part {part.name} is legible"))
-        return out
+        return _judge_each(items, self._one)
+
+    @staticmethod
+    def _one(v: View, qa: QA, part) -> Verdict:
+        if part is None:
+            return Verdict(ok=False, label="unverifiable", source=SOURCE,
+                           reason="the question matches no evidence part of the target")
+        if not _legible(v, part.name):
+            return Verdict(ok=False, label="unverifiable", source=SOURCE,
+                           reason=f"evidence part {part.name} is not legible in this view")
+        if not same_answer(qa.answer, part.answer):
+            return Verdict(ok=False, label="wrong answer", source=SOURCE,
+                           reason=f"the view shows {part.answer!r}, not {qa.answer!r}")
+        return Verdict(ok=True, label="verified", score=1.0, source=SOURCE,
+                       reason=f"evidence part {part.name} is legible")
 
 
 class OracleCounterfactual(CounterfactualChecker):
     """Answerable from the initial view iff its evidence part is already legible there."""
 
     def answerable(self, items: list[tuple[View, QA]]) -> list[Verdict]:
-        out = []
-        for v, qa in items:
-            if v.evidence is None:
-                out.append(Verdict.failure("no ground-truth evidence for this view", SOURCE))
-                continue
-            part = match_part(v.target, qa.question, qa.evidence)
-            legible = part is not None and _legible(v, part.name)
-            out.append(Verdict(ok=legible, label="answerable" if legible else "not answerable",
-                               source=SOURCE,
-                               reason=(f"evidence part {part.name} is "
-                                       f"{'legible' if legible else 'not legible'} in the initial view")
-                               if part is not None else "the question matches no evidence part"))
-        return out
+        return _judge_each(items, self._one)
+
+    @staticmethod
+    def _one(v: View, qa: QA, part) -> Verdict:
+        if part is None:
+            return Verdict(ok=False, label="not answerable", source=SOURCE,
+                           reason="the question matches no evidence part")
+        legible = _legible(v, part.name)
+        return Verdict(ok=legible, label="answerable" if legible else "not answerable", source=SOURCE,
+                       reason=f"evidence part {part.name} is {'legible' if legible else 'not legible'} "
+                              f"in the initial view")
 
 
 class OracleAnswerer(Answerer):

@@ -171,16 +171,8 @@ class EpisodeScreen(ItemReviewScreen):
     def handle(self, key):
         it = self.items[self.pos]
         if self.choosing:
-            if key.isdigit() and 1 <= int(key) <= len(EPISODE_REASONS):
+            if self.pick_reason(key, EPISODE_REASONS, "defective"):
                 self.choosing = False
-                reason = EPISODE_REASONS[int(key) - 1]
-                self.log.decide(self.reviewer, [{"item": it["id"], "decision": "defective", "reason": reason}])
-                self.message = f"defective ({reason})"
-                self.advance()
-            elif key in ("esc", "q"):
-                self.choosing = False
-            else:
-                self.message = f"pick a reason 1-{len(EPISODE_REASONS)}, or Esc"
             return True
         if key == "a":
             self.log.decide(self.reviewer, [{"item": it["id"], "decision": "accept"}])

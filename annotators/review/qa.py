@@ -100,15 +100,8 @@ class QAScreen(ItemReviewScreen):
     def handle(self, key: str) -> bool:
         it = self.items[self.pos]
         if self.input == "reason":
-            if key.isdigit() and 1 <= int(key) <= len(QA_REASONS):
+            if self.pick_reason(key, QA_REASONS, "reject"):
                 self.input = None
-                self.log.decide(self.reviewer, [{"item": it["id"], "decision": "reject", "reason": QA_REASONS[int(key) - 1]}])
-                self.message = f"rejected ({QA_REASONS[int(key) - 1]})"
-                self.advance()
-            elif key in ("esc", "q"):
-                self.input = None
-            else:
-                self.message = f"pick a reason 1-{len(QA_REASONS)}, or Esc"
             return True
         if self.input == "correct":
             if key == "enter":

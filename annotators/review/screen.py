@@ -354,6 +354,21 @@ class ItemReviewScreen(ReviewScreen):
             if it["id"] == item_id:
                 self.pos = i
 
+    def pick_reason(self, key: str, reasons, decision: str) -> bool:
+        """While a reason list is shown: a digit logs ``decision`` with that reason and goes on,
+        Esc/q cancels. True when the list is done with (the caller leaves its reason mode)."""
+        it = self.items[self.pos]
+        if key.isdigit() and 1 <= int(key) <= len(reasons):
+            reason = reasons[int(key) - 1]
+            self.log.decide(self.reviewer, [{"item": it["id"], "decision": decision, "reason": reason}])
+            self.message = f"{'rejected' if decision == 'reject' else decision} ({reason})"
+            self.advance()
+            return True
+        if key in ("esc", "q"):
+            return True
+        self.message = f"pick a reason 1-{len(reasons)}, or Esc"
+        return False
+
     def other_key(self, key: str) -> bool:
         """Enter goes on; the keys every screen shares; anything else is reported, not fatal."""
         if key == "enter":
