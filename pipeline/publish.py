@@ -23,8 +23,27 @@ from .runner import CODE_VERSION, RunContext, sha256_file, source_digest, write_
 from .shards import ShardReader, ShardWriter
 
 
-def assign_splits(target_ids: list[str], spec) -> dict[str, str]:
-    ranked = sorted(target_ids, key=lambda t: hashlib.sha256(f"{spec.seed}/split/{t}".encode()).hexdigest())
+def assign_splits(targets: dict[str, str], spec) -> dict[str, str]:
+    """Targets (id -> target category) into test / val / train, stratified by category.
+
+    Within each category the targets are ordered by a hash of (seed, id) and the i-th of n gets
+    the position (i + u) / n, u a second hash in [0, 1); all targets sorted by position, the
+    first ``splits.test`` share is test, the next ``splits.val`` val. Every category thus spreads
+    evenly over the ranking: the held-out shares hold per category, and a category with two or
+    more targets keeps at least one in training while less than half is held out (a category
+    with a single target may fall in either)."""
+    def h(t: str, what: str) -> str:
+        return hashlib.sha256(f"{spec.seed}/{what}/{t}".encode()).hexdigest()
+
+    by_cat: dict[str, list[str]] = {}
+    for t, c in targets.items():
+        by_cat.setdefault(c, []).append(t)
+    position = {}
+    for members in by_cat.values():
+        members.sort(key=lambda t: h(t, "split"))
+        for i, t in enumerate(members):
+            position[t] = (i + int(h(t, "split-offset")[:12], 16) / 16 ** 12) / len(members)
+    ranked = sorted(targets, key=lambda t: (position[t], h(t, "split")))
     n = len(ranked)
     n_test = int(round(spec.splits.test * n))
     n_val = int(round(spec.splits.val * n))
@@ -63,7 +82,6 @@ def publish(ctx: RunContext, units) -> dict:
             return {"written": False, "episodes": len(old["episodes"]),
                     "frames": sum(s["frames"] for s in old["shards"]), "dropped": old.get("publish_dropped", {})}
 
-    splits = assign_splits([u.id for u in units], spec)
     dropped: dict[str, int] = {}
     chosen = []   # (episode id, unit id, episode meta, qa)
     for u in units:
@@ -77,6 +95,8 @@ def publish(ctx: RunContext, units) -> dict:
             else:
                 chosen.append((e["id"], u.id, e, qa[e["id"]], d))
     chosen.sort(key=lambda c: c[0])
+    # only targets with an episode to publish take a place in the split
+    splits = assign_splits({uid: e.get("target_category", "") for _, uid, e, _, _ in chosen}, spec)
     reviewers = {c["id"]: c["reviewer"] for u in units
                  for c in (ctx.record("3_endpoints", u.id) or {}).get("candidates", [])}
 

@@ -114,9 +114,10 @@ class QASpec:
 
 @dataclass(frozen=True)
 class SplitSpec:
-    """Splits are by target: a test target never appears in training."""
-    val: float = 0.1
-    test: float = 0.2
+    """Splits are by target, stratified by target category: a test target never appears in
+    training, and a category with two or more targets always has one in training."""
+    val: float = 0.1                # share of targets held out for validation
+    test: float = 0.2               # share of targets held out for test
 
 
 @dataclass(frozen=True)

@@ -33,7 +33,7 @@ PLUGIN = textwrap.dedent('''
             assert obs["rgb"].dtype == np.uint8 and obs["rgb"].ndim == 3
             return {"commands": np.zeros((1, 5)), "stop": np.ones(1)}
         def answer(self, rgb, question):
-            return "kx4 27b"
+            return "kx4 27b" if rgb is not None else "no idea"   # None: Table 3's no-image column
 ''')
 
 
@@ -101,8 +101,10 @@ def test_plugin_policies(baselines):
     # it stayed: its SSR is bounded by detection in the initial view
     assert parrot["summary"]["ssr"]["mean"] == parrot["summary"]["tdr"]["mean"]
     t3 = m["terminal_view_answerability"]
-    assert t3["answerers"] == ["shared", "blind", "parrot"]
+    assert t3["answerers"] == ["shared", "blind", "parrot", "parrot:blind"]
     assert t3["rows"]["expert"]["shared"]["qac"] == 100.0 and t3["rows"]["expert"]["blind"]["qac"] == 0.0
+    assert t3["rows"]["stay"]["parrot"]["qac"] == 100.0 and t3["rows"]["stay"]["parrot:blind"]["qac"] == 0.0
+    assert t3["rows"]["stay"]["mean"]["qac"] == 50.0       # shared and parrot; no-image columns left out
     assert "blind" not in t3["rows"]
 
 
@@ -120,7 +122,7 @@ def test_reports(baselines):
                          "parrot (shared answerer)"}
     assert "100.00 ± 0.00" in rows["expert"] and rows["blind"].count("--") == 4
     t3 = (out / "table3.md").read_text()
-    assert "| View source | Metric | oracle answerer |" in t3 and "parrot (own head)" in t3
+    assert "| View source | Metric | oracle answerer |" in t3 and "parrot (own head)" in t3 and "parrot (own head), no image" in t3
     assert "QAC (%) per question category" in (out / "report.md").read_text()
     with Image.open(out / "trajectories.png") as im:
         assert im.size[0] > 300
@@ -134,8 +136,9 @@ def test_bad_input(depot, tmp_path, capsys):
     assert main(["eval", str(depot / "run"), "--policy", "randomm", "--split", "all", "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err
     assert "--policy 'randomm'" in err and len(err.strip().splitlines()) == 1
-    assert main(["eval", str(depot / "run"), "--policy", "stay", "--out", str(tmp_path / "y")]) == 2  # no test split
-    assert "no episodes with QA in split 'test'" in capsys.readouterr().err
+    assert main(["eval", str(depot / "run"), "--policy", "stay", "--split", "val",   # the depot has no val split
+                 "--out", str(tmp_path / "y")]) == 2
+    assert "no episodes with QA in split 'val'" in capsys.readouterr().err
     assert main(["eval", str(tmp_path / "nowhere"), "--policy", "stay", "--out", str(tmp_path / "z")]) == 2
     assert "no such manifest" in capsys.readouterr().err
     assert main(["eval", str(depot / "run"), "--policy", "stay,stay", "--split", "all", "--out", str(tmp_path / "w")]) == 2
@@ -169,7 +172,7 @@ def test_checkpoint_policy(depot, tmp_path):
     assert s2["type"] == "Stage-2 model" and s2["answers"] == "own" and "shared_answerer" in s2
     for e in s1["episodes"] + s2["episodes"]:
         assert e["steps"] <= 30 and e["end"] in ("stop", "collision", "step_cap")
-    assert m["terminal_view_answerability"]["answerers"] == ["shared", "blind", "s2"]
+    assert m["terminal_view_answerability"]["answerers"] == ["shared", "blind", "s2", "s2:blind"]
     t2 = (outs[0] / "table2.md").read_text().splitlines()
     row1 = next(r for r in t2 if r.startswith("| s1 "))
     assert row1.count("--") == 3 and "--" not in next(r for r in t2 if r.startswith("| s2 "))

@@ -249,3 +249,21 @@ def test_spec_schema_page_is_up_to_date():
     from pipeline.spec import schema_markdown
     assert (ROOT / "manifests" / "README.md").read_text() == schema_markdown(), \
         "regenerate manifests/README.md (see its header)"
+
+
+def test_splits_are_stratified_by_category():
+    """Held-out targets spread over the categories; a category of two or more keeps one in train."""
+    from pipeline.publish import assign_splits
+    from pipeline.spec import spec_from_dict
+    sizes = {"car": 12, "bench": 8, "bicycle": 5, "tent": 3, "cabin": 2, "pier": 2}
+    targets = {f"{c}-{i:02d}/t0": c for c, n in sizes.items() for i in range(n)}
+    for seed in range(20):
+        spec = spec_from_dict({"name": "s", "seed": seed, "environments": [{"name": "beach"}]})
+        splits = assign_splits(targets, spec)
+        assert assign_splits(dict(reversed(list(targets.items()))), spec) == splits   # order-free
+        counts = {s: sum(1 for v in splits.values() if v == s) for s in ("train", "val", "test")}
+        assert counts == {"train": 23, "val": 3, "test": 6}
+        for c, n in sizes.items():
+            held = sum(1 for t, v in splits.items() if targets[t] == c and v != "train")
+            assert held < n, (seed, c)                       # one of its kind in training
+            assert abs(held - 0.3 * n) < 1.5, (seed, c, held)   # about its share held out

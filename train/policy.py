@@ -75,9 +75,14 @@ class Policy:
 
     @torch.no_grad()
     def answer(self, rgb, question: str, max_tokens: int = 32) -> str:
-        """Greedy short answer about the view ``rgb`` (the other image slots zero-filled)."""
+        """Greedy short answer about the view ``rgb`` (the other image slots zero-filled). With
+        ``rgb=None`` the view is a uniform mid-grey image: the model always saw an image in
+        training, so a blank one (not a masked slot) is the in-distribution way to ask what the
+        question alone makes it answer."""
         q_ids, q_mask = self._question(question)
-        b = {"image": self._image(rgb), "q_ids": q_ids, "q_mask": q_mask}
+        S = self.cfg.model.image_size
+        image = self._image(rgb) if rgb is not None else torch.full((1, 3, S, S), 128, dtype=torch.uint8)
+        b = {"image": image, "q_ids": q_ids, "q_mask": q_mask}
         ids = self.model.greedy(language_inputs(b, self.cfg.model.image_slots, self.device),
                                 self.tok.bos_id, self.tok.eos_id, max_tokens,
                                 banned=(self.tok.pad_id, self.tok.unk_id, self.tok.bos_id, self.tok.sep_id))[0]

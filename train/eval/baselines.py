@@ -99,7 +99,7 @@ class CheckpointPolicy(EvalPolicy):
                               seed=observation["seed"])
         return out
 
-    def answer(self, rgb: np.ndarray, question: str) -> str:
+    def answer(self, rgb: np.ndarray | None, question: str) -> str:
         return self.policy.answer(rgb, question)
 
 

@@ -227,6 +227,7 @@ def evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig = EvalCo
                                   qa["question"]) for p, seed, ro, tv in flown]
                     shared = answerer.answer(shared_in)
                     blind_answer = answerer.answer([(None, qa["question"])])[0]
+                    own_blind = {h.name: h.answer(None, qa["question"]) for h in own_heads}
                     for (p, seed, ro, tv), ans_shared in zip(flown, shared):
                         ev = tv[2]
                         rgb_seen = decode_jpeg(tv[0])
@@ -255,6 +256,7 @@ def evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig = EvalCo
                         for h in own_heads:
                             a = own if h is p else h.answer(rgb_seen, qa["question"])
                             row[h.name].append((qa["question"], qa["answer"], a))
+                            row[f"{h.name}:blind"].append((qa["question"], qa["answer"], own_blind[h.name]))
                     if i in plot_ids:
                         plots.append({"episode": ep["id"], "question": qa["question"],
                                       "target": [float(c) for c in target.centre],
@@ -312,13 +314,14 @@ def evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig = EvalCo
         out_policies[p.name] = entry
 
     answerer_label = _answerer_label(spec.annotators.answerer)
-    t3_out = {"answerers": ["shared", "blind"] + [h.name for h in own_heads],
+    t3_out = {"answerers": ["shared", "blind"] + [c for h in own_heads for c in (h.name, f"{h.name}:blind")],
               "answerer_labels": {"shared": answerer_label, "blind": f"{answerer_label}, no image",
-                                  **{h.name: f"{h.name} (own head)" for h in own_heads}},
+                                  **{h.name: f"{h.name} (own head)" for h in own_heads},
+                                  **{f"{h.name}:blind": f"{h.name} (own head), no image" for h in own_heads}},
               "rows": {}}
     for src, row in t3.items():
         cols = {a: metrics.answer_summary([scored[t].mean for t in lst]) for a, lst in row.items()}
-        seeing = [c for a, c in cols.items() if a != "blind" and c["qas"] is not None]
+        seeing = [c for a, c in cols.items() if a != "blind" and not a.endswith(":blind") and c["qas"] is not None]
         cols["mean"] = {"qas": sum(c["qas"] for c in seeing) / len(seeing) if seeing else None,
                         "qac": sum(c["qac"] for c in seeing) / len(seeing) if seeing else None}
         t3_out["rows"][src] = _round_tree(cols)

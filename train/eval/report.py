@@ -83,7 +83,7 @@ def table3(metrics: dict) -> str:
         lines.append(f"|  | QAC (%) | " + " | ".join(_f(row[c]["qac"]) for c in cols) + " |")
     lines.append("")
     lines.append("Terminal views held fixed (every seed's); each answerer answers the original question "
-                 "from them; the same judge panel scores. The mean leaves out the blind answerer.")
+                 "from them; the same judge panel scores. The mean leaves out the answerers given no image.")
     return "\n".join(lines) + "\n"
 
 

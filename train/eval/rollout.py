@@ -93,8 +93,9 @@ class EvalPolicy:
     def act(self, observation: dict) -> dict:
         raise NotImplementedError
 
-    def answer(self, rgb: np.ndarray, question: str) -> str:
-        """The policy's own short answer about the terminal view (only when ``answers``)."""
+    def answer(self, rgb: np.ndarray | None, question: str) -> str:
+        """The policy's own short answer about the terminal view (only when ``answers``). ``rgb`` is
+        None for the no-image column of Table 3: answer from the question alone."""
         raise NotImplementedError
 
 
