@@ -26,6 +26,9 @@ def test_tokenizer_round_trips_and_is_deterministic(run):
     m, vqa, tok = run
     again = train_tokenizer(manifest_texts(m, vqa), 300)
     assert again.to_json() == tok.to_json()
+    held_out = {q["answer"] for e in m["episodes"] if e["split"] != "train" for q in e["qa"]}
+    train_text = {q["answer"] for e in m["episodes"] if e["split"] == "train" for q in e["qa"]}
+    assert held_out - train_text and not (held_out - train_text) & set(manifest_texts(m, vqa))
     for text in ("abc123", "What is shown on item 3?", "a never-seen wörd 42"):
         assert tok.decode(tok.encode(text)) == text.lower()
     ids, mask = tok.question("What is shown on item 3?", 24)

@@ -1,4 +1,4 @@
-"""A byte-level BPE tokenizer trained on a manifest's text (questions, answers, generic VQA).
+"""A byte-level BPE tokenizer trained on a manifest's training text (questions, answers, generic VQA).
 
 Byte-level, so any answer string round-trips exactly; lower-cased, since answers are compared
 case-insensitively. Saved as ``tokenizer.json`` beside the checkpoint.
@@ -72,9 +72,13 @@ def train_tokenizer(texts: list[str], vocab_size: int) -> TextTokenizer:
     return TextTokenizer(tok)
 
 
-def manifest_texts(manifest: dict, vqa_samples: list[dict] | None = None) -> list[str]:
+def manifest_texts(manifest: dict, vqa_samples: list[dict] | None = None, split: str = "train") -> list[str]:
+    """The text the tokenizer learns from: the questions and answers of ``split`` (training only,
+    so no merge is learnt from a held-out answer) and the generic VQA."""
     texts = []
     for ep in manifest["episodes"]:
+        if ep.get("split") != split:
+            continue
         for qa in ep.get("qa", []):
             texts += [qa["question"], qa["answer"]]
     for s in vqa_samples or []:
