@@ -100,15 +100,6 @@ REASONING = {
 OPPOSITES = {"open": "closed", "raised": "lowered", "on": "off", "up": "down", "folded": "unfolded"}
 OPPOSITES.update({v: k for k, v in list(OPPOSITES.items())})
 
-# Language priors for answering without evidence (blind, or the evidence is not legible): the
-# answer a reader would guess from the question's form alone. Never derived from the scene.
-_EITHER = re.compile(r"\b(\w+) or (\w+)\?\s*$")
-PRIORS = (
-    (re.compile(r"\bhow many\b|\bnumber of\b|\bcount\b"), "2"),
-    (re.compile(r"\bcolou?r\b"), "white"),
-    (re.compile(r"^(is|are|does|do|can|was|were|has|have)\b"), "no"),
-)
-
 
 def _stable_index(key: str, n: int) -> int:
     return int.from_bytes(hashlib.sha256(key.encode()).digest()[:8], "big") % n
@@ -167,17 +158,6 @@ def questions_for(target, part) -> list[str]:
         return [part.facts["question"]]
     s = _slots(target, part)
     return [t.format(**s) for t in TEMPLATES.get(part.category, ())]
-
-
-def prior_answer(question: str) -> str:
-    q = question.strip().lower()
-    m = _EITHER.search(q)
-    if m:
-        return m.group(1)
-    for pattern, answer in PRIORS:
-        if pattern.search(q):
-            return answer
-    return UNKNOWN
 
 
 def match_part(target, question: str, qa_evidence: str = ""):
@@ -311,21 +291,17 @@ class OracleCounterfactual(CounterfactualChecker):
 
 
 class OracleAnswerer(Answerer):
-    """The ground truth when the question's evidence part is legible in the view, else a prior.
+    """The ground truth when the question's evidence part is legible in the view, else "unknown".
 
-    Blind (``view is None``) and unsupported questions get the same language prior
-    (``prior_answer``), which never looks at the scene.
-    """
+    It never guesses: blind (``view is None``), illegible and unsupported questions all get
+    ``UNKNOWN``, which no judge scores as correct. A shared answerer that is right only where the
+    view shows the evidence makes an evaluation measure what the trajectory exposed, not how well
+    a guess matches the answer distribution (a question-only prior is what Table 3's no-image
+    column of a policy's own head measures)."""
 
     def answer(self, items: list[tuple[View | None, str]]) -> list[str]:
         out = []
         for v, question in items:
-            if v is None or v.evidence is None:
-                out.append(prior_answer(question))
-                continue
-            part = match_part(v.target, question)
-            if part is not None and _legible(v, part.name):
-                out.append(part.answer)
-            else:
-                out.append(prior_answer(question))
+            part = None if v is None or v.evidence is None else match_part(v.target, question)
+            out.append(part.answer if part is not None and _legible(v, part.name) else UNKNOWN)
         return out

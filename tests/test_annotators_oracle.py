@@ -63,8 +63,8 @@ def test_verification_counterfactual_and_answerer():
     out = ans.answer([(terminal, plate.question), (initial, plate.question), (None, plate.question),
                       (terminal, crates.question), (None, crates.question), (terminal, "What is the weather like?")])
     assert out[0] == "K7X 3PL" and out[3] == "3"
-    assert out[1] == out[2] == "unknown"       # not legible / blind: a prior, never the truth
-    assert out[4] == "2" and out[5] == "unknown"
+    assert out[1] == out[2] == "unknown"       # not legible / blind: it never guesses
+    assert out[4] == out[5] == "unknown"
 
 
 @pytest.mark.parametrize("ref,cand,score", [

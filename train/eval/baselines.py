@@ -7,7 +7,8 @@
 - ``stay``: never moves; answered from the initial view (the paper's "Initial" passive QA, here
   also scored on navigation, since its terminal pose is the initial one).
 - ``expert``: replays the episode's recorded states (the generated trajectory): the upper bound.
-- ``blind``: passive QA without an image; the shared answerer answers from language priors.
+- ``blind``: passive QA without an image, from the shared answerer (a VLM answers from language
+  priors; the offline oracle says "unknown").
   Navigation metrics are not applicable (the paper's "--").
 - a checkpoint folder of ``fgeqa train``: ``train.policy.Policy`` acts on the current view; a
   stage-2 checkpoint with its LMAdapter answers with its own language head.

@@ -67,7 +67,8 @@ class EvalPolicy:
     - ``needs_image``: render the current view for ``act`` (False: ``observation["rgb"]`` is None);
     - ``navigates``: False for passive question answerers, whose navigation metrics are reported
       as not applicable (the paper's "--");
-    - ``blind``: the shared answerer answers without an image (language priors only);
+    - ``blind``: the shared answerer answers without an image (a VLM from language priors; the
+      offline oracle says "unknown");
     - ``answers``: True when ``answer`` gives the policy's own answer (a language head); else the
       shared answerer of the run's spec answers from the terminal view (the paper's protocol for
       navigation-only policies).
