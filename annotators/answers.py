@@ -9,7 +9,7 @@ from __future__ import annotations
 import re
 import unicodedata
 
-MAX_ANSWER_CHARS = 32
+from pipeline.world.scene import MAX_ANSWER_CHARS  # noqa: F401  (the paper's limit, one home)
 
 ARTICLES = {"a", "an", "the"}
 

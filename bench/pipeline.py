@@ -25,11 +25,12 @@ SPEC = {
 
 
 def _run(workers: int, out: Path):
-    from pipeline.runner import LocalExecutor, Runner
+    from pipeline.executors.local import LocalExecutor
+    from pipeline.runner import Runner, default_steps
     from pipeline.spec import spec_from_dict
     spec = spec_from_dict(SPEC, base_dir=str(ROOT))
     t0 = time.perf_counter()
-    reports = Runner(spec, out, LocalExecutor(workers), progress=False).run()
+    reports = Runner(spec, out, default_steps(), LocalExecutor(workers), progress=False).run()
     return {r.title: r for r in reports}, time.perf_counter() - t0
 
 

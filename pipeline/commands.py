@@ -36,10 +36,12 @@ def register(sub) -> None:
 
 
 def cmd_run(args) -> int:
-    from .cli import UserError
-    from .runner import LocalExecutor, RayExecutor, RunLocked, Runner, summary_table
-    from .spec import SpecError, load_spec
     import annotators
+
+    from .errors import UserError
+    from .executors import make_executor
+    from .runner import RunLocked, Runner, default_steps, summary_table
+    from .spec import SpecError, load_spec
     try:
         spec = load_spec(args.spec)
         annotators.preflight(spec.annotators, ("visibility", "qa_generation", "qa_verification", "counterfactual"))
@@ -48,10 +50,10 @@ def cmd_run(args) -> int:
     except ValueError as e:
         raise UserError(f"{args.spec}: {e}") from None
     out = Path(args.out or Path("runs") / spec.name)
-    executor = RayExecutor(args.workers, args.ray_address) if args.executor == "ray" else LocalExecutor(args.workers)
+    executor = make_executor(args.executor, args.workers, args.ray_address)
     t0 = time.perf_counter()
     try:
-        reports = Runner(spec, out, executor, progress=not args.quiet).run(only_stage=args.stage)
+        reports = Runner(spec, out, default_steps(), executor, progress=not args.quiet).run(only_stage=args.stage)
     except RunLocked as e:
         raise UserError(str(e)) from None
     print(summary_table(reports))

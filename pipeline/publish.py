@@ -13,14 +13,17 @@ import hashlib
 import json
 import os
 import shutil
+import time
 from pathlib import Path
 
 import numpy as np
 
-from . import decisions
+from .decisions import digest
+from .files import sha256_file, write_json_atomic
 from .manifest import FORMAT
-from .runner import CODE_VERSION, RunContext, sha256_file, source_digest, write_json_atomic
+from .run_folder import ENDPOINTS, QA, STAGE_FOLDERS, TRAJECTORIES
 from .shards import ShardReader, ShardWriter
+from .stage import CODE_VERSION, RunContext, StageReport, Step, source_digest
 
 
 def assign_splits(targets: dict[str, str], spec) -> dict[str, str]:
@@ -61,24 +64,41 @@ def _stats(x: np.ndarray) -> dict:
             "q99": np.quantile(x, 0.99, axis=0).tolist(), "count": int(len(x))}
 
 
-def publish(ctx: RunContext, units) -> dict:
-    spec, run = ctx.spec, ctx.run_dir
-    recs4 = {u.id: ctx.record("4_trajectories", u.id) for u in units}
-    recs5 = {u.id: ctx.record("5_qa", u.id) for u in units}
-    review = decisions.load(run, "episodes")
+class Publish(Step):
+    """The last step: every published episode into shards, and the manifest. It copies the whole
+    spec into the manifest, so it reads all of it."""
+
+    name = "publish"
+    title = "publish shards + manifest"
+    reads = ("*",)
+
+    def run(self, ctx: RunContext, units):
+        t0 = time.perf_counter()
+        pub = publish(ctx, units, self)
+        return StageReport(self.title, done=1 if pub["written"] else 0, skipped=0 if pub["written"] else 1,
+                           frames=pub["frames"], kept=pub["episodes"], dropped=pub["dropped"],
+                           wall_s=time.perf_counter() - t0)
+
+
+def publish(ctx: RunContext, units, step: Publish) -> dict:
+    spec, folder = ctx.spec, ctx.folder
+    recs4 = {u.id: ctx.record(TRAJECTORIES, u.id) for u in units}
+    recs5 = {u.id: ctx.record(QA, u.id) for u in units}
+    review = ctx.decisions("episodes")
     vqa_key = ""
     if spec.generic_vqa.json:
         vqa_key = sha256_file(Path(spec.base_dir) / spec.generic_vqa.json)
-    key = hashlib.sha256(json.dumps([CODE_VERSION, source_digest(("pipeline.publish", "pipeline.shards")), spec.part_hash("splits", "output", "generic_vqa", "seed"),
+    key = hashlib.sha256(json.dumps([CODE_VERSION, source_digest(("pipeline.publish", "pipeline.shards")),
+                                     spec.part_hash(*step.reads),
                                      [(u.id, recs4[u.id]["key"], recs5[u.id]["key"]) for u in units],
-                                     decisions.digest(review, ""), vqa_key]).encode()).hexdigest()
-    manifest_path = run / "manifest.json"
+                                     digest(review, ""), vqa_key]).encode()).hexdigest()
+    manifest_path = folder.manifest_path
     if manifest_path.is_file():
         try:
             old = json.loads(manifest_path.read_text())
         except json.JSONDecodeError:
             old = {}
-        if old.get("publish_key") == key and all((run / s["path"]).is_file() for s in old.get("shards", [])):
+        if old.get("publish_key") == key and all((folder.root / s["path"]).is_file() for s in old.get("shards", [])):
             return {"written": False, "episodes": len(old["episodes"]),
                     "frames": sum(s["frames"] for s in old["shards"]), "dropped": old.get("publish_dropped", {})}
 
@@ -98,9 +118,9 @@ def publish(ctx: RunContext, units) -> dict:
     # only targets with an episode to publish take a place in the split
     splits = assign_splits({uid: e.get("target_category", "") for _, uid, e, _, _ in chosen}, spec)
     reviewers = {c["id"]: c["reviewer"] for u in units
-                 for c in (ctx.record("3_endpoints", u.id) or {}).get("candidates", [])}
+                 for c in (ctx.record(ENDPOINTS, u.id) or {}).get("candidates", [])}
 
-    new_dir = run / "shards.new"
+    new_dir = folder.new_shards_dir
     shutil.rmtree(new_dir, ignore_errors=True)
     new_dir.mkdir(parents=True)
     per = spec.output.episodes_per_shard
@@ -109,13 +129,14 @@ def publish(ctx: RunContext, units) -> dict:
     readers: dict[str, ShardReader] = {}
     try:
         for s0 in range(0, len(chosen), per):
-            rel = f"shards/shard-{s0 // per:05d}.mcap"
+            name = folder.shard_name(s0 // per)
+            rel = folder.shard_rel(name)
             nframes = 0
             batch = chosen[s0:s0 + per]
-            with ShardWriter(new_dir / Path(rel).name, ctx.camera(), spec.output.fps) as w:
+            with ShardWriter(new_dir / name, ctx.camera(), spec.output.fps) as w:
                 for eid, uid, e, qa, d in batch:
                     if uid not in readers:
-                        readers[uid] = ShardReader(ctx.stage_dir("4_trajectories") / recs4[uid]["mcap"])
+                        readers[uid] = ShardReader(folder.path(TRAJECTORIES, recs4[uid]["mcap"]))
                     ep = readers[uid].episode(eid)
                     clean_qa = [{k: q[k] for k in ("id", "category", "question", "answer", "reasoning", "evidence", "reviewer")}
                                 for q in qa]
@@ -142,8 +163,8 @@ def publish(ctx: RunContext, units) -> dict:
     if spec.generic_vqa.json:
         from annotators.generic_vqa import build_vqa_shard
         info = build_vqa_shard(Path(spec.base_dir) / spec.generic_vqa.json, Path(spec.base_dir) / spec.generic_vqa.images,
-                               new_dir / "generic_vqa.mcap", max_samples=spec.generic_vqa.max_samples)
-        vqa = {"path": "shards/generic_vqa.mcap", "sha256": sha256_file(new_dir / "generic_vqa.mcap"),
+                               new_dir / folder.GENERIC_VQA, max_samples=spec.generic_vqa.max_samples)
+        vqa = {"path": folder.shard_rel(folder.GENERIC_VQA), "sha256": sha256_file(new_dir / folder.GENERIC_VQA),
                "samples": info["samples"], "dropped": info["dropped"]}
 
     src_s = states_train or states_all
@@ -153,17 +174,16 @@ def publish(ctx: RunContext, units) -> dict:
         stats = {"observation.state": _stats(np.concatenate(src_s)), "action": _stats(np.concatenate(src_a)),
                  "source_split": "train" if states_train else "all"}
     stage_counts = {}
-    from .stages import STAGES
-    for st in STAGES:
+    for stage in STAGE_FOLDERS:
         kept, drop, failed = 0, {}, 0
         for u in units:
-            rec = ctx.record(st.name, u.id) or {}
+            rec = ctx.record(stage, u.id) or {}
             s = rec.get("summary", {})
             kept += s.get("kept", 0)
             failed += s.get("failed", 0)
             for k, v in s.get("dropped", {}).items():
                 drop[k] = drop.get(k, 0) + v
-        stage_counts[st.name] = {"kept": kept, "dropped": drop, "failed": failed}
+        stage_counts[stage] = {"kept": kept, "dropped": drop, "failed": failed}
     stage_counts["publish"] = {"kept": len(episodes), "dropped": dropped}
     manifest = {"format": FORMAT, "name": spec.name, "spec": spec.to_dict(), "spec_hash": spec.hash(),
                 "spec_dir": spec.base_dir,
@@ -173,7 +193,7 @@ def publish(ctx: RunContext, units) -> dict:
                 "publish_key": key, "publish_dropped": dropped}
     # swap in: no manifest while the shard folder is replaced, the new manifest last
     manifest_path.unlink(missing_ok=True)
-    old_dir = run / "shards"
+    old_dir = folder.shards_dir
     if old_dir.exists():
         shutil.rmtree(old_dir)
     os.replace(new_dir, old_dir)

@@ -24,7 +24,7 @@ from pathlib import Path
 import yaml
 
 from annotators.config import AnnotatorsConfig
-from .world.scene import CATEGORIES, ENVIRONMENTS
+from .world.scene import CATEGORIES, ENVIRONMENTS, MAX_ANSWER_CHARS
 
 
 class SpecError(ValueError):
@@ -58,6 +58,11 @@ class CameraSpec:
     fov_deg: float = 70.0           # vertical field of view
     renderer: str = "tiny"          # "tiny" (pybullet TinyRenderer, CPU, deterministic) or "egl" (GPU)
 
+    def camera(self):
+        """The pinhole camera every render and every pixel rule of the run uses."""
+        from .geometry import Camera
+        return Camera(width=self.width, height=self.height, fov_deg=self.fov_deg)
+
 
 @dataclass(frozen=True)
 class VisibilitySpec:
@@ -72,6 +77,11 @@ class HemisphereSpec:
     min_radius_m: float = 2.5
     azimuth_step_deg: float = 30.0
     elevations_deg: tuple[float, ...] = (20.0, 40.0, 60.0)
+
+    def radius(self, target_radius: float) -> float:
+        """The hemisphere's radius for a target of ``target_radius`` (the scene keeps this zone,
+        plus a margin, clear of occluders)."""
+        return max(self.min_radius_m, self.radius_scale * target_radius)
 
 
 @dataclass(frozen=True)
@@ -109,7 +119,7 @@ class PerturbationSpec:
 class QASpec:
     categories: tuple[str, ...] = CATEGORIES          # categories to generate
     max_per_endpoint: int = 7
-    max_answer_chars: int = 32
+    max_answer_chars: int = MAX_ANSWER_CHARS   # at most the paper's 32
 
 
 @dataclass(frozen=True)
@@ -168,10 +178,20 @@ class Spec:
         d.pop("base_dir")
         return d
 
-    def part_hash(self, *names: str) -> str:
-        """Hash of the named top-level sections (the provenance of a stage)."""
+    def part_hash(self, *paths: str) -> str:
+        """Hash of the values of the named fields, dotted paths ("camera", "output.fps"): the
+        provenance of a step. ``"*"`` is the whole spec."""
         d = self.to_dict()
-        return hashlib.sha256(json.dumps({n: d[n] for n in names}, sort_keys=True).encode()).hexdigest()
+        values = {}
+        for path in paths:
+            v = d
+            if path != "*":
+                for name in path.split("."):
+                    if not isinstance(v, dict) or name not in v:
+                        raise KeyError(f"spec has no field {path!r}")
+                    v = v[name]
+            values[path] = v
+        return hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()
 
     def hash(self) -> str:
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()
@@ -306,7 +326,8 @@ def _check(spec: Spec) -> None:
     need(0 < p.at[0] < p.at[1] < 1, "perturbation.at", "must be 0 < start < end < 1")
     for i, cat in enumerate(spec.qa.categories):
         need(cat in CATEGORIES, f"qa.categories[{i}]", f"unknown category {cat!r} (known: {', '.join(CATEGORIES)})")
-    need(1 <= spec.qa.max_answer_chars <= 32, "qa.max_answer_chars", "must be between 1 and 32 (the paper's rule)")
+    need(1 <= spec.qa.max_answer_chars <= MAX_ANSWER_CHARS, "qa.max_answer_chars",
+         f"must be between 1 and {MAX_ANSWER_CHARS} (the paper's rule)")
     sp = spec.splits
     need(0 <= sp.val < 1 and 0 <= sp.test < 1 and sp.val + sp.test < 1, "splits", "val + test must be below 1")
     g = spec.generic_vqa

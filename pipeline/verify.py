@@ -6,7 +6,7 @@ from pathlib import Path
 from mcap.reader import make_reader
 
 from .manifest import ManifestError, load_manifest, resolve
-from .runner import sha256_file
+from .files import sha256_file
 from .shards import ShardError, ShardReader
 
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .files import write_atomic
 from .geometry import Pose
 from .shards import decode_jpeg, encode_jpeg
 from .world.evidence import PartEvidence, TargetEvidence
@@ -38,10 +39,7 @@ def evidence_from_dict(d: dict) -> TargetEvidence:
 
 def save_view(path: Path, rgb: np.ndarray) -> None:
     """JPEG, atomically (the unit's record is written after all its files)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(encode_jpeg(rgb))
-    tmp.replace(path)
+    write_atomic(path, encode_jpeg(rgb))
 
 
 def load_view(path: Path) -> np.ndarray:
@@ -52,9 +50,9 @@ def view_record(view_id: str, pose: Pose, evidence: TargetEvidence, image: str, 
     return dict(id=view_id, pose=pose_to_list(pose), evidence=evidence_to_dict(evidence), image=image, **extra)
 
 
-def annotator_view(ctx, unit, stage: str, rec: dict, target):
-    """An ``annotators.View`` from a stored view record."""
+def annotator_view(ctx, stage: str, rec: dict, target):
+    """An ``annotators.View`` from a stored view record of ``stage``."""
     from annotators import View
-    rgb = load_view(ctx.stage_dir(stage) / rec["image"])
+    rgb = load_view(ctx.folder.path(stage, rec["image"]))
     return View(rgb=rgb, pose=pose_from_list(rec["pose"]), camera=ctx.camera(), target=target,
                 evidence=evidence_from_dict(rec["evidence"]), view_id=rec["id"])

@@ -46,12 +46,12 @@ class RunTruth:
     """Ground truth of every stored view of a run, keyed by the sha256 of the JPEG a client sends."""
 
     def __init__(self, spec_path: Path, run_dir: Path):
-        from pipeline.runner import RunContext, Runner
         from pipeline.spec import load_spec
+        from pipeline.stage import RunContext, units_of
         self.spec = load_spec(spec_path)
         self.run_dir = run_dir
         self.ctx = RunContext(self.spec, run_dir)
-        self.units = Runner(self.spec, run_dir, executor=None, progress=False).units()
+        self.units = units_of(self.spec)
         self.index: dict[str, tuple[Truth, object]] = {}
         self.lock = threading.Lock()
 
@@ -64,7 +64,7 @@ class RunTruth:
             for stage, field in (("1_initial_views", "views"), ("3_endpoints", "candidates")):
                 rec = self.ctx.record(stage, unit.id)
                 for r in (rec or {}).get(field, []):
-                    view = annotator_view(self.ctx, unit, stage, r, target)
+                    view = annotator_view(self.ctx, stage, r, target)
                     sha = hashlib.sha256(encode_image(view.rgb)).hexdigest()
                     if sha in self.index:
                         continue

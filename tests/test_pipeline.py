@@ -103,6 +103,50 @@ def test_changed_field_reruns_only_the_stages_after_it(depot, reference, tmp_pat
     assert all(len(e["qa"]) <= 1 for e in load(out)["episodes"])
 
 
+STAGE_ROWS = ("initial views", "visibility filter", "endpoints + review", "trajectories", "QA + filters",
+              "publish shards + manifest")
+
+
+def _done(stdout: str) -> dict[str, int]:
+    """Units each step ran, from the run's summary table."""
+    out = {}
+    for line in stdout.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if cells and cells[0] in STAGE_ROWS:
+            out[cells[0]] = int(cells[1])
+    return out
+
+
+# (field, new value, steps that must rerun, steps that must not)
+READS = [
+    ("output.episodes_per_shard", 3, ["publish shards + manifest"], STAGE_ROWS[:5]),
+    ("starts.min_clearance_m", 1.3, ["initial views", "visibility filter"], ["endpoints + review"]),
+    ("visibility.keep", ["fully"], ["visibility filter"], ["initial views", "endpoints + review"]),
+    ("endpoints.min_completeness", 0.9, ["endpoints + review"], ["initial views", "visibility filter"]),
+    ("perturbation.share", 0.6, ["trajectories", "QA + filters"], STAGE_ROWS[:3]),
+]
+
+
+@pytest.mark.parametrize("field,value,rerun,kept", READS, ids=[r[0] for r in READS])
+def test_a_field_reruns_the_steps_that_read_it(depot, reference, tmp_path, field, value, rerun, kept):
+    out = tmp_path / "changed"
+    shutil.copytree(reference, out)
+    spec = yaml.safe_load(depot.read_text())
+    section, name = field.split(".")
+    spec.setdefault(section, {})[name] = value
+    changed = depot.parent / f"spec_{section}_{name}.yaml"
+    changed.write_text(yaml.safe_dump(spec))
+    done = _done(fgeqa("run", changed, "--out", out, "--workers", "1", "--quiet").stdout)
+    assert all(done[s] > 0 for s in rerun), done
+    assert all(done[s] == 0 for s in kept), done
+    if field == "endpoints.min_completeness":     # the automated review follows the new threshold
+        for rec in records(out, "3_endpoints").values():
+            for c in rec["candidates"]:
+                ev = c["evidence"]
+                assert c["auto"] == (not c["blocked"] and ev["unoccluded"] >= 0.95
+                                     and ev["completeness"] >= value and len(c["legible"]) >= 1)
+
+
 def test_second_run_on_same_folder_is_refused(depot, tmp_path):
     out = tmp_path / "locked"
     out.mkdir()
@@ -176,8 +220,8 @@ def test_published_trajectories_are_collision_free_and_within_limits(depot, refe
     from pipeline.world import build_scene
     from pipeline.world.simulator import World
     m = load(reference)
-    plan = load_spec(depot).scene_plans()[0]
-    world = World(build_scene(plan.environment, plan.seed, plan.id, plan.n_targets, plan.scene_file))
+    spec = load_spec(depot)
+    world = World(build_scene(spec.scene_plans()[0], spec))
     uav = UAVSpec()
     for s in m["shards"]:
         with ShardReader(reference / s["path"]) as r:

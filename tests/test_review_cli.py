@@ -19,7 +19,8 @@ import pytest
 from conftest import ROOT, fgeqa
 from depot_scene import make_depot
 
-from annotators.review.log import Replay, aggregate, log_path, read_entries
+from pipeline.decisions import Replay, aggregate, log_path, read_entries
+from pipeline.run_folder import RunFolder
 from pipeline import cli
 from pipeline.shards import ShardReader
 
@@ -62,7 +63,7 @@ def finish(ch: pexpect.spawn) -> str:
 
 
 def rec(run: Path, stage: str, unit: str) -> Path:
-    return run / "stages" / stage / f"{unit.replace('/', '__')}.json"
+    return RunFolder(run).record_path(stage, unit)
 
 
 def digest(p: Path) -> str:
@@ -197,7 +198,7 @@ def test_episode_review_defective_leaves_the_manifest(run):
     ch.send("a")
     ch.expect("all done")
     finish(ch)
-    assert (run / "reviews" / "plots" / f"{ids[0].replace('/', '__')}.png").is_file()
+    assert RunFolder(run).review_plot(ids[0]).is_file()
     table = rerun(spec, run)
     assert {p: digest(p) for p in records} == records   # only publishing changed
     m = json.loads((run / "manifest.json").read_text())

@@ -11,7 +11,7 @@ import pytest
 
 from annotators.review import termimage
 from annotators.review.agreement import agreement, fleiss_kappa
-from annotators.review.log import Replay, ReviewLog, ReviewLogWarning, aggregate, log_path, read_entries
+from pipeline.decisions import Replay, ReviewLog, ReviewLogWarning, aggregate, log_path, read_entries
 from annotators.review.screen import Canvas, strip_ansi
 from pipeline.errors import UserError
 

@@ -9,7 +9,7 @@ import pytest
 
 from annotators.review.endpoints import EndpointScreen, layout
 from annotators.review.items import RunData
-from annotators.review.log import ReviewLog
+from pipeline.decisions import ReviewLog
 
 UNIT = "s-000/t0"
 

@@ -9,6 +9,7 @@ import yaml
 from PIL import Image
 
 from pipeline.geometry import Camera, Pose
+from pipeline.spec import ScenePlan, Spec
 from pipeline.world import build_scene
 from pipeline.world.simulator import World
 from pipeline.world.user_scene import SceneFileError, load_scene_file
@@ -84,7 +85,8 @@ def test_glb_scene_loads_renders_and_collides(tmp_path):
     # yaw 90 deg turns the body-frame normal -y into world +x, and the plate's centroid with it
     assert plate.normal == pytest.approx((1.0, 0.0, 0.0), abs=1e-9)
     assert plate.centre == pytest.approx((1.001, 0.0, 0.8), abs=1e-6)
-    assert build_scene("user", 3, "yard-x", scene_file=str(path)).mesh_hash() == scene.mesh_hash()
+    plan = ScenePlan("yard-x", "user", 3, 1, str(path))
+    assert build_scene(plan, Spec()).mesh_hash() == scene.mesh_hash()
 
     cam = Camera(96, 96)
     with World(scene) as w:

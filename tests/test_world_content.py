@@ -10,7 +10,8 @@ import pytest
 from pipeline.geometry import Camera, Pose
 from pipeline.world import meshes as M
 from pipeline.world import textures as T
-from pipeline.world.environments import ENV_TARGETS, generate, ground_body, hemisphere_radius
+from pipeline.spec import HemisphereSpec
+from pipeline.world.environments import ENV_TARGETS, generate, ground_body
 from pipeline.world.scene import CATEGORIES, ENVIRONMENTS, Scene
 from pipeline.world.targets import TARGET_LIBRARY, build_target
 
@@ -102,7 +103,7 @@ def test_evidence_parts_are_well_formed():
             part = next(p for p in body.parts if p.name == e.link)       # the part exists
             assert 0 < len(e.answer) <= 32 and e.answer == e.answer.lower() and e.answer.strip() == e.answer
             assert abs(np.linalg.norm(e.normal) - 1.0) < 1e-9
-            assert e.min_pixels >= 30 and 0 < e.max_angle_deg <= 90 and 0 < e.min_unoccluded <= 1
+            assert e.pixels_needed(Camera()) >= 30 and 0 < e.max_angle_deg <= 90 and 0 < e.min_unoccluded <= 1
             assert e.facts.get("object")
             # the declared centre lies on (or in the box of) the part, in the world frame
             lo, hi = body.world_mesh(part).bounds
@@ -176,7 +177,7 @@ def test_every_category_is_reachable_in_every_environment():
 
 
 def _endpoints(t):
-    R, c = hemisphere_radius(t), np.asarray(t.centre)
+    R, c = HemisphereSpec().radius(t.radius), np.asarray(t.centre)
     for el in (20, 40, 60):
         e = math.radians(el)
         for k in range(12):

@@ -52,7 +52,7 @@ def register(subparsers) -> None:
 
 
 def run_train(args) -> int:
-    from pipeline.cli import UserError
+    from pipeline.errors import UserError
     from .config import Config, load_config_file
 
     try:
@@ -80,7 +80,8 @@ def run_train(args) -> int:
         if not torch.cuda.is_available():
             raise UserError(f"--device: {args.device} requested but CUDA is not available")
 
-    from .trainer import TrainError, train
+    from .checkpoint import TrainError
+    from .trainer import train
     try:
         last = train(args.manifest, args.out, cfg, init=args.init, resume=args.resume, device=args.device,
                      progress=not args.quiet)

@@ -11,14 +11,14 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.torch import load_file
 
 from pipeline.geometry import decode_action
+from pipeline.world.scene import MAX_ANSWER_CHARS
 
+from .checkpoint import build_model, load_weights, read_checkpoint_meta
 from .config import Config
 from .data import Normalizer, action_inputs, language_inputs, resize_image
 from .tokenizer import TextTokenizer
-from .trainer import TrainError, build_model, read_checkpoint_meta
 
 
 class Policy:
@@ -38,13 +38,7 @@ class Policy:
         ckpt = Path(ckpt_dir)
         meta = read_checkpoint_meta(ckpt)
         model = build_model(meta)
-        path = ckpt / weights
-        if not path.is_file():
-            raise TrainError(f"{path}: no such weights file")
-        missing, unexpected = model.load_state_dict(load_file(str(path)), strict=False)
-        if missing or unexpected:
-            raise TrainError(f"{path}: weights do not fit {ckpt / 'config.json'} "
-                             f"(missing {missing[:3]}, unexpected {unexpected[:3]})")
+        load_weights(model, ckpt / weights)
         return Policy(model, TextTokenizer.load(ckpt / "tokenizer.json"), meta, device)
 
     def _image(self, rgb) -> torch.Tensor:
@@ -74,7 +68,7 @@ class Policy:
                 "stop": np.array([s for _, s in decoded])}
 
     @torch.no_grad()
-    def answer(self, rgb, question: str, max_tokens: int = 32) -> str:
+    def answer(self, rgb, question: str, max_tokens: int = MAX_ANSWER_CHARS) -> str:
         """Greedy short answer about the view ``rgb`` (the other image slots zero-filled). With
         ``rgb=None`` the view is a uniform mid-grey image: the model always saw an image in
         training, so a blank one (not a masked slot) is the in-distribution way to ask what the
@@ -86,4 +80,4 @@ class Policy:
         ids = self.model.greedy(language_inputs(b, self.cfg.model.image_slots, self.device),
                                 self.tok.bos_id, self.tok.eos_id, max_tokens,
                                 banned=(self.tok.pad_id, self.tok.unk_id, self.tok.bos_id, self.tok.sep_id))[0]
-        return self.tok.decode(ids)[:32]
+        return self.tok.decode(ids)[:MAX_ANSWER_CHARS]

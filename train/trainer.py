@@ -40,19 +40,13 @@ from torch.utils.data import DataLoader
 
 from pipeline.manifest import load_manifest
 
+from .checkpoint import CKPT_FORMAT, TrainError, load_weights, read_checkpoint_meta
 from .config import Config
 from .data import (ActionDataset, LanguageDataset, StepBatches, action_inputs, language_inputs,
                    load_episodes, load_vqa)
 from .lora import is_lora_param
 from .model import ScoutVLA, is_action_param, is_adapter_param
 from .tokenizer import TextTokenizer, manifest_texts, train_tokenizer
-
-CKPT_FORMAT = "fgeqa-scoutvla/1"
-
-
-class TrainError(Exception):
-    """Bad input to the trainer (a message naming the file and field)."""
-
 
 # ---- schedule -------------------------------------------------------------------------------
 def lr_at(step: int, peak: float, warmup: int, total: int) -> float:
@@ -179,35 +173,6 @@ def export_final(ckpt: Path, out: Path) -> None:
         tmp = out / f".{name}.tmp"
         shutil.copyfile(ckpt / name, tmp)
         os.replace(tmp, out / name)
-
-
-def read_checkpoint_meta(ckpt: Path) -> dict:
-    p = Path(ckpt) / "config.json"
-    try:
-        meta = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise TrainError(f"{p}: no such checkpoint config") from None
-    except json.JSONDecodeError as e:
-        raise TrainError(f"{p}: not valid JSON ({e})") from None
-    if meta.get("format") != CKPT_FORMAT:
-        raise TrainError(f"{p}: field 'format' is {meta.get('format')!r}, expected {CKPT_FORMAT!r}")
-    return meta
-
-
-def build_model(meta: dict) -> ScoutVLA:
-    cfg = Config.from_dict(meta["config"])
-    model = ScoutVLA(cfg.model)
-    if meta.get("lora"):
-        model.enable_lora(*meta["lora"])
-    return model
-
-
-def load_weights(model: torch.nn.Module, path: Path, strict: bool = True) -> None:
-    sd = load_file(str(path))
-    missing, unexpected = model.load_state_dict(sd, strict=False)
-    if unexpected or (strict and missing):
-        raise TrainError(f"{path}: weights do not fit the model (missing {missing[:3]}, unexpected {unexpected[:3]})")
-    return missing
 
 
 # ---- distributed ----------------------------------------------------------------------------

@@ -1,13 +1,13 @@
 """Batch paths for teams: decisions in from a CSV, aggregated decisions out to a CSV.
 
 Import: a CSV with a header row ``item,decision[,note|answer|reason]`` (or no header, the same
-columns by position). Per kind the decisions are those of ``log.DECISIONS``; the third column is
-the corrected answer for a QA ``correct`` (at most 32 characters), the reason for a QA ``reject`` or
+columns by position). Per kind the decisions are those of ``pipeline.decisions.DECISIONS``; the third
+column is the corrected answer for a QA ``correct`` (at most the run's ``qa.max_answer_chars``), the reason for a QA ``reject`` or
 an episode ``defective``, and a free note otherwise. A row naming an item the run does not have,
 or with an invalid decision, is reported with its line number and skipped; the others are logged
 as one batch of the importing reviewer (one ``u`` in a review screen takes the import back).
 
-Export: the decisions in force after quorum (``log.aggregate``), one row per item:
+Export: the decisions in force after quorum (``pipeline.decisions.aggregate``), one row per item:
 ``item,decision,answer,reason,reviewers`` (reviewers joined by ``;``), sorted by item, written to a
 temporary name and renamed.
 """
@@ -15,11 +15,12 @@ from __future__ import annotations
 
 import csv
 import io
-import os
 import sys
 from pathlib import Path
 
-from .log import DECISIONS, MAX_ANSWER_CHARS, ReviewLog, aggregate
+from pipeline.files import write_atomic
+
+from pipeline.decisions import DECISIONS, ReviewLog, aggregate
 
 
 def _user_error(msg: str):
@@ -27,7 +28,8 @@ def _user_error(msg: str):
     return UserError(msg)
 
 
-def import_csv(run_dir: Path, kind: str, reviewer: str, path: Path, known: set[str], err=None) -> tuple[int, int]:
+def import_csv(run_dir: Path, kind: str, reviewer: str, path: Path, known: set[str], max_answer_chars: int,
+               err=None) -> tuple[int, int]:
     """Log the CSV's decisions; returns (imported, skipped)."""
     err = err or sys.stderr
     path = Path(path)
@@ -65,8 +67,8 @@ def import_csv(run_dir: Path, kind: str, reviewer: str, path: Path, known: set[s
             continue
         e = {"item": item, "decision": decision}
         if kind == "qa" and decision == "correct":
-            if not extra or len(extra) > MAX_ANSWER_CHARS:
-                skip(f"a correction needs an answer of 1..{MAX_ANSWER_CHARS} characters")
+            if not extra or len(extra) > max_answer_chars:
+                skip(f"a correction needs an answer of 1..{max_answer_chars} characters")
                 continue
             e["answer"] = extra
         elif (kind == "qa" and decision == "reject") or (kind == "episodes" and decision == "defective"):
@@ -90,7 +92,5 @@ def export_csv(run_dir: Path, kind: str, path: Path) -> int:
     w.writerow(["item", "decision", "answer", "reason", "reviewers"])
     for item, d in sorted(agg.items()):
         w.writerow([item, d["decision"], d.get("answer", ""), d.get("reason", ""), ";".join(d["reviewers"])])
-    tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
-    tmp.write_text(buf.getvalue())
-    os.replace(tmp, path)
+    write_atomic(path, buf.getvalue())
     return len(agg)

@@ -76,8 +76,9 @@ def _size(text: str | None):
 def cmd_review(args) -> int:
     from pipeline.errors import UserError
     from . import termimage
+    from pipeline.decisions import ReviewLog
+
     from .items import RunData
-    from .log import ReviewLog
 
     kind = args.kind
     data = RunData(Path(args.run), kind)
@@ -90,7 +91,8 @@ def cmd_review(args) -> int:
         if not args.reviewer:
             raise UserError("--import: needs --reviewer NAME (who the decisions are logged for)")
         from .batch import import_csv
-        n, skipped = import_csv(data.run, kind, args.reviewer, Path(args.import_csv), set(data.item_ids(kind)))
+        n, skipped = import_csv(data.run, kind, args.reviewer, Path(args.import_csv), set(data.item_ids(kind)),
+                                data.max_answer_chars)
         print(f"{args.import_csv}: {n} decisions logged for {args.reviewer}" + (f", {skipped} rows skipped" if skipped else ""))
         done = True
     if args.export:
@@ -133,9 +135,10 @@ def _screen(kind, data, log, reviewer, mode, args):
 
 
 def cmd_status(args) -> int:
+    from pipeline.decisions import DECISIONS, KINDS, Replay, aggregate, load_quorum, log_path, read_entries
+
     from .agreement import agreement
     from .items import RunData
-    from .log import DECISIONS, KINDS, Replay, aggregate, load_quorum, log_path, read_entries
 
     data = RunData(Path(args.run), "status")
     print(f"{data.run}: review status")

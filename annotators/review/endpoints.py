@@ -16,14 +16,15 @@ from __future__ import annotations
 
 import functools
 import math
-import os
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from pipeline.decisions import ReviewLog
+from pipeline.files import write_atomic
+
 from .items import STAGE3, RunData, Target
-from .log import ReviewLog, reviews_dir
 from .screen import Canvas, ReviewScreen
 
 DIGIT_PAUSE_S = 0.9
@@ -100,10 +101,7 @@ def save_sheet(data: RunData, target: Target, path: Path) -> Path:
         cv2.putText(sheet, l1, (x0, y0 + h + 28), font, 0.36, (220, 220, 220), 1, cv2.LINE_AA)
         cv2.putText(sheet, l2[:40], (x0, y0 + h + 41), font, 0.36, (220, 220, 220), 1, cv2.LINE_AA)
     ok, buf = cv2.imencode(".png", cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
-    tmp.write_bytes(buf.tobytes())
-    os.replace(tmp, path)
+    write_atomic(path, buf.tobytes())
     return path
 
 
@@ -115,7 +113,6 @@ class EndpointScreen(ReviewScreen):
         self.targets = [t for t in data.targets() if t.candidates]
         self.digits = ""
         self.page = 0
-        self.sheets = reviews_dir(data.run) / "sheets"
 
     # -- state ------------------------------------------------------------------------------
     def n_items(self) -> int:
@@ -144,8 +141,8 @@ class EndpointScreen(ReviewScreen):
     # -- drawing --------------------------------------------------------------------------------
     def draw_body(self, cv: Canvas, top: int, height: int) -> None:
         t = self.targets[self.pos]
-        sheet = self.sheets / f"{t.unit.replace('/', '__')}.png"
-        rec = self.data.stage_dir(STAGE3) / f"{t.unit.replace('/', '__')}.json"
+        sheet = self.data.folder.review_sheet(t.unit)
+        rec = self.data.folder.record_path(STAGE3, t.unit)
         if not sheet.is_file() or sheet.stat().st_mtime_ns < rec.stat().st_mtime_ns:
             save_sheet(self.data, t, sheet)
         keep = [c["index"] for c in t.candidates if self.keep(c)]

@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import functools
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 
-from .log import EPISODE_REASONS, reviews_dir
+from pipeline.decisions import EPISODE_REASONS
+from pipeline.files import write_atomic
+
 from .screen import Canvas, ItemReviewScreen
 
 KEY_FRAMES = 6
@@ -73,12 +74,9 @@ def plot_trajectory(states: np.ndarray, perturbed_at: int, target_xy, title: str
     fig.tight_layout()
     fig.canvas.draw()
     rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
     import cv2
     ok, buf = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-    tmp.write_bytes(buf.tobytes())
-    os.replace(tmp, path)
+    write_atomic(path, buf.tobytes())
     return rgb
 
 
@@ -90,7 +88,6 @@ class EpisodeScreen(ItemReviewScreen):
         super().__init__(data, log, reviewer, mode, data.episode_items())
         self.choosing = False
         self._readers = {}
-        self.plots = reviews_dir(data.run) / "plots"
 
     @functools.lru_cache(maxsize=8)
     def loaded(self, i: int):
@@ -107,7 +104,7 @@ class EpisodeScreen(ItemReviewScreen):
         frames = [decode_jpeg(ep.frames[k]) if isinstance(ep.frames[k], (bytes, bytearray)) else ep.frames[k] for k in idx]
         plot = plot_trajectory(ep.states, pa, target_position(it["endpoint"]),
                                f"{it['id']} · {meta.get('path_length_m', 0):.1f} m",
-                               self.plots / f"{it['id'].replace('/', '__')}.png")
+                               self.data.folder.review_plot(it["id"]))
         return idx, frames, plot
 
     def draw_body(self, cv: Canvas, top: int, height: int):

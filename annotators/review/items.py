@@ -12,12 +12,12 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-STAGE1, STAGE3, STAGE4, STAGE5 = "1_initial_views", "3_endpoints", "4_trajectories", "5_qa"
-
-
-def _user_error(msg: str):
-    from pipeline.errors import UserError
-    return UserError(msg)
+from pipeline.errors import UserError
+from pipeline.run_folder import ENDPOINTS as STAGE3
+from pipeline.run_folder import INITIAL_VIEWS as STAGE1
+from pipeline.run_folder import QA as STAGE5
+from pipeline.run_folder import TRAJECTORIES as STAGE4
+from pipeline.run_folder import RunFolder
 
 
 @dataclass
@@ -34,37 +34,40 @@ class RunData:
     """Read-only access to a run folder's stage records (cached per process)."""
 
     def __init__(self, run_dir: Path, kind: str = "endpoints"):
-        self.run = Path(run_dir)
+        self.folder = RunFolder(run_dir)
+        self.run = self.folder.root
         if not self.run.is_dir():
-            raise _user_error(f"{self.run}: no such run folder")
+            raise UserError(f"{self.run}: no such run folder")
         need = {"endpoints": STAGE3, "qa": STAGE5, "episodes": STAGE4, "status": STAGE3}[kind]
-        d = self.run / "stages" / need
-        if not d.is_dir() or not any(d.glob("*.json")):
-            raise _user_error(f"{d}: no stage records (run `fgeqa run SPEC --out {self.run}` first)")
+        if not self.folder.units(need):
+            raise UserError(f"{self.folder.stage_dir(need)}: no stage records (run `fgeqa run SPEC --out {self.run}` first)")
         self._records: dict[tuple[str, str], dict | None] = {}
 
-    def stage_dir(self, stage: str) -> Path:
-        return self.run / "stages" / stage
+    @property
+    def max_answer_chars(self) -> int:
+        """The run spec's limit on answers (a reviewer's correction obeys it too)."""
+        from pipeline.spec import SpecError, load_spec
+        try:
+            return load_spec(self.folder.spec_path).qa.max_answer_chars
+        except SpecError:
+            from pipeline.world.scene import MAX_ANSWER_CHARS
+            return MAX_ANSWER_CHARS
 
     def record(self, stage: str, unit: str) -> dict | None:
         k = (stage, unit)
         if k not in self._records:
-            p = self.stage_dir(stage) / f"{unit.replace('/', '__')}.json"
+            p = self.folder.record_path(stage, unit)
             try:
                 self._records[k] = json.loads(p.read_text())
             except FileNotFoundError:
                 self._records[k] = None
             except json.JSONDecodeError as e:
-                raise _user_error(f"{p}: not valid JSON ({e})") from None
+                raise UserError(f"{p}: not valid JSON ({e})") from None
         return self._records[k]
 
     def units(self, stage: str = STAGE3) -> list[str]:
-        out = []
-        for p in sorted(self.stage_dir(stage).glob("*.json")):
-            rec = self.record(stage, p.stem.replace("__", "/"))
-            if rec is not None:
-                out.append(rec.get("unit", p.stem.replace("__", "/")))
-        return sorted(out)
+        return sorted(rec.get("unit", u) for u in self.folder.units(stage)
+                      if (rec := self.record(stage, u)) is not None)
 
     # -- endpoints ------------------------------------------------------------------------------
     def targets(self) -> list[Target]:
@@ -75,7 +78,7 @@ class RunData:
         return out
 
     def image_path(self, stage: str, rel: str) -> Path:
-        return self.stage_dir(stage) / rel
+        return self.folder.path(stage, rel)
 
     # -- QA --------------------------------------------------------------------------------------
     def qa_items(self, include_all: bool = False) -> list[dict]:
@@ -110,7 +113,7 @@ class RunData:
                 qa = (r5 or {}).get("qa", {}).get(e["id"], [])
                 if r5 is not None and not qa:
                     continue
-                out.append({"id": e["id"], "unit": u, "episode": e, "mcap": self.stage_dir(STAGE4) / r4["mcap"],
+                out.append({"id": e["id"], "unit": u, "episode": e, "mcap": self.folder.path(STAGE4, r4["mcap"]),
                             "qa": qa, "endpoint": self._candidate(u, e["endpoint"])})
         return out
 

@@ -9,9 +9,10 @@ reviewer has not decided.
 """
 from __future__ import annotations
 
+from pipeline.decisions import QA_REASONS
+
 from .endpoints import load_rgb
 from .items import STAGE1, STAGE3
-from .log import MAX_ANSWER_CHARS, QA_REASONS
 from .screen import Canvas, ItemReviewScreen
 
 TEXT_ROWS = 11
@@ -25,6 +26,7 @@ class QAScreen(ItemReviewScreen):
         super().__init__(data, log, reviewer, mode, data.qa_items(include_all=include_all))
         self.input = None     # None | "reason" | "correct"
         self.typed = ""
+        self.max_chars = data.max_answer_chars
 
     # -- drawing --------------------------------------------------------------------------------
     def draw_body(self, cv: Canvas, top: int, height: int):
@@ -84,7 +86,7 @@ class QAScreen(ItemReviewScreen):
             opts = "  ".join(f"{i + 1} {r}" for i, r in enumerate(QA_REASONS))
             cv.text(y, 1, f"reject because: {opts}   (Esc cancels)", "cur", w)
         elif self.input == "correct":
-            cv.text(y, 1, f"corrected answer (≤{MAX_ANSWER_CHARS} chars): {self.typed}_   (Enter saves, Esc cancels)", "cur", w)
+            cv.text(y, 1, f"corrected answer (≤{self.max_chars} chars): {self.typed}_   (Enter saves, Esc cancels)", "cur", w)
 
     def footer(self):
         return "a accept · r reject… · c correct the answer · u undo · n/p next/prev · s skip · ? help · q quit"
@@ -93,7 +95,7 @@ class QAScreen(ItemReviewScreen):
         return [("a", "accept the QA as it is"),
                 ("r", "reject it; then a number picks the reason: " + ", ".join(
                     f"{i + 1} {r}" for i, r in enumerate(QA_REASONS))),
-                ("c", f"correct the short answer: type it (at most {MAX_ANSWER_CHARS} characters), Enter saves"),
+                ("c", f"correct the short answer: type it (at most {self.max_chars} characters), Enter saves"),
                 ("views", "initial views (one per episode) must NOT answer the question; the terminal view must")]
 
     # -- keys -----------------------------------------------------------------------------------
@@ -116,10 +118,10 @@ class QAScreen(ItemReviewScreen):
             elif key == "backspace":
                 self.typed = self.typed[:-1]
             elif key == "space":
-                self.typed = (self.typed + " ")[:MAX_ANSWER_CHARS]
+                self.typed = (self.typed + " ")[:self.max_chars]
             elif len(key) == 1 and key.isprintable():
-                if len(self.typed) >= MAX_ANSWER_CHARS:
-                    self.message = f"at most {MAX_ANSWER_CHARS} characters"
+                if len(self.typed) >= self.max_chars:
+                    self.message = f"at most {self.max_chars} characters"
                 else:
                     self.typed += key
             return True

@@ -382,7 +382,7 @@ class ItemReviewScreen(ReviewScreen):
 
     def in_force(self, item: str) -> dict | None:
         """The decision in force now (this session's view of the log: its start plus our own decisions)."""
-        from .log import decide_item, load_quorum
+        from pipeline.decisions import decide_item, load_quorum
         if self._quorum is None:
             self._quorum = load_quorum(self.data.run, self.kind)
         votes = self.log.replay.votes(item)

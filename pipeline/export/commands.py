@@ -5,7 +5,7 @@ import argparse
 
 
 def _user_error(e: Exception):
-    from pipeline.cli import UserError
+    from pipeline.errors import UserError
 
     return UserError(str(e))
 

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..runner import sha256_file
+from ..files import sha256_file
 from . import ExportError
 
 CODEBASE_VERSION = "v3.0"

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..files import atomic_path, write_atomic
 from . import ExportError
 
 TOP_WORDS = 15
@@ -260,13 +261,11 @@ def draw(st: RunStats, path: Path) -> None:
     bars(axes[1, 3], list(st.question_categories.items()), "(h) QA pairs per question category", "QA pairs", "",
          purple, horizontal=True, share_of=max(1, len(st.qa_answers)))
     fig.tight_layout(rect=(0, 0, 1, 0.96))
-    tmp = path.with_name(path.name + ".tmp.png")
     try:
-        fig.savefig(tmp, format="png")
-        os.replace(tmp, path)
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, format="png")
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
 
 
 def write_stats(run: str | os.PathLike, out: str | os.PathLike) -> str:
@@ -279,8 +278,5 @@ def write_stats(run: str | os.PathLike, out: str | os.PathLike) -> str:
     out.parent.mkdir(parents=True, exist_ok=True)
     md = markdown(st)
     draw(st, out)
-    md_path = out.with_suffix(".md")
-    tmp = md_path.with_name(md_path.name + ".tmp")
-    tmp.write_text(md + "\n")
-    os.replace(tmp, md_path)
+    write_atomic(out.with_suffix(".md"), md + "\n")
     return md

@@ -16,15 +16,16 @@ import math
 
 import numpy as np
 
-from .. import decisions
 from ..geometry import Pose
-from ..runner import WORLD_CODE, Stage, source_digest
+from ..run_folder import ENDPOINTS
+from ..stage import WORLD_CODE, Stage, source_digest
 from ..views import save_view, view_record
+from ..world import WORLD_READS
 
 
 def hemisphere(target, spec) -> list[tuple[float, float, np.ndarray]]:
     h = spec.hemisphere
-    r = max(h.min_radius_m, h.radius_scale * target.radius)
+    r = h.radius(target.radius)
     c = np.asarray(target.centre, dtype=np.float64)
     out = []
     for el in h.elevations_deg:
@@ -55,25 +56,29 @@ def select(candidates: list[dict], k: int) -> list[int]:
 
 
 class Endpoints(Stage):
-    name = "3_endpoints"
+    name = ENDPOINTS
     title = "endpoints + review"
-    sections = ("seed", "environments", "camera", "hemisphere", "endpoints", "uav")
+    # what the renders depend on; the review thresholds (``endpoints``) only decide among them
+    render_reads = WORLD_READS + ("camera", "hemisphere")
+    reads = render_reads + ("endpoints",)
     code = WORLD_CODE
 
     def extra_key(self, ctx, unit):
-        return decisions.digest(decisions.load(ctx.run_dir, "endpoints"), unit.id + "/")
+        from ..decisions import digest
+        return digest(ctx.decisions("endpoints"), unit.id + "/")
 
     def render_key(self, ctx, unit) -> str:
         blob = json.dumps([source_digest(self.code + (type(self).__module__,)),
-                           ctx.spec.part_hash("seed", "environments", "camera", "hemisphere", "uav"), unit.id])
+                           ctx.spec.part_hash(*self.render_reads), unit.id])
         return hashlib.sha256(blob.encode()).hexdigest()
 
     def candidates(self, ctx, unit) -> list[dict]:
-        """Rendered and pre-scored candidates (reused when only the review decisions changed)."""
+        """Rendered and pre-scored candidates (reused when only the review decisions or the
+        review thresholds changed)."""
         rkey = self.render_key(ctx, unit)
         old = ctx.record(self.name, unit.id)
         if old and old.get("render_key") == rkey:
-            return [{k: v for k, v in c.items() if k not in ("accepted", "reviewer")} for c in old["candidates"]]
+            return [{k: v for k, v in c.items() if k not in ("accepted", "reviewer", "auto")} for c in old["candidates"]]
         spec, world, target, camera = ctx.spec, ctx.world(unit.plan), ctx.target(unit), ctx.camera()
         need = spec.uav.radius_m + 0.3
         out = []
@@ -83,18 +88,17 @@ class Endpoints(Stage):
             frame = world.render(pose, camera)
             ev = world.evidence(pose, camera, target.id, frame=frame)
             cid = f"{unit.id}/c{i:02d}"
-            image = f"{unit.id.replace('/', '__')}/c{i:02d}.jpg"
-            save_view(ctx.stage_dir(self.name) / image, frame.rgb)
-            rec = view_record(cid, pose, ev, image, index=i, elevation_deg=el, azimuth_deg=az, blocked=blocked,
-                              legible=ev.legible_parts(), occlusion=round(1.0 - float(ev.unoccluded), 6))
-            rec["auto"] = auto_accept(rec, spec)
-            out.append(rec)
+            image = ctx.folder.unit_file(self.name, unit.id, f"c{i:02d}.jpg")
+            save_view(ctx.folder.path(self.name, image), frame.rgb)
+            out.append(view_record(cid, pose, ev, image, index=i, elevation_deg=el, azimuth_deg=az, blocked=blocked,
+                                   legible=ev.legible_parts(), occlusion=round(1.0 - float(ev.unoccluded), 6)))
         return out
 
     def run_unit(self, ctx, unit, inputs):
         cands = self.candidates(ctx, unit)
-        human = decisions.load(ctx.run_dir, "endpoints")
+        human = ctx.decisions("endpoints")
         for c in cands:
+            c["auto"] = auto_accept(c, ctx.spec)
             d = human.get(c["id"])
             if d is not None:
                 c["accepted"] = d["decision"] == "accept"

@@ -12,9 +12,11 @@ import math
 import numpy as np
 
 from ..geometry import Pose, wrap_angle
-from ..runner import WORLD_CODE, Stage
+from ..run_folder import INITIAL_VIEWS
 from ..spec import derive_seed
+from ..stage import WORLD_CODE, Stage
 from ..views import save_view, view_record
+from ..world import WORLD_READS
 
 
 OPEN_SKY_M = 25.0
@@ -43,9 +45,9 @@ def start_positions(world, target, spec, rng) -> list[np.ndarray]:
 
 
 class InitialViews(Stage):
-    name = "1_initial_views"
+    name = INITIAL_VIEWS
     title = "initial views"
-    sections = ("seed", "environments", "starts", "camera", "uav")
+    reads = WORLD_READS + ("starts", "camera", "uav.gimbal_range_deg")
     code = WORLD_CODE
 
     def run_unit(self, ctx, unit, inputs):
@@ -64,8 +66,8 @@ class InitialViews(Stage):
                 frame = world.render(pose, camera)
                 ev = world.evidence(pose, camera, target.id, frame=frame)
                 vid = f"{unit.id}/s{i}/yaw{off:+03.0f}"
-                image = f"{unit.id.replace('/', '__')}/s{i}_yaw{off:+03.0f}.jpg"
-                save_view(ctx.stage_dir(self.name) / image, frame.rgb)
+                image = ctx.folder.unit_file(self.name, unit.id, f"s{i}_yaw{off:+03.0f}.jpg")
+                save_view(ctx.folder.path(self.name, image), frame.rgb)
                 views.append(view_record(vid, pose, ev, image, start=i, yaw_offset_deg=float(off)))
         missing = spec.starts.per_target - len(starts)
         return {"views": views,

@@ -14,8 +14,9 @@ Every filter's verdict is kept in the record, so a dataset's QA can be audited.
 """
 from __future__ import annotations
 
-from .. import decisions
-from ..runner import ANNOTATOR_CODE, Stage
+from ..decisions import digest
+from ..run_folder import ENDPOINTS, INITIAL_VIEWS, QA, TRAJECTORIES
+from ..stage import ANNOTATOR_CODE, Stage
 from ..views import annotator_view
 
 
@@ -24,27 +25,27 @@ def _count(d: dict, k: str, n: int = 1):
 
 
 class QAAnnotation(Stage):
-    name = "5_qa"
+    name = QA
     title = "QA + filters"
-    sections = ("qa",)
+    reads = ("qa",)
     code = ANNOTATOR_CODE
-    inputs = ("1_initial_views", "3_endpoints", "4_trajectories")
+    inputs = (INITIAL_VIEWS, ENDPOINTS, TRAJECTORIES)
 
     def extra_key(self, ctx, unit):
         a = ctx.spec.annotators
         who = [a.qa_generation.identity(), a.qa_verification.identity(), a.counterfactual.identity()]
-        return repr(who) + decisions.digest(decisions.load(ctx.run_dir, "qa"), unit.id + "/")
+        return repr(who) + digest(ctx.decisions("qa"), unit.id + "/")
 
     def run_unit(self, ctx, unit, inputs):
         spec = ctx.spec
         target = ctx.target(unit)
-        cands = inputs["3_endpoints"]["candidates"]
-        endpoints = {cands[i]["id"]: cands[i] for i in inputs["3_endpoints"]["selected"]}
+        cands = inputs[ENDPOINTS]["candidates"]
+        endpoints = {cands[i]["id"]: cands[i] for i in inputs[ENDPOINTS]["selected"]}
         dropped: dict[str, int] = {}
         failed = 0
         # -- generation on the terminal views -----------------------------------------------
         ids = sorted(endpoints)
-        terminal = {cid: annotator_view(ctx, unit, "3_endpoints", endpoints[cid], target) for cid in ids}
+        terminal = {cid: annotator_view(ctx, ENDPOINTS, endpoints[cid], target) for cid in ids}
         generated = ctx.annotator("qa_generation").generate([terminal[c] for c in ids]) if ids else []
         pool = []   # (endpoint id, QA, verdicts)
         for cid, res in zip(ids, generated):
@@ -77,7 +78,7 @@ class QAAnnotation(Stage):
             else:
                 survivors.append((cid, qa, v))
         # -- filter 3 (per QA): human validation ------------------------------------------------
-        human = decisions.load(ctx.run_dir, "qa")
+        human = ctx.decisions("qa")
         validated = []
         for cid, qa, v in survivors:
             d = human.get(qa.id)
@@ -94,13 +95,13 @@ class QAAnnotation(Stage):
                     qa.answer = d["answer"]
             validated.append((cid, qa, v, reviewer))
         # -- filter 2 (per episode): counterfactual on the initial view ---------------------------
-        starts = {r["id"]: r for r in inputs["1_initial_views"]["views"]}
-        episodes = inputs["4_trajectories"]["episodes"]
+        starts = {r["id"]: r for r in inputs[INITIAL_VIEWS]["views"]}
+        episodes = inputs[TRAJECTORIES]["episodes"]
         items, where = [], []
         initial_views = {}
         for e in episodes:
             if e["start"] not in initial_views:
-                initial_views[e["start"]] = annotator_view(ctx, unit, "1_initial_views", starts[e["start"]], target)
+                initial_views[e["start"]] = annotator_view(ctx, INITIAL_VIEWS, starts[e["start"]], target)
             for j, (cid, qa, v, reviewer) in enumerate(validated):
                 if cid == e["endpoint"]:
                     items.append((initial_views[e["start"]], qa))

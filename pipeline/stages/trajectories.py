@@ -16,11 +16,14 @@ import time
 
 import numpy as np
 
-from ..runner import WORLD_CODE, Stage, sha256_file
+from ..files import sha256_file
+from ..run_folder import ENDPOINTS, INITIAL_VIEWS, TRAJECTORIES, VISIBILITY
 from ..shards import Episode, ShardWriter
 from ..spec import derive_seed
+from ..stage import WORLD_CODE, Stage
 from ..trajectory import VARIANTS, perturb_flight, plan_flight
 from ..views import pose_from_list
+from ..world import WORLD_READS
 
 PERTURB_TRIES = 3
 
@@ -36,17 +39,17 @@ def perturbed_ids(episode_ids: list[str], share: float, seed: int, unit_id: str)
 
 
 class Trajectories(Stage):
-    name = "4_trajectories"
+    name = TRAJECTORIES
     title = "trajectories"
-    sections = ("seed", "environments", "camera", "uav", "perturbation", "output")
+    reads = WORLD_READS + ("camera", "uav", "perturbation", "output.fps")
     code = WORLD_CODE + ("pipeline.trajectory", "pipeline.shards")
-    inputs = ("1_initial_views", "2_visibility", "3_endpoints")
+    inputs = (INITIAL_VIEWS, VISIBILITY, ENDPOINTS)
 
     def fingerprint(self, stage, rec):
         # only which views survived the visibility filter matters here, not who judged them
-        if stage == "2_visibility":
+        if stage == VISIBILITY:
             return repr(sorted(v["id"] for v in rec["views"] if v["kept"]))
-        if stage == "3_endpoints":
+        if stage == ENDPOINTS:
             return repr([(rec["candidates"][i]["id"], rec["candidates"][i]["pose"]) for i in rec["selected"]])
         return rec["key"]
 
@@ -54,10 +57,10 @@ class Trajectories(Stage):
         spec = ctx.spec
         fps = spec.output.fps
         target = ctx.target(unit)
-        starts = {v["id"]: v for v in inputs["1_initial_views"]["views"]}
-        kept = [v for v in inputs["2_visibility"]["views"] if v["kept"]]
-        cands = inputs["3_endpoints"]["candidates"]
-        ends = [cands[i] for i in inputs["3_endpoints"]["selected"]]
+        starts = {v["id"]: v for v in inputs[INITIAL_VIEWS]["views"]}
+        kept = [v for v in inputs[VISIBILITY]["views"] if v["kept"]]
+        cands = inputs[ENDPOINTS]["candidates"]
+        ends = [cands[i] for i in inputs[ENDPOINTS]["selected"]]
         plans = [(starts[v["id"]], e, f"{v['id']}/e{e['index']:02d}") for v in kept for e in ends]
         chosen = perturbed_ids([p[2] for p in plans], spec.perturbation.share, spec.seed, unit.id)
         world = ctx.world(unit.plan) if plans else None
@@ -87,8 +90,8 @@ class Trajectories(Stage):
                         "perturbation_collides_kept_unperturbed", 0) + 1
             flights.append((start, end, eid, flight))
         render_s, frames = 0.0, 0
-        rel = f"{unit.id.replace('/', '__')}.mcap"
-        path = ctx.stage_dir(self.name) / rel
+        rel = ctx.folder.unit_file(self.name, unit.id, suffix=".mcap")
+        path = ctx.folder.path(self.name, rel)
         with ShardWriter(path, camera, fps) as w:
             for start, end, eid, flight in flights:
                 images = []

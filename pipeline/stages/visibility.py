@@ -7,25 +7,26 @@ the annotator failed on — recorded with its reason, never accepted silently.
 """
 from __future__ import annotations
 
-from ..runner import ANNOTATOR_CODE, Stage
+from ..run_folder import INITIAL_VIEWS, VISIBILITY
+from ..stage import ANNOTATOR_CODE, Stage
 from ..views import annotator_view
 
 
 class VisibilityFilter(Stage):
-    name = "2_visibility"
+    name = VISIBILITY
     title = "visibility filter"
-    sections = ("visibility",)
+    reads = ("visibility",)
     code = ANNOTATOR_CODE
-    inputs = ("1_initial_views",)
+    inputs = (INITIAL_VIEWS,)
 
     def extra_key(self, ctx, unit):
         # what can change an answer, not where or how fast the model is reached
         return repr(ctx.spec.annotators.visibility.identity())
 
     def run_unit(self, ctx, unit, inputs):
-        records = inputs["1_initial_views"]["views"]
+        records = inputs[INITIAL_VIEWS]["views"]
         target = ctx.target(unit)
-        views = [annotator_view(ctx, unit, "1_initial_views", r, target) for r in records]
+        views = [annotator_view(ctx, INITIAL_VIEWS, r, target) for r in records]
         verdicts = ctx.annotator("visibility").classify(views) if views else []
         out, dropped = [], {}
         for r, v in zip(records, verdicts):

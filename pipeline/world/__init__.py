@@ -1,11 +1,33 @@
-"""The world: procedural and user scenes, rendering, evidence geometry and collision."""
+"""The world: procedural and user scenes, rendering, evidence geometry and collision.
+
+``build_scene(plan, spec)`` is the one way a scene is made from a spec (the stages, the
+evaluation and the scene commands all call it); ``open_world`` makes its World. ``WORLD_READS``
+are the spec fields they read: every step that builds the world hashes them into its key.
+"""
 from __future__ import annotations
 
+WORLD_READS = ("seed", "environments", "hemisphere.min_radius_m", "hemisphere.radius_scale",
+               "qa.max_answer_chars", "camera.renderer", "uav.radius_m")
 
-def build_scene(environment: str, seed: int, scene_id: str, n_targets: int = 1, scene_file: str | None = None):
-    """Build a scene: a user scene file when ``scene_file`` is given, else a procedural one."""
-    if scene_file:
+
+def build_scene(plan, spec):
+    """The scene of a ``ScenePlan``: its user scene file, or the procedural generator of its
+    environment. Targets keep the spec's hemisphere clear; answers respect its answer limit."""
+    if plan.scene_file:
         from .user_scene import load_scene_file
-        return load_scene_file(scene_file, scene_id=scene_id, seed=seed)
+        return load_scene_file(plan.scene_file, scene_id=plan.id, seed=plan.seed,
+                               max_answer_chars=spec.qa.max_answer_chars)
     from .environments import generate
-    return generate(environment, seed=seed, scene_id=scene_id, n_targets=n_targets)
+    return generate(plan.environment, seed=plan.seed, scene_id=plan.id, n_targets=plan.n_targets,
+                    hemisphere=spec.hemisphere)
+
+
+def target_count(plan, spec) -> int:
+    """How many targets the plan's scene has (a user scene file says; a generator is told)."""
+    return len(build_scene(plan, spec).targets) if plan.scene_file else plan.n_targets
+
+
+def open_world(scene, spec):
+    """The scene rendered with the spec's renderer and collided with its UAV's radius."""
+    from .simulator import World
+    return World(scene, renderer=spec.camera.renderer, uav_radius=spec.uav.radius_m)

@@ -41,21 +41,17 @@ def register(subparsers) -> None:
     p.set_defaults(func=lambda args: (p.print_help(), 1)[1])
 
 
-class _Plan:
-    def __init__(self, id, environment, seed, n_targets, scene_file=""):
-        self.id, self.environment, self.seed, self.n_targets, self.scene_file = id, environment, seed, n_targets, scene_file
-
-
-def _plans(args) -> list:
-    """The scene plans named by SPEC or by --env/--seed."""
-    from ..cli import UserError
+def _plans(args):
+    """(the scene plans named by SPEC or by --env/--seed, the spec they follow)."""
+    from ..errors import UserError
+    from ..spec import ScenePlan, Spec, SpecError, load_spec
     if args.env:
         if args.spec:
             raise UserError("give either SPEC or --env, not both")
         from .scene import ENVIRONMENTS
         if args.env not in ENVIRONMENTS:
             raise UserError(f"--env: unknown environment {args.env!r} (known: {', '.join(ENVIRONMENTS)})")
-        return [_Plan(f"{args.env}-s{args.seed}", args.env, args.seed, args.targets)]
+        return [ScenePlan(f"{args.env}-s{args.seed}", args.env, args.seed, args.targets)], Spec()
     if not args.spec:
         raise UserError("give a SPEC file or --env NAME")
     import yaml
@@ -70,23 +66,20 @@ def _plans(args) -> list:
     from .user_scene import looks_like_scene_file
     if looks_like_scene_file(data):
         sid = str(data.get("id") or path.stem)
-        return [_Plan(sid, str(data.get("environment", "user")), 0, len(data.get("targets") or []), str(path))]
+        return [ScenePlan(sid, str(data.get("environment", "user")), 0, len(data.get("targets") or []), str(path))], Spec()
     try:
-        from ..spec import load_spec, SpecError
-    except ImportError as e:
-        raise UserError(f"{path}: reading dataset specs needs pipeline.spec, which is missing here ({e})") from None
-    try:
-        return list(load_spec(path).scene_plans())
+        spec = load_spec(path)
     except SpecError as e:
         raise UserError(str(e)) from None
+    return spec.scene_plans(), spec
 
 
-def _build(plan):
-    from ..cli import UserError
+def _build(plan, spec):
+    from ..errors import UserError
     from . import build_scene
     from .user_scene import SceneFileError
     try:
-        return build_scene(plan.environment, plan.seed, plan.id, plan.n_targets, plan.scene_file or None)
+        return build_scene(plan, spec)
     except SceneFileError as e:
         raise UserError(str(e)) from None
     except ModuleNotFoundError as e:
@@ -98,10 +91,10 @@ def _build(plan):
 
 def cmd_list(args) -> int:
     from tqdm import tqdm
-    plans = _plans(args)
+    plans, spec = _plans(args)
     rows = []
     for plan in tqdm(plans, desc="building scenes", unit="scene", disable=len(plans) < 3, file=sys.stderr):
-        s = _build(plan)
+        s = _build(plan, spec)
         # target ids often repeat the scene id ("beach-000/t0"): show the short form
         targets = ", ".join(f"{t.id.split('/', 1)[1] if t.id.startswith(s.id + '/') else t.id}:{t.category}"
                             for t in s.targets) or "-"
@@ -117,9 +110,9 @@ def cmd_list(args) -> int:
 
 
 def cmd_preview(args) -> int:
-    from ..cli import UserError
+    from ..errors import UserError
     from ..geometry import Camera
-    plans = _plans(args)
+    plans, spec = _plans(args)
     if args.scene:
         match = [p for p in plans if p.id == args.scene]
         if not match:
@@ -129,7 +122,7 @@ def cmd_preview(args) -> int:
         plan = plans[0]
     if args.size < 16:
         raise UserError("--size: at least 16 pixels")
-    scene = _build(plan)
+    scene = _build(plan, spec)
     from .preview import preview
     from .simulator import RendererUnavailable, World
     try:

@@ -6,8 +6,8 @@ auxiliary bodies, occluders placed just outside each target's clear zone (so som
 are partial or hidden), same-class distractors of the same colour nearby, and the lighting.
 
 Each target keeps a clear zone: nothing but its own low auxiliary bodies within its hemisphere
-radius (max(2.5 m, 1.6 x its radius)) plus ``CLEARANCE`` metres, and open sky above it, so a
-UAV of radius 0.4 m can fly to the hemisphere endpoints.
+radius (``HemisphereSpec.radius``, from the spec) plus ``CLEARANCE`` metres, and open sky above
+it, so a UAV of radius 0.4 m can fly to the hemisphere endpoints.
 
 Everything is drawn from ``numpy.random.default_rng`` seeded by the scene seed (targets and
 distractors from their own derived streams), never from global state: the same seed gives the
@@ -21,6 +21,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..spec import HemisphereSpec
 from . import meshes as M
 from . import textures as T
 from .scene import ENVIRONMENTS, Body, Lighting, Part, Scene, Target
@@ -47,10 +48,6 @@ GROUND = {"urban_block": "asphalt", "industrial_zone": "concrete", "construction
           "snow_field": "snow", "informal_settlement": "dirt"}
 
 SKY = {"snow_field": (0.78, 0.82, 0.88), "beach": (0.55, 0.75, 0.95), "industrial_zone": (0.66, 0.7, 0.75)}
-
-
-def hemisphere_radius(target: Target) -> float:
-    return max(2.5, 1.6 * target.radius)
 
 
 @dataclass
@@ -264,15 +261,15 @@ def add_occluders(lay: Layout, env: str, x: float, y: float, clear_r: float) -> 
             lay.taken.append((px, py, 0.5))
 
 
-def add_distractors(lay: Layout, target: Target, seed: list[int], index: int) -> None:
-    """Same-class objects of the target's colour a few metres outside its clear zone."""
+def add_distractors(lay: Layout, target: Target, seed: list[int], index: int, clear_r: float) -> None:
+    """Same-class objects of the target's colour a few metres outside its clear zone (radius
+    ``clear_r``)."""
     rng = np.random.default_rng([*seed, 2000 + index])
     n = 1 if target.category in ("wooden_pier", "cabin", "excavator") else int(rng.integers(1, 3))
-    r_t = hemisphere_radius(target)
     cx, cy = target.centre[0], target.centre[1]
     for k in range(n):
         for _ in range(25):
-            d = float(rng.uniform(r_t + CLEARANCE + target.radius + 1.5, r_t + CLEARANCE + target.radius + 9.0))
+            d = float(rng.uniform(clear_r + target.radius + 1.5, clear_r + target.radius + 9.0))
             az = float(rng.uniform(-math.pi, math.pi))
             px, py = cx + d * math.cos(az), cy + d * math.sin(az)
             if target.category == "wooden_pier":     # another pier along the same shore
@@ -591,8 +588,10 @@ def choose_categories(env: str, rng: np.random.Generator, n: int) -> list[str]:
     return [allowed[int(i)] for i in rng.choice(len(allowed), size=n, p=w / w.sum(), replace=n > len(allowed))]
 
 
-def generate(environment: str, seed: int, scene_id: str, n_targets: int = 1) -> Scene:
-    """Build one procedural scene of ``environment`` from ``seed``."""
+def generate(environment: str, seed: int, scene_id: str, n_targets: int = 1,
+             hemisphere: HemisphereSpec = HemisphereSpec()) -> Scene:
+    """Build one procedural scene of ``environment`` from ``seed``, each target's hemisphere
+    (``hemisphere.radius``) kept clear."""
     if environment not in ENVIRONMENTS:
         raise KeyError(f"unknown environment {environment!r}; known: {', '.join(ENVIRONMENTS)}")
     if n_targets < 1:
@@ -611,7 +610,7 @@ def generate(environment: str, seed: int, scene_id: str, n_targets: int = 1) -> 
             bodies, target = build_target(category, trng if attempt == 0 else np.random.default_rng([seed, env_no, 1000 + k, attempt]),
                                           f"{scene_id}/t{k}", (x, y, 0.0), yaw, body_id=f"target_{k:02d}",
                                           setting=environment)
-            r = hemisphere_radius(target) + CLEARANCE
+            r = hemisphere.radius(target.radius) + CLEARANCE
             if lay.fits(target.centre[0], target.centre[1], r, margin=4.0):
                 break
         else:
@@ -621,7 +620,7 @@ def generate(environment: str, seed: int, scene_id: str, n_targets: int = 1) -> 
         targets.append(target)
     for k, target in enumerate(targets):
         add_occluders(lay, environment, target.centre[0], target.centre[1], lay.clear[k][2])
-        add_distractors(lay, target, [seed, env_no], k)
+        add_distractors(lay, target, [seed, env_no], k, lay.clear[k][2])
     BACKGROUND[environment](lay, environment)
     return Scene(id=scene_id, environment=environment, seed=seed, bodies=lay.bodies, targets=targets,
                  lighting=lighting, extent=EXTENT)

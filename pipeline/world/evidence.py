@@ -17,7 +17,7 @@ class PartEvidence:
     unoccluded: float      # visible pixels / pixels it would cover with no occluders (0..1)
     angle_deg: float       # angle between the part's normal and the direction to the camera
     distance: float        # metres from the camera to the part's centre
-    legible: bool          # pixels >= min_pixels, angle <= max_angle, unoccluded >= min_unoccluded
+    legible: bool          # pixels >= pixels_needed(camera), angle <= max_angle, unoccluded >= min_unoccluded
 
 
 @dataclass

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..files import atomic_path
 from ..geometry import Camera, Pose
 from .scene import Scene
 
@@ -167,13 +168,9 @@ def preview(scene: Scene, poses=None, camera: Camera | None = None, out_png: str
             a.legend(handles=legend, loc="lower left", fontsize=6, framealpha=0.8, bbox_to_anchor=(0.0, -0.02))
     fig.tight_layout()
     out = Path(out_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp{os.getpid()}.png")
     try:
-        fig.savefig(tmp, dpi=dpi)
-        os.replace(tmp, out)
+        with atomic_path(out, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=dpi)
     finally:
         plt.close(fig)
-        if tmp.exists():
-            tmp.unlink()
     return out

@@ -27,6 +27,9 @@ CATEGORIES = (
     "Text Recognition",
 )
 
+# The paper's rule for short answers (a spec may ask for shorter: ``qa.max_answer_chars``).
+MAX_ANSWER_CHARS = 32
+
 # The nine environments, mirroring the paper's UAV-ON variety.
 ENVIRONMENTS = (
     "urban_block",
@@ -91,8 +94,10 @@ class EvidencePart:
     ``link`` names a Part of the body ``body_id`` (the target's own body unless it is a
     neighbour, for spatial questions). ``centre`` and ``normal`` are in the world frame; the
     normal points out of the readable face (for counting items in a bed it points up).
-    Reading it takes at least ``min_pixels`` unoccluded pixels of the part and a viewing angle of
-    at most ``max_angle_deg`` from the normal.
+    Reading it takes at least ``pixels_needed(camera)`` unoccluded pixels of the part and a viewing
+    angle of at most ``max_angle_deg`` from the normal. The need is either stated as a reading
+    distance (``read_area_m2`` seen from ``read_distance`` metres, 53 degrees off its normal,
+    through the camera of the view) or, where no reading distance is given, ``min_pixels``.
     """
 
     name: str
@@ -103,10 +108,21 @@ class EvidencePart:
     link: str
     centre: tuple[float, float, float]
     normal: tuple[float, float, float]
-    min_pixels: int = 150
+    min_pixels: int = 150        # the pixel need when no reading distance is given
     max_angle_deg: float = 60.0
     min_unoccluded: float = 0.8  # share of the part's pixels that must not be hidden
     facts: dict = field(default_factory=dict)   # phrasing aids for QA templates ("object": "car")
+    read_area_m2: float = 0.0    # the face to read (m^2) ...
+    read_distance: float = 0.0   # ... and the distance (m) it must be read from (0: use min_pixels)
+
+    def pixels_needed(self, camera) -> int:
+        """Unoccluded pixels of the part a view through ``camera`` needs to read it."""
+        if self.read_distance <= 0:
+            return self.min_pixels
+        return max(30, int(round(self.read_area_m2 * camera.focal_px ** 2 / self.read_distance ** 2 * FORESHORTENING)))
+
+
+FORESHORTENING = 0.6   # cos(53 deg): the obliquity a reading distance allows for
 
 
 @dataclass

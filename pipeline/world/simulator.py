@@ -345,9 +345,6 @@ class World:
         bi, pi = self.part_index(body_id, part_name)
         return (frame.seg_body == bi) & (frame.seg_link == pi)
 
-    def body_mask(self, frame: Frame, body_id: str) -> np.ndarray:
-        return frame.seg_body == self.body_index(body_id)
-
     # -- evidence --------------------------------------------------------------------------
     def _isolated_render(self, body_indices: tuple[int, ...], pose: Pose, camera: Camera) -> Frame:
         bs = self._isolated.get(body_indices)
@@ -401,7 +398,7 @@ class World:
                 angle = math.degrees(math.acos(cosang))
             else:
                 angle = 0.0
-            legible = bool(vis >= e.min_pixels and angle <= e.max_angle_deg and unocc >= e.min_unoccluded)
+            legible = bool(vis >= e.pixels_needed(camera) and angle <= e.max_angle_deg and unocc >= e.min_unoccluded)
             parts[e.name] = PartEvidence(name=e.name, category=e.category, pixels=vis, unoccluded=unocc,
                                          angle_deg=angle, distance=dist, legible=legible)
         return TargetEvidence(

@@ -9,10 +9,10 @@ its middle. "Left of X" in spatial answers means to the left as seen by someone 
 front (the target's -y side); ``facts["frame"]`` says so for the QA templates.
 
 What it takes to read a part is stated as a reading distance: the part needs at least the pixels
-it would cover, seen 53 degrees off its normal, from ``read_distance`` metres with the default
-camera (224 px, 70 degree vertical field of view). Reading distances are a few metres, so evidence
+it would cover, seen 53 degrees off its normal, from ``read_distance`` metres through the camera
+of the view (``EvidencePart.pixels_needed``). Reading distances are a few metres, so evidence
 is never legible from the pipeline's start positions 12-22 m away and is legible from some
-endpoints on the target's hemisphere (radius max(2.5 m, 1.6 x target radius)).
+endpoints on the target's hemisphere.
 
 ``EvidencePart.facts`` carries phrasing aids for the QA templates; every part has ``object``
 (what the target is called) and, by category: ``part`` (Text, State, Defect, Attribute: the
@@ -29,13 +29,9 @@ from typing import Callable
 import numpy as np
 import trimesh
 
-from ..geometry import Camera
 from . import meshes as M
 from . import textures as T
-from .scene import Body, EvidencePart, Part, Target
-
-FOCAL_PX = Camera().focal_px
-FORESHORTENING = 0.6   # cos(53 deg): the obliquity a reading distance allows for
+from .scene import MAX_ANSWER_CHARS, Body, EvidencePart, Part, Target
 
 COLOURS: dict[str, tuple[float, float, float]] = {
     "red": (0.75, 0.1, 0.1), "blue": (0.12, 0.25, 0.7), "white": (0.92, 0.92, 0.92),
@@ -64,11 +60,6 @@ def pick(rng: np.random.Generator, seq):
 def _code(rng: np.random.Generator, pattern: str) -> str:
     """A code from a pattern: L = letter, D = digit, anything else literal."""
     return "".join(pick(rng, LETTERS) if ch == "L" else pick(rng, DIGITS) if ch == "D" else ch for ch in pattern)
-
-
-def min_pixels_for(area_m2: float, read_distance: float) -> int:
-    """Pixels a face of ``area_m2`` covers from ``read_distance`` m, 53 degrees off its normal."""
-    return max(30, int(round(area_m2 * FOCAL_PX ** 2 / read_distance ** 2 * FORESHORTENING)))
 
 
 def projected_area(mesh: trimesh.Trimesh, direction) -> float:
@@ -122,12 +113,13 @@ class Assembly:
         c = mesh.bounds.mean(axis=0) if centre is None else centre
         if area is None:
             area = projected_area(mesh, normal if area_direction is None else area_direction)
-        if len(answer) > 32:
-            raise ValueError(f"evidence {name}: answer {answer!r} is longer than 32 characters")
+        if len(answer) > MAX_ANSWER_CHARS:
+            raise ValueError(f"evidence {name}: answer {answer!r} is longer than {MAX_ANSWER_CHARS} characters")
         return EvidencePart(name=name, category=category, attribute=attribute, answer=answer.lower(),
                             body_id=self.body_id, link=link, centre=self.to_world(c),
-                            normal=self.dir_to_world(normal), min_pixels=min_pixels_for(area, read_distance),
-                            max_angle_deg=float(max_angle), min_unoccluded=float(min_unoccluded), facts=dict(facts))
+                            normal=self.dir_to_world(normal), read_area_m2=float(area),
+                            read_distance=float(read_distance), max_angle_deg=float(max_angle),
+                            min_unoccluded=float(min_unoccluded), facts=dict(facts))
 
 
 # ------------------------------------------------------------------------------------------------

@@ -116,20 +116,6 @@ def weathered_sheet(colour: tuple, variant: int, rust: float = 0.6, period: int 
     return out
 
 
-def container_side(id_text: str, base, size=(256, 128)) -> np.ndarray:
-    """A container door end: vertical ribs, two door seams, locking bars, the ID painted high."""
-    w, h = size
-    img = corrugated(base, size, period=10)
-    dark = tuple(int(0.55 * v) for v in rgb8(base))
-    cv2.line(img, (w // 2, 0), (w // 2, h), dark, 2)
-    for x in (w // 4 - 10, w // 4 + 10, 3 * w // 4 - 10, 3 * w // 4 + 10):
-        cv2.line(img, (x, 4), (x, h - 4), (60, 60, 60), 2)
-    light = (240, 240, 240) if sum(rgb8(base)) < 450 else (20, 20, 20)
-    cv2.rectangle(img, (w // 8, h // 10), (7 * w // 8, int(h * 0.42)), tuple(int(0.8 * v) for v in rgb8(base)), -1)
-    _put_centred(img, id_text.upper(), (w // 8 + 4, h // 10 + 2, 7 * w // 8 - 4, int(h * 0.42) - 2), light)
-    return img
-
-
 def defect_patch(kind: str, base, rng: np.random.Generator, size: int = 128) -> np.ndarray:
     """A surface of colour ``base`` with one defect: ``crack`` (dark branching fissure),
     ``rust`` (orange-brown blotches) or ``rot`` (dark, soft stains on wood)."""

@@ -77,7 +77,7 @@ import numpy as np
 import trimesh
 import yaml
 
-from .scene import CATEGORIES, Body, EvidencePart, Lighting, Part, Scene, Target
+from .scene import CATEGORIES, MAX_ANSWER_CHARS, Body, EvidencePart, Lighting, Part, Scene, Target
 
 DEFAULT_COLOR = (0.7, 0.7, 0.7, 1.0)
 GROUND_COLOR = (0.42, 0.47, 0.38, 1.0)
@@ -297,7 +297,7 @@ def _rotate(body: Body, n) -> tuple[float, float, float]:
     return tuple(float(x) for x in v / max(np.linalg.norm(v), 1e-12))
 
 
-def _target(r: _Reader, entry, i: int, bodies: dict[str, Body]) -> Target:
+def _target(r: _Reader, entry, i: int, bodies: dict[str, Body], max_answer_chars: int) -> Target:
     f = f"targets[{i}]"
     r.mapping(entry, f, _TARGET, required=("category", "body"))
     bid = r.string(entry["body"], f"{f}.body")
@@ -329,8 +329,9 @@ def _target(r: _Reader, entry, i: int, bodies: dict[str, Body]) -> Target:
         if cat not in CATEGORIES:
             r.fail(f"{ef}.category", f"unknown category {cat!r} (expected one of {', '.join(CATEGORIES)})")
         answer = r.string(e["answer"], f"{ef}.answer")
-        if len(answer) > 32:
-            r.fail(f"{ef}.answer", f"answers are at most 32 characters, got {len(answer)}")
+        if len(answer) > max_answer_chars:
+            r.fail(f"{ef}.answer", f"answers are at most {max_answer_chars} characters (qa.max_answer_chars), "
+                                   f"got {len(answer)}")
         ebid = r.string(e.get("body", bid), f"{ef}.body")
         if ebid not in bodies:
             r.fail(f"{ef}.body", f"no body {ebid!r} in bodies")
@@ -363,8 +364,10 @@ def _target(r: _Reader, entry, i: int, bodies: dict[str, Body]) -> Target:
                   size=size, evidence=evidence, colour=r.string(entry.get("colour", ""), f"{f}.colour"))
 
 
-def load_scene_file(path, scene_id: str | None = None, seed: int = 0) -> Scene:
-    """Load a user scene YAML file (format in the module docstring) into a Scene."""
+def load_scene_file(path, scene_id: str | None = None, seed: int = 0,
+                    max_answer_chars: int = MAX_ANSWER_CHARS) -> Scene:
+    """Load a user scene YAML file (format in the module docstring) into a Scene; evidence
+    answers may be at most ``max_answer_chars`` long (the spec's ``qa.max_answer_chars``)."""
     path = Path(path)
     r = _Reader(path)
     if not path.is_file():
@@ -405,7 +408,7 @@ def load_scene_file(path, scene_id: str | None = None, seed: int = 0) -> Scene:
     tlist = data.get("targets", [])
     if not isinstance(tlist, list):
         r.fail("targets", f"expected a list, got {_kind(tlist)}")
-    targets = [_target(r, t, i, by_id) for i, t in enumerate(tlist)]
+    targets = [_target(r, t, i, by_id, max_answer_chars) for i, t in enumerate(tlist)]
     tids = [t.id for t in targets]
     if len(set(tids)) != len(tids):
         r.fail("targets", f"duplicate target ids {sorted({t for t in tids if tids.count(t) > 1})}")

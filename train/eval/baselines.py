@@ -111,16 +111,26 @@ class PolicyLoadError(ValueError):
     pass
 
 
+def policy_values(values: list[str]) -> list[str]:
+    """The policies of repeated ``--policy`` options, each of which may be a comma list."""
+    return [t.strip() for v in values for t in v.split(",") if t.strip()]
+
+
+def split_policy(text: str) -> tuple[str, str]:
+    """``[LABEL=]POLICY`` as (label, policy); the label is "" when none is given."""
+    label, _, spec = text.partition("=") if "=" in text else ("", "", text)
+    return label.strip(), spec.strip()
+
+
 def load_policy(text: str, device: str = "cpu") -> EvalPolicy:
     """A policy from a ``--policy`` value: [LABEL=]random|stay|expert|blind|CKPT_DIR|module:Class."""
-    label, _, spec = text.partition("=") if "=" in text else ("", "", text)
-    spec = spec.strip()
+    label, spec = split_policy(text)
     if not spec:
         raise PolicyLoadError(f"--policy {text!r}: empty policy")
     if spec in BASELINES:
         policy = BASELINES[spec]()
     elif Path(spec).is_dir():
-        from train.trainer import TrainError
+        from train.checkpoint import TrainError
         try:
             policy = CheckpointPolicy(spec, device)
         except TrainError as e:

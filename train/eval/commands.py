@@ -54,10 +54,10 @@ def register(subparsers) -> None:
 
 
 def run_eval(args) -> int:
-    from pipeline.cli import UserError
+    from pipeline.errors import UserError
     from pipeline.manifest import ManifestError
 
-    from .baselines import BASELINES, PolicyLoadError, load_policy
+    from .baselines import BASELINES, PolicyLoadError, load_policy, policy_values, split_policy
     from .evaluate import EvalConfig, EvalError, evaluate
     from .report import table1, write_report
 
@@ -72,14 +72,14 @@ def run_eval(args) -> int:
             raise UserError(f"--device: {args.device} requested but CUDA is not available")
     if args.threads < 1:
         raise UserError(f"--threads: must be at least 1, got {args.threads}")
-    specs = [s.strip() for v in args.policy for s in v.split(",") if s.strip()]
-    if not specs:
+    texts = policy_values(args.policy)
+    if not texts:
         raise UserError("--policy: no policy given")
-    if any(s.rpartition("=")[2] not in BASELINES for s in specs):
+    if any(split_policy(t)[1] not in BASELINES for t in texts):
         import torch
         torch.set_num_threads(args.threads)
     try:
-        policies = [load_policy(s, args.device) for s in specs]
+        policies = [load_policy(t, args.device) for t in texts]
     except PolicyLoadError as e:
         raise UserError(str(e)) from None
     try:

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.geometry import Camera, Pose
+from pipeline.geometry import STOP_THRESHOLD, Camera, Pose
 from pipeline.manifest import load_manifest, resolve
 from pipeline.shards import ShardReader, decode_jpeg, encode_jpeg
 from pipeline.spec import derive_seed, spec_from_manifest
@@ -140,8 +140,7 @@ def evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig = EvalCo
              progress: bool = True) -> EvalResult:
     import annotators
     from annotators.base import View
-    from pipeline.world import build_scene
-    from pipeline.world.simulator import World
+    from pipeline.world import build_scene, open_world
     from tqdm import tqdm
 
     names = [p.name for p in policies]
@@ -153,7 +152,7 @@ def evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig = EvalCo
     items = select_items(m, cfg)
     if not items:
         raise EvalError(f"{Path(m['_root']) / 'manifest.json'}: no episodes with QA in split {cfg.split!r}")
-    camera = Camera(spec.camera.width, spec.camera.height, spec.camera.fov_deg)
+    camera = spec.camera.camera()
     fps = float(m.get("fps", spec.output.fps))
     cache = Path(m["_root"]) / "cache" / "vlm.sqlite"
     answerer = annotators.build("answerer", spec.annotators.answerer, cache)
@@ -180,8 +179,8 @@ def evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig = EvalCo
             plan = plans.get(scene_id)
             if plan is None:
                 raise EvalError(f"manifest.json: scene {scene_id!r} is not in the run's spec")
-            scene = build_scene(plan.environment, plan.seed, plan.id, plan.n_targets, plan.scene_file or None)
-            with World(scene, renderer=spec.camera.renderer, uav_radius=spec.uav.radius_m) as world:
+            scene = build_scene(plan, spec)
+            with open_world(scene, spec) as world:
                 for i in by_scene[scene_id]:
                     ep, qa = items[i]
                     k = _target_index(ep)
@@ -332,7 +331,7 @@ def evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig = EvalCo
         "max_steps": cfg.max_steps or "3x expert frames", "items": len(items),
         "episodes": len({e["id"] for e, _ in items}),
         "answerer": answerer_label, "judges": [j.name for j in panel.judges],
-        "stop_threshold": 0.85,
+        "stop_threshold": STOP_THRESHOLD,
         "policies": out_policies,
         "terminal_view_answerability": t3_out,
     }

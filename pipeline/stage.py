@@ -1,0 +1,202 @@
+"""The stage engine: work units, what a unit sees, and one paper phase as a step.
+
+A *step* of a run is one of the paper's phases (``Stage``, run unit by unit) or the final
+whole-run ``Publish``. A stage's unit is a target: its record (``RUN/stages/<stage>/<unit>.json``)
+is written to a temporary name and renamed into place when complete, so a record that exists is
+finished work. Each record carries its *key*, the hash of:
+
+- the spec fields the stage reads (``reads``: dotted field paths, declared once per stage),
+- the source of the code it runs (``code`` plus its own module),
+- what it takes from the records of the same unit in earlier stages (``inputs``),
+- anything else its result depends on (``extra_key``: review decisions, annotator identities).
+
+A rerun skips every unit whose record has the expected key: a killed run resumes, and a changed
+field reruns only the stages that read it and those that read their records. This module imports
+no stage; the runner is handed its steps (``pipeline.runner``), and the executors
+(``pipeline.executors``) run ``execute`` wherever a unit goes.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .run_folder import RunFolder
+from .spec import ScenePlan, Spec
+
+# Bumped when a record's layout changes. The code a stage runs is hashed into its key as well
+# (``Stage.code``), so a changed generator or renderer reruns what it affects.
+CODE_VERSION = "3"
+WORLD_CODE = ("pipeline.world", "pipeline.geometry", "pipeline.views")
+ANNOTATOR_CODE = ("annotators",)
+
+_digests: dict[tuple[str, ...], str] = {}
+
+
+def source_digest(modules: tuple[str, ...]) -> str:
+    """sha256 of the source of the named modules (a package: the .py files directly in it)."""
+    if modules not in _digests:
+        h = hashlib.sha256()
+        for name in modules:
+            origin = Path(importlib.util.find_spec(name).origin)
+            files = sorted(origin.parent.glob("*.py")) if origin.name == "__init__.py" else [origin]
+            for f in files:
+                h.update(f.name.encode())
+                h.update(f.read_bytes())
+        _digests[modules] = h.hexdigest()
+    return _digests[modules]
+
+
+@dataclass(frozen=True)
+class Unit:
+    """A target: the unit of work of every stage."""
+    id: str              # "<scene_id>/t<k>"
+    plan: ScenePlan
+    index: int           # the target's index in its scene
+
+
+def units_of(spec: Spec) -> list[Unit]:
+    """Every target of the spec's scenes, in scene order (a user scene file says how many)."""
+    from .world import target_count
+    return [Unit(f"{plan.id}/t{k}", plan, k) for plan in spec.scene_plans() for k in range(target_count(plan, spec))]
+
+
+class RunContext:
+    """What a step sees: the spec, the run folder, and per-process caches of the world."""
+
+    def __init__(self, spec: Spec, run_dir: str | Path):
+        self.spec = spec
+        self.folder = RunFolder(run_dir)
+        self._world = None
+        self._world_id = None
+        self._scene = None
+        self._annotators: dict = {}
+
+    @property
+    def run_dir(self) -> Path:
+        return self.folder.root
+
+    def record(self, stage: str, unit_id: str) -> dict | None:
+        return self.folder.record(stage, unit_id)
+
+    def decisions(self, kind: str) -> dict[str, dict]:
+        """The review decisions in force for ``kind`` (``pipeline.decisions.aggregate``)."""
+        from .decisions import aggregate
+        return aggregate(self.run_dir, kind)
+
+    # -- the world ------------------------------------------------------------------------
+    def scene(self, plan: ScenePlan):
+        """The scene's data (meshes, targets), cached for the process."""
+        if self._scene is None or self._scene.id != plan.id:
+            from .world import build_scene
+            self._scene = build_scene(plan, self.spec)
+        return self._scene
+
+    def target(self, unit: Unit):
+        """The unit's target. Its scene-local ``id`` addresses the World; ``unit.id`` names it in
+        the dataset (unique across scenes)."""
+        return self.scene(unit.plan).targets[unit.index]
+
+    def world(self, plan: ScenePlan):
+        """The scene's World, cached for the process (units of a scene run back to back)."""
+        if self._world_id != plan.id:
+            if self._world is not None:
+                self._world.close()
+            from .world import open_world
+            self._world = open_world(self.scene(plan), self.spec)
+            self._world_id = plan.id
+        return self._world
+
+    def camera(self):
+        return self.spec.camera.camera()
+
+    def annotator(self, question: str):
+        if question not in self._annotators:
+            import annotators
+            cfg = getattr(self.spec.annotators, question)
+            self._annotators[question] = annotators.build(question, cfg, self.folder.cache_path)
+        return self._annotators[question]
+
+    def close(self):
+        if self._world is not None:
+            self._world.close()
+            self._world = None
+            self._world_id = None
+        for a in self._annotators.values():
+            close = getattr(a, "close", None)
+            if close is not None:
+                close()
+        self._annotators.clear()
+
+
+@dataclass
+class StageReport:
+    title: str
+    done: int = 0
+    skipped: int = 0
+    failed: int = 0
+    frames: int = 0
+    new_frames: int = 0          # frames rendered by this run (frames/s counts these)
+    render_s: float = 0.0        # time inside the renderer, summed over the units this run did
+    wall_s: float = 0.0
+    dropped: dict = field(default_factory=dict)
+    kept: int = 0
+
+    def merge(self, summary: dict) -> None:
+        self.frames += summary.get("frames", 0)
+        self.kept += summary.get("kept", 0)
+        self.failed += summary.get("failed", 0)
+        for reason, n in summary.get("dropped", {}).items():
+            self.dropped[reason] = self.dropped.get(reason, 0) + n
+
+
+class Step:
+    """One step of a run. ``reads``: the spec fields it reads, as dotted paths ("camera",
+    "output.fps"); its provenance key hashes their values and nothing else of the spec."""
+
+    name: str = ""                  # folder name of its records, e.g. "1_initial_views"
+    title: str = ""                 # for progress bars and the summary
+    reads: tuple[str, ...] = ()
+
+
+class Stage(Step):
+    """One paper phase, run unit by unit. Subclasses set the class attributes and implement
+    ``run_unit``; it returns the record (``summary`` holds kept/dropped/failed/frames counts)."""
+
+    inputs: tuple[str, ...] = ()    # the stages whose records of the same unit it reads
+    code: tuple[str, ...] = ()      # modules whose source decides its output (besides its own)
+
+    def extra_key(self, ctx: RunContext, unit: Unit) -> str:
+        """Anything else the result depends on (e.g. human review decisions)."""
+        return ""
+
+    def fingerprint(self, stage: str, rec: dict) -> str:
+        """What this stage takes from an input record; by default all of it (its key)."""
+        return rec["key"]
+
+    def key(self, ctx: RunContext, unit: Unit) -> str:
+        ins = []
+        for s in self.inputs:
+            rec = ctx.record(s, unit.id)
+            ins.append(self.fingerprint(s, rec) if rec else None)
+        code = source_digest(self.code + (type(self).__module__,))
+        blob = json.dumps([CODE_VERSION, code, self.name, ctx.spec.part_hash(*self.reads), ins,
+                           self.extra_key(ctx, unit), unit.plan.seed, unit.id])
+        return hashlib.sha256(blob.encode()).hexdigest()
+
+    def run_unit(self, ctx: RunContext, unit: Unit, inputs: dict[str, dict]) -> dict:
+        raise NotImplementedError
+
+    def execute(self, ctx: RunContext, unit: Unit, key: str) -> dict:
+        """Run one unit and write its record; returns the record's summary (with ``_wall_s``)."""
+        inputs = {s: ctx.record(s, unit.id) for s in self.inputs}
+        t0 = time.perf_counter()
+        out = self.run_unit(ctx, unit, inputs)
+        rec = dict(out, unit=unit.id, stage=self.name, key=key)
+        ctx.folder.write_record(self.name, unit.id, rec)
+        summary = dict(rec.get("summary", {}))
+        summary["_wall_s"] = time.perf_counter() - t0
+        return summary
