@@ -23,6 +23,7 @@ from .files import sha256_file, write_json_atomic
 from .manifest import FORMAT
 from .run_folder import ENDPOINTS, QA, STAGE_FOLDERS, TRAJECTORIES
 from .shards import ShardReader, ShardWriter
+from .spec import derive_seed
 from .stage import CODE_VERSION, RunContext, StageReport, Step, source_digest
 
 
@@ -35,8 +36,8 @@ def assign_splits(targets: dict[str, str], spec) -> dict[str, str]:
     evenly over the ranking: the held-out shares hold per category, and a category with two or
     more targets keeps at least one in training while less than half is held out (a category
     with a single target may fall in either)."""
-    def h(t: str, what: str) -> str:
-        return hashlib.sha256(f"{spec.seed}/{what}/{t}".encode()).hexdigest()
+    def h(t: str, what: str) -> int:
+        return derive_seed(spec.seed, what, t)
 
     by_cat: dict[str, list[str]] = {}
     for t, c in targets.items():
@@ -45,7 +46,7 @@ def assign_splits(targets: dict[str, str], spec) -> dict[str, str]:
     for members in by_cat.values():
         members.sort(key=lambda t: h(t, "split"))
         for i, t in enumerate(members):
-            position[t] = (i + int(h(t, "split-offset")[:12], 16) / 16 ** 12) / len(members)
+            position[t] = (i + h(t, "split-offset") / 2 ** 63) / len(members)
     ranked = sorted(targets, key=lambda t: (position[t], h(t, "split")))
     n = len(ranked)
     n_test = int(round(spec.splits.test * n))

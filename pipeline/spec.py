@@ -206,8 +206,10 @@ class ScenePlan:
     scene_file: str = ""
 
 
-def derive_seed(seed: int, *parts: str) -> int:
-    """A unit's seed from the spec seed and the unit's id: never from worker count or order."""
+def derive_seed(seed: int, *parts: str | int) -> int:
+    """A seed (63 bits) from a base seed and the names of what it is for: the one derivation of
+    the project (units, perturbations, splits, evaluation flights, training batches), never from
+    a worker count or an order."""
     h = hashlib.sha256(json.dumps([seed, *parts]).encode()).digest()
     return int.from_bytes(h[:8], "little") & 0x7FFF_FFFF_FFFF_FFFF
 

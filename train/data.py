@@ -17,6 +17,7 @@ from torch.utils.data import Dataset, Sampler
 
 from pipeline.manifest import resolve
 from pipeline.shards import ShardReader, decode_jpeg, read_vqa_shard
+from pipeline.spec import derive_seed
 
 import cv2
 
@@ -54,7 +55,7 @@ def resize_image(rgb: np.ndarray, size: int) -> np.ndarray:
 
 def _sample_rng(seed: int, key: int, n: int) -> np.random.Generator:
     epoch, index = divmod(int(key), n)
-    return np.random.default_rng([seed, epoch, index])
+    return np.random.default_rng(derive_seed(seed, "sample", epoch, index))
 
 
 def split_episodes(manifest: dict, split: str) -> list[dict]:
@@ -203,7 +204,7 @@ class StepBatches(Sampler):
     def key(self, p: int) -> int:
         epoch, pos = divmod(p, self.n)
         if epoch not in self._perms:
-            self._perms = {epoch: np.random.default_rng([self.seed, self.stream, epoch]).permutation(self.n)}
+            self._perms = {epoch: np.random.default_rng(derive_seed(self.seed, "order", self.stream, epoch)).permutation(self.n)}
         return epoch * self.n + int(self._perms[epoch][pos])
 
     def __iter__(self):

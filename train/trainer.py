@@ -39,6 +39,7 @@ from safetensors.torch import load_file, save_file
 from torch.utils.data import DataLoader
 
 from pipeline.manifest import load_manifest
+from pipeline.spec import derive_seed
 
 from .checkpoint import CKPT_FORMAT, TrainError, load_weights, read_checkpoint_meta
 from .config import Config
@@ -71,7 +72,7 @@ def steps_of_kind_before(stage: int, step: int, ratio: int, kind: str) -> int:
 
 
 def step_generator(seed: int, step: int, rank: int) -> torch.Generator:
-    return torch.Generator().manual_seed((seed * 1_000_003 + step) * 64 + rank)
+    return torch.Generator().manual_seed(derive_seed(seed, "step", step, rank))
 
 
 # ---- parameter sets -------------------------------------------------------------------------

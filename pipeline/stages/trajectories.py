@@ -11,7 +11,6 @@ recorded per frame, and every frame is rendered into the unit's episode MCAP.
 """
 from __future__ import annotations
 
-import hashlib
 import time
 
 import numpy as np
@@ -34,7 +33,7 @@ def perturbed_ids(episode_ids: list[str], share: float, seed: int, unit_id: str)
         return set()
     phase = derive_seed(seed, "perturb-phase", unit_id) / 2 ** 63
     n = int(np.floor(share * len(episode_ids) + phase))
-    ranked = sorted(episode_ids, key=lambda e: hashlib.sha256(f"{seed}/perturb/{e}".encode()).hexdigest())
+    ranked = sorted(episode_ids, key=lambda e: derive_seed(seed, "perturb-rank", e))
     return set(ranked[:n])
 
 
