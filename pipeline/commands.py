@@ -24,6 +24,9 @@ def register(sub) -> None:
     p.add_argument("--ray-address", default=None, help="address of a running Ray cluster (default: start one locally)")
     p.add_argument("--stage", type=int, choices=range(1, 6), default=None,
                    help="stop after this stage (no publish)")
+    p.add_argument("--no-retry-failed", dest="retry_failed", action="store_false",
+                   help="skip units whose record says some items failed (by default a rerun retries them, "
+                        "e.g. after a VLM server outage)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_run)
 
@@ -50,13 +53,20 @@ def cmd_run(args) -> int:
     except ValueError as e:
         raise UserError(f"{args.spec}: {e}") from None
     out = Path(args.out or Path("runs") / spec.name)
+    from .world.user_scene import SceneFileError
     executor = make_executor(args.executor, args.workers, args.ray_address)
     t0 = time.perf_counter()
+    runner = Runner(spec, out, default_steps(), executor, progress=not args.quiet, retry_failed=args.retry_failed)
     try:
-        reports = Runner(spec, out, default_steps(), executor, progress=not args.quiet).run(only_stage=args.stage)
-    except RunLocked as e:
+        reports = runner.run(only_stage=args.stage)
+    except (RunLocked, SceneFileError) as e:
         raise UserError(str(e)) from None
     print(summary_table(reports))
+    if runner.stale:
+        from .decisions import describe_stale
+        print(f"\nreview decisions that no longer apply ({len(runner.stale)}; the stages ignored them, "
+              f"`fgeqa review stale {out}` lists them and the review screens offer their items again):")
+        print("\n".join(describe_stale(runner.stale)))
     print(f"\n{out}: done in {time.perf_counter() - t0:.1f} s" + ("" if args.stage else f"; manifest: {out / 'manifest.json'}"))
     return 0
 

@@ -7,7 +7,12 @@ One append-only JSON-lines file per kind, ``RUN/reviews/<kind>.jsonl`` (kind: ``
      "decision": "accept", "note": "", "batch": "alice-...", ...}
 
 with ``answer`` (the corrected answer, QA ``correct``) and ``reason`` (QA ``reject``, episode
-``defective``) where they apply. ``batch`` groups the entries one keypress (or one import) wrote,
+``defective``) where they apply, and ``content``: a hash of the item as the reviewer saw it
+(``item_content``: an endpoint's render, a QA's question and generated answer, an episode's
+trajectory). A decision applies only to the item it judged: when a rerun regenerates an item
+differently, or no longer makes it (a target's selected endpoint changed), the decision is
+*stale*: the stages ignore it, ``stale`` lists it (the run summary prints the list, ``fgeqa
+review stale`` shows it) and the review screens offer the item again. ``batch`` groups the entries one keypress (or one import) wrote,
 so that one undo takes back all of them. Nothing is ever rewritten: an undo is a new entry
 ``{"decision": "undo", "item": ...}`` that cancels that reviewer's latest decision on that item
 still in force (undo twice, and the decision before it is cancelled too).
@@ -180,12 +185,23 @@ class Replay:
 # -- writing -----------------------------------------------------------------------------------
 
 class ReviewLog:
-    """One kind's log in a run folder, and this process's replay of it."""
+    """One kind's log in a run folder, and this process's replay of it. ``contents`` (item ->
+    content hash, ``current_items``) stamps each new decision with what it judged."""
 
-    def __init__(self, run_dir: Path, kind: str):
+    def __init__(self, run_dir: Path, kind: str, contents: dict[str, str] | None = None):
         self.kind = kind
         self.path = log_path(run_dir, kind)
         self.replay = Replay(read_entries(self.path))
+        self.contents = contents
+
+    def current(self, reviewer: str, item: str) -> dict | None:
+        """This reviewer's decision on the item as it is now (None if none, or stale)."""
+        e = self.replay.decision(reviewer, item)
+        return e if e is not None and applies(e, item, self.contents) else None
+
+    def votes(self, item: str) -> dict[str, dict]:
+        """{reviewer: entry in force} on the item as it is now."""
+        return {r: e for r, e in self.replay.votes(item).items() if applies(e, item, self.contents)}
 
     def new_batch(self, reviewer: str) -> str:
         return f"{reviewer}-{time.time_ns()}-{os.getpid()}"
@@ -229,7 +245,13 @@ class ReviewLog:
     def decide(self, reviewer: str, decisions: list[dict], batch: str | None = None) -> list[dict]:
         """``decisions``: [{"item", "decision", ...}], written as one batch."""
         batch = batch or self.new_batch(reviewer)
-        return self.append([dict(d, reviewer=reviewer, batch=batch) for d in decisions])
+        out = []
+        for d in decisions:
+            e = dict(d, reviewer=reviewer, batch=batch)
+            if self.contents is not None and e["item"] in self.contents:
+                e.setdefault("content", self.contents[e["item"]])
+            out.append(e)
+        return self.append(out)
 
     def undo(self, reviewer: str) -> list[str]:
         """Cancel this reviewer's latest keypress; returns the items it touched."""
@@ -321,32 +343,30 @@ def _stamp(p: Path):
         return None
 
 
-_AGG: dict[tuple, tuple[tuple, dict]] = {}
+def aggregate(run_dir: Path, kind: str, contents: dict[str, str] | None = None) -> dict[str, dict]:
+    """Items with a decision in force after quorum (see the module docstring), by item id; with
+    ``contents`` (``current_items``), only the votes that judged each item as it is now count."""
+    d = load(run_dir, kind)
+    out = {}
+    for item in sorted(d.by_item):
+        votes = {r: e for r, e in d.by_item[item].items() if applies(e, item, contents)}
+        decided = decide_item(kind, votes, d.quorum) if votes else None
+        if decided is not None:
+            out[item] = decided
+    return out
 
 
-def aggregate(run_dir: Path, kind: str) -> dict[str, dict]:
-    """Items with a decision in force after quorum (see the module docstring), by item id.
-    Cached per process until the log or ``review.yaml`` changes (the stages ask once per unit);
-    the per-item dicts are shared between calls and must not be mutated."""
-    run_dir = Path(run_dir)
-    path = log_path(run_dir, kind)
-    stamp = (_stamp(path), _stamp(RunFolder(run_dir).review_config))
-    hit = _AGG.get((str(run_dir), kind))
-    if hit is None or hit[0] != stamp:
-        quorum = load_quorum(run_dir, kind)
-        by_item = Replay(read_entries(path)).by_item()
-        out = {}
-        for item in sorted(by_item):
-            d = decide_item(kind, by_item[item], quorum)
-            if d is not None:
-                out[item] = d
-        hit = _AGG[(str(run_dir), kind)] = (stamp, out)
-    return dict(hit[1])   # a fresh outer dict; the per-item dicts are shared: read them, do not mutate
+# -- what the stages apply -------------------------------------------------------------------------
 
-
-# -- what a stage's key takes from the decisions --------------------------------------------------
-
-_grouped: tuple[dict, dict[str, str]] | None = None   # (decisions dict, digest per unit)
+def applies(entry: dict, item: str, contents: dict[str, str] | None) -> bool:
+    """Whether a decision judged the item as it is now. ``contents=None``: nothing is known of the
+    items (everything applies). An entry from before contents were recorded applies to its item
+    while the item exists."""
+    if contents is None:
+        return True
+    if item not in contents:
+        return False
+    return entry.get("content") in (None, contents[item])
 
 
 def unit_of(item_id: str) -> str:
@@ -354,19 +374,90 @@ def unit_of(item_id: str) -> str:
     return "/".join(item_id.split("/")[:2])
 
 
-def _hash(d: dict) -> str:
-    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest() if d else ""
+def _vote_key(e: dict) -> dict:
+    return {k: e.get(k, "") for k in ("decision", "answer", "reason", "content")}
 
 
-def digest(decisions: dict[str, dict], prefix: str) -> str:
-    """Hash of the decisions about one target's items (``prefix`` = "<unit id>/"), or of all of
-    them with ``prefix=""``. Grouped once per decisions dict, so many targets stay linear."""
-    global _grouped
-    if not prefix:
-        return _hash(decisions)
-    if _grouped is None or _grouped[0] is not decisions:
-        groups: dict[str, dict] = {}
-        for k, v in decisions.items():
-            groups.setdefault(unit_of(k), {})[k] = v
-        _grouped = (decisions, {u: _hash(g) for u, g in groups.items()})
-    return _grouped[1].get(prefix.rstrip("/"), "")
+class Decisions:
+    """One kind's review decisions as the stages apply them: per item, the votes of the reviewers
+    whose decision in force judged the item as it is now, decided by the quorum."""
+
+    def __init__(self, run_dir: Path, kind: str):
+        self.kind = kind
+        self.quorum = load_quorum(run_dir, kind)
+        self.by_item = Replay(read_entries(log_path(run_dir, kind))).by_item()
+        self._digests: dict[str, str] | None = None
+
+    def get(self, item: str, content: str | None = None) -> dict | None:
+        """The decision in force on ``item`` whose content is ``content`` (None: any)."""
+        votes = {r: e for r, e in self.by_item.get(item, {}).items()
+                 if content is None or e.get("content") in (None, content)}
+        return decide_item(self.kind, votes, self.quorum) if votes else None
+
+    def digest(self, unit_id: str | None = None) -> str:
+        """Hash of every vote in force on the unit's items (a stage's key takes it), or on all
+        items with ``unit_id=None``: a changed decision reruns the unit it is about, and only it."""
+        if self._digests is None:
+            groups: dict[str, dict] = {}
+            for item, votes in self.by_item.items():
+                groups.setdefault(unit_of(item), {})[item] = {r: _vote_key(e) for r, e in votes.items()}
+            self._digests = {u: content_hash(g) for u, g in groups.items()}
+            self._digests[None] = content_hash(self._digests) if groups else ""
+        return self._digests.get(unit_id, "")
+
+    def stale(self, contents: dict[str, str]) -> list[dict]:
+        """The decisions in force that no longer apply: {kind, reviewer, item, decision, why}."""
+        out = []
+        for item in sorted(self.by_item):
+            for reviewer, e in sorted(self.by_item[item].items()):
+                if applies(e, item, contents):
+                    continue
+                why = "the item no longer exists" if item not in contents else "the item changed since it was judged"
+                out.append({"kind": self.kind, "reviewer": reviewer, "item": item,
+                            "decision": e["decision"], "why": why})
+        return out
+
+
+_DECISIONS: dict[tuple, tuple[tuple, Decisions]] = {}
+
+
+def load(run_dir: Path, kind: str) -> Decisions:
+    """The run's ``Decisions`` of ``kind``, cached per process until its log or quorum changes."""
+    run_dir = Path(run_dir)
+    stamp = (_stamp(log_path(run_dir, kind)), _stamp(RunFolder(run_dir).review_config))
+    hit = _DECISIONS.get((str(run_dir), kind))
+    if hit is None or hit[0] != stamp:
+        hit = _DECISIONS[(str(run_dir), kind)] = (stamp, Decisions(run_dir, kind))
+    return hit[1]
+
+
+# -- what each item is, from the stage records --------------------------------------------------------
+
+def content_hash(*parts) -> str:
+    return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def current_items(run_dir: Path, kind: str) -> dict[str, str]:
+    """Every reviewable item the run's records hold now, with its content hash: endpoints from
+    stage 3 (the candidate's render), QA from stage 5 (question and generated answer), episodes
+    from stage 4 (the trajectory)."""
+    from .run_folder import ENDPOINTS, QA, TRAJECTORIES
+    folder = RunFolder(run_dir)
+    out: dict[str, str] = {}
+    stage, field, key = {"endpoints": (ENDPOINTS, "candidates", "render_sha256"),
+                         "qa": (QA, "generated", "content"),
+                         "episodes": (TRAJECTORIES, "episodes", "trajectory_sha256")}[kind]
+    for unit in folder.units(stage):
+        for it in (folder.record(stage, unit) or {}).get(field, []):
+            out[it["id"]] = it.get(key, "")
+    return out
+
+
+def stale_decisions(run_dir: Path) -> list[dict]:
+    """Every decision of every kind that no longer applies to the run as it is now."""
+    return [d for kind in KINDS for d in load(run_dir, kind).stale(current_items(run_dir, kind))]
+
+
+def describe_stale(stale: list[dict]) -> list[str]:
+    """One line per stale decision: kind, reviewer, item, what it decided and why it lapsed."""
+    return [f"  {d['kind']:<9} {d['reviewer']:<12} {d['item']}  ({d['decision']}: {d['why']})" for d in stale]

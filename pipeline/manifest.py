@@ -14,6 +14,8 @@ Schema (format ``fgeqa-manifest/1``)::
                     "qa": [{"id", "category", "question", "answer", "reasoning", "evidence",
                             "reviewer"}]}],
       "generic_vqa": {"path", "sha256", "samples", "dropped": {reason: n}} | null,
+      "splits": {target: split},
+      "split_groups": {physical target: [targets]},   # copies of a user scene's target: one split
       "stages": {stage: {"kept": n, "dropped": {reason: n}, ...}},
       "stats": {"observation.state": {"mean", "std", "min", "max", "q01", "q99"}, "action": {...}}
     }

@@ -18,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .decisions import digest
 from .files import sha256_file, write_json_atomic
 from .manifest import FORMAT
 from .run_folder import ENDPOINTS, QA, STAGE_FOLDERS, TRAJECTORIES
@@ -59,6 +58,12 @@ def assign_splits(targets: dict[str, str], spec) -> dict[str, str]:
     return out
 
 
+def physical_target(unit) -> str:
+    """What a split keeps together: a procedural target is its own (each scene is new geometry);
+    the copies of a user scene file's target are one (the file fixes the geometry)."""
+    return f"{unit.plan.environment}/t{unit.index}" if unit.plan.scene_file else unit.id
+
+
 def _stats(x: np.ndarray) -> dict:
     return {"mean": x.mean(0).tolist(), "std": x.std(0).tolist(), "min": x.min(0).tolist(),
             "max": x.max(0).tolist(), "q01": np.quantile(x, 0.01, axis=0).tolist(),
@@ -92,7 +97,7 @@ def publish(ctx: RunContext, units, step: Publish) -> dict:
     key = hashlib.sha256(json.dumps([CODE_VERSION, source_digest(("pipeline.publish", "pipeline.shards")),
                                      spec.part_hash(*step.reads),
                                      [(u.id, recs4[u.id]["key"], recs5[u.id]["key"]) for u in units],
-                                     digest(review, ""), vqa_key]).encode()).hexdigest()
+                                     review.digest(), vqa_key]).encode()).hexdigest()
     manifest_path = folder.manifest_path
     if manifest_path.is_file():
         try:
@@ -108,7 +113,7 @@ def publish(ctx: RunContext, units, step: Publish) -> dict:
     for u in units:
         qa = recs5[u.id]["qa"]
         for e in recs4[u.id]["episodes"]:
-            d = review.get(e["id"])
+            d = review.get(e["id"], e.get("trajectory_sha256"))
             if d is not None and d["decision"] == "defective":
                 dropped["defective"] = dropped.get("defective", 0) + 1
             elif not qa.get(e["id"]):
@@ -117,7 +122,16 @@ def publish(ctx: RunContext, units, step: Publish) -> dict:
                 chosen.append((e["id"], u.id, e, qa[e["id"]], d))
     chosen.sort(key=lambda c: c[0])
     # only targets with an episode to publish take a place in the split
-    splits = assign_splits({uid: e.get("target_category", "") for _, uid, e, _, _ in chosen}, spec)
+    # a physical target takes one place in the split: the copies of a user scene's target (a
+    # scene_file with scenes > 1 is the same geometry each time) all fall in one split
+    group = {u.id: physical_target(u) for u in units}
+    by_group = {group[uid]: e.get("target_category", "") for _, uid, e, _, _ in chosen}
+    group_split = assign_splits(by_group, spec)
+    splits = {uid: group_split[group[uid]] for _, uid, _, _, _ in chosen}
+    copies = {}
+    for uid in sorted(splits):
+        copies.setdefault(group[uid], []).append(uid)
+    copies = {g: us for g, us in sorted(copies.items()) if len(us) > 1}
     reviewers = {c["id"]: c["reviewer"] for u in units
                  for c in (ctx.record(ENDPOINTS, u.id) or {}).get("candidates", [])}
 
@@ -190,7 +204,8 @@ def publish(ctx: RunContext, units, step: Publish) -> dict:
                 "spec_dir": spec.base_dir,
                 "camera": {"width": spec.camera.width, "height": spec.camera.height, "fov_deg": spec.camera.fov_deg},
                 "fps": spec.output.fps, "shards": shards, "episodes": episodes, "generic_vqa": vqa,
-                "splits": {t: s for t, s in sorted(splits.items())}, "stages": stage_counts, "stats": stats,
+                "splits": {t: s for t, s in sorted(splits.items())}, "split_groups": copies,
+                "stages": stage_counts, "stats": stats,
                 "publish_key": key, "publish_dropped": dropped}
     # swap in: no manifest while the shard folder is replaced, the new manifest last
     manifest_path.unlink(missing_ok=True)

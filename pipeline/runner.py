@@ -2,9 +2,11 @@
 
 ``Runner(spec, run_dir, steps, executor).run()`` runs each ``Stage`` of ``steps`` over every unit
 whose record is missing or out of date (its key differs: see ``pipeline.stage``) on the
-executor, then each whole-run step (``Publish`` last). ``default_steps()`` is the paper's
+executor, then each whole-run step (``Publish`` last). A unit whose record says some of its
+items failed (a VLM that was down, a reply that stayed malformed) is run again too, unless
+``retry_failed=False``: a failure is never the last word. ``default_steps()`` is the paper's
 pipeline: the five stages of ``pipeline.stages``, then publish. A lock refuses a second run on
-the same folder.
+the same folder; a spec whose scenes cannot be built is refused before anything is written.
 """
 from __future__ import annotations
 
@@ -30,13 +32,16 @@ def default_steps() -> list:
 
 
 class Runner:
-    def __init__(self, spec: Spec, run_dir: str | Path, steps: list, executor, progress: bool = True):
+    def __init__(self, spec: Spec, run_dir: str | Path, steps: list, executor, progress: bool = True,
+                 retry_failed: bool = True):
         self.spec = spec
         self.folder = RunFolder(run_dir)
         self.steps = steps
         self.executor = executor
         self.progress = progress
+        self.retry_failed = retry_failed
         self.reports: list[StageReport] = []
+        self.stale: list[dict] = []      # review decisions that no longer apply, after the run
 
     @property
     def run_dir(self) -> Path:
@@ -44,6 +49,11 @@ class Runner:
 
     def run(self, only_stage: int | None = None) -> list[StageReport]:
         """Every step in order; ``only_stage=N`` stops after the N-th (no publish)."""
+        try:
+            units = units_of(self.spec)        # builds user scenes: a bad file fails here, before any write
+        except BaseException:
+            self.executor.close()
+            raise
         self.run_dir.mkdir(parents=True, exist_ok=True)
         lock = open(self.folder.lock_path, "w")
         try:
@@ -55,7 +65,6 @@ class Runner:
             import yaml
             write_atomic(self.folder.spec_path, yaml.safe_dump(self.spec.to_dict(), sort_keys=True))
             ctx = RunContext(self.spec, self.run_dir)
-            units = units_of(self.spec)
             for number, step in enumerate(self.steps, start=1):
                 if only_stage is not None and number > only_stage:
                     break
@@ -63,11 +72,13 @@ class Runner:
                     self.reports.append(self._run_stage(number, step, ctx, units))
                 else:
                     self.reports.append(step.run(ctx, units))
+            from .decisions import stale_decisions
+            self.stale = stale_decisions(self.run_dir)
             # timings of this invocation, for benchmarks; not part of the dataset (never hashed)
             write_json_atomic(self.folder.report_path,
                               {"workers": getattr(self.executor, "workers", None),
                                "executor": type(self.executor).__name__,
-                               "stages": [r.__dict__ for r in self.reports]})
+                               "stages": [r.__dict__ for r in self.reports], "stale_decisions": self.stale})
         finally:
             if ctx is not None:
                 ctx.close()
@@ -84,6 +95,10 @@ class Runner:
             k = stage.key(ctx, u)
             rec = ctx.record(stage.name, u.id)
             if rec is not None and rec.get("key") == k:
+                if self.retry_failed and rec.get("summary", {}).get("failed", 0):
+                    report.retried += 1
+                    jobs.append((stage, u, k))
+                    continue
                 report.skipped += 1
                 report.merge(rec.get("summary", {}))
             else:
@@ -102,10 +117,13 @@ class Runner:
 
 
 def summary_table(reports: list[StageReport]) -> str:
-    rows = ["| stage | units done | skipped | failed | kept | dropped (why) | frames | frames/s | wall s |",
-            "| --- | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: |"]
+    """The run summary: per step, units done / skipped / retried (of those done), items that still
+    fail, kept, dropped by reason, frames, frames/s and wall time."""
+    rows = ["| stage | units done | skipped | retried | failed | kept | dropped (why) | frames | frames/s | wall s |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: |"]
     for r in reports:
         dropped = ", ".join(f"{k}: {v}" for k, v in sorted(r.dropped.items())) or "-"
         fps = f"{r.new_frames / r.wall_s:.1f}" if r.new_frames and r.wall_s > 0 else "-"
-        rows.append(f"| {r.title} | {r.done} | {r.skipped} | {r.failed} | {r.kept} | {dropped} | {r.frames} | {fps} | {r.wall_s:.1f} |")
+        rows.append(f"| {r.title} | {r.done} | {r.skipped} | {r.retried} | {r.failed} | {r.kept} | {dropped} | "
+                    f"{r.frames} | {fps} | {r.wall_s:.1f} |")
     return "\n".join(rows)

@@ -82,10 +82,10 @@ class RunContext:
     def record(self, stage: str, unit_id: str) -> dict | None:
         return self.folder.record(stage, unit_id)
 
-    def decisions(self, kind: str) -> dict[str, dict]:
-        """The review decisions in force for ``kind`` (``pipeline.decisions.aggregate``)."""
-        from .decisions import aggregate
-        return aggregate(self.run_dir, kind)
+    def decisions(self, kind: str):
+        """The review decisions of ``kind`` as the stages apply them (``pipeline.decisions.Decisions``)."""
+        from .decisions import load
+        return load(self.run_dir, kind)
 
     # -- the world ------------------------------------------------------------------------
     def scene(self, plan: ScenePlan):
@@ -137,7 +137,8 @@ class StageReport:
     title: str
     done: int = 0
     skipped: int = 0
-    failed: int = 0
+    retried: int = 0             # units rerun because their record had failed items
+    failed: int = 0              # items that still fail (over every unit, run now or before)
     frames: int = 0
     new_frames: int = 0          # frames rendered by this run (frames/s counts these)
     render_s: float = 0.0        # time inside the renderer, summed over the units this run did

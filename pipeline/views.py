@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 from pathlib import Path
 
@@ -37,9 +38,12 @@ def evidence_from_dict(d: dict) -> TargetEvidence:
     return TargetEvidence(**d, parts=parts)
 
 
-def save_view(path: Path, rgb: np.ndarray) -> None:
-    """JPEG, atomically (the unit's record is written after all its files)."""
-    write_atomic(path, encode_jpeg(rgb))
+def save_view(path: Path, rgb: np.ndarray) -> str:
+    """JPEG, atomically (the unit's record is written after all its files); returns a hash of
+    the bytes written (what a reviewer of the view judged)."""
+    data = encode_jpeg(rgb)
+    write_atomic(path, data)
+    return hashlib.sha256(data).hexdigest()[:16]
 
 
 def load_view(path: Path) -> np.ndarray:

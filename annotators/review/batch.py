@@ -78,7 +78,8 @@ def import_csv(run_dir: Path, kind: str, reviewer: str, path: Path, known: set[s
         e["note"] = e.get("note", "") or f"imported from {path.name}:{n}"
         entries.append(e)
     if entries:
-        ReviewLog(run_dir, kind).decide(reviewer, entries)
+        from pipeline.decisions import current_items
+        ReviewLog(run_dir, kind, current_items(run_dir, kind)).decide(reviewer, entries)
     return len(entries), skipped
 
 

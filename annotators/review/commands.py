@@ -60,6 +60,14 @@ def register(sub) -> None:
                                   "rated by the same number >= 2 of reviewers; the output says how many).")
     s.add_argument("run", help="run folder")
     s.set_defaults(func=cmd_status)
+    st = rs.add_parser("stale", help="decisions that no longer apply to the run as it is now",
+                       description="List every review decision in force that no longer applies: its item is "
+                                   "gone (a target's selected endpoint changed, so its QA and episodes are "
+                                   "new ones) or changed since it was judged (a new render, a new trajectory, "
+                                   "a regenerated QA). The stages ignore these; the review screens offer their "
+                                   "items again.")
+    st.add_argument("run", help="run folder")
+    st.set_defaults(func=cmd_stale)
     p.set_defaults(func=lambda a: (p.print_help(), 1)[1])
 
 
@@ -105,7 +113,7 @@ def cmd_review(args) -> int:
     if not args.reviewer and not args.plain:
         raise UserError("--reviewer: needed to review (your name goes into the log)")
     mode = termimage.detect() if args.images == "auto" else args.images
-    log = ReviewLog(data.run, kind)
+    log = ReviewLog(data.run, kind, data.contents(kind))
     screen = _screen(kind, data, log, args.reviewer or "(nobody)", "ascii" if args.plain else mode, args)
     if screen.n_items() == 0:
         print(f"{data.run}: nothing to review for {kind}")
@@ -135,7 +143,7 @@ def _screen(kind, data, log, reviewer, mode, args):
 
 
 def cmd_status(args) -> int:
-    from pipeline.decisions import DECISIONS, KINDS, Replay, aggregate, load_quorum, log_path, read_entries
+    from pipeline.decisions import DECISIONS, KINDS, Replay, aggregate, applies, load, load_quorum, log_path, read_entries
 
     from .agreement import agreement
     from .items import RunData
@@ -143,15 +151,18 @@ def cmd_status(args) -> int:
     data = RunData(Path(args.run), "status")
     print(f"{data.run}: review status")
     for kind in KINDS:
+        contents = data.contents(kind)
         try:
             total = data.item_ids(kind) if kind != "qa" else [q["id"] for q in data.qa_items()]
         except Exception:   # a stage not run yet
             total = []
-        known = set(total)
         replay = Replay(read_entries(log_path(data.run, kind)))
-        by_item = replay.by_item()
+        # only decisions about the items as they are now count: stale ones are listed apart
+        by_item = {item: cur for item, votes in replay.by_item().items()
+                   if (cur := {r: e for r, e in votes.items() if applies(e, item, contents)})}
+        stale = load(data.run, kind).stale(contents)
         quorum = load_quorum(data.run, kind)
-        agg = aggregate(data.run, kind)
+        agg = aggregate(data.run, kind, contents)
         unit = {"endpoints": "candidates", "qa": "QA", "episodes": "episodes"}[kind]
         extra = f" in {len(data.targets())} targets" if kind == "endpoints" else ""
         print(f"\n{kind}: {len(total)} {unit}{extra}; quorum: {quorum}")
@@ -163,8 +174,9 @@ def cmd_status(args) -> int:
         if kind == "endpoints":
             head += f"  {'targets confirmed':>17}"
         print(head)
+        known = set(total)
         for r in replay.reviewers():
-            mine = replay.items_of(r)
+            mine = {i for i, votes in by_item.items() if r in votes}
             n = sum(1 for i in mine if i in known)
             line = f"  {r:<{w}}  {f'{n}/{len(total)}':>9} {100 * n / max(1, len(total)):3.0f}%"
             if kind == "endpoints":
@@ -178,5 +190,23 @@ def cmd_status(args) -> int:
         undecided = sum(1 for i in by_item if i not in agg)
         print(f"  in force after quorum: {len(agg)} (" + ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
               + f"); no quorum or tied: {undecided}")
+        if stale:
+            print(f"  stale: {len(stale)} decisions no longer apply (not counted above; "
+                  f"`fgeqa review stale {data.run}` lists them)")
         print("  " + agreement(by_item, DECISIONS[kind]).describe())
+    return 0
+
+
+def cmd_stale(args) -> int:
+    from pipeline.decisions import describe_stale, stale_decisions
+
+    from .items import RunData
+    data = RunData(Path(args.run), "status")
+    stale = stale_decisions(data.run)
+    if not stale:
+        print(f"{data.run}: every review decision applies to the run as it is now")
+        return 0
+    print(f"{data.run}: {len(stale)} review decisions no longer apply (the stages ignore them; "
+          f"the review screens offer their items again):")
+    print("\n".join(describe_stale(stale)))
     return 0

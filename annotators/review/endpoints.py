@@ -123,7 +123,7 @@ class EndpointScreen(ReviewScreen):
         return f"target {i + 1}/{len(self.targets)} {t.unit} ({t.record.get('summary', {}).get('frames', len(t.candidates))} candidates)"
 
     def mine(self, cid: str) -> dict | None:
-        return self.log.replay.decision(self.reviewer, cid)
+        return self.log.current(self.reviewer, cid)
 
     def item_done(self, i: int) -> bool:
         return all(self.mine(cid) is not None for cid in self.targets[i].ids)

@@ -144,7 +144,7 @@ class EpisodeScreen(ItemReviewScreen):
         lines.append(("in force: " + ("auto (published)" if d is None else
                       f"{d['decision']}" + (f" ({d['reason']})" if d.get("reason") else "")
                       + f" by {', '.join(d['reviewers'])}"), ""))
-        mine = self.log.replay.decision(self.reviewer, it["id"])
+        mine = self.log.current(self.reviewer, it["id"])
         lines.append(("your decision: " + ("none yet" if mine is None else mine["decision"]
                       + (f" ({mine['reason']})" if mine.get("reason") else "")), "warn" if mine is None else "bold"))
         if self.choosing:

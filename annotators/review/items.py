@@ -53,6 +53,11 @@ class RunData:
             from pipeline.world.scene import MAX_ANSWER_CHARS
             return MAX_ANSWER_CHARS
 
+    def contents(self, kind: str) -> dict[str, str]:
+        """Every item of ``kind`` the run holds now, with the hash of what a reviewer judges."""
+        from pipeline.decisions import current_items
+        return current_items(self.run, kind)
+
     def record(self, stage: str, unit: str) -> dict | None:
         k = (stage, unit)
         if k not in self._records:

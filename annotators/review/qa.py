@@ -76,7 +76,7 @@ class QAScreen(ItemReviewScreen):
             + (f" ({d['reason']})" if d.get("reason") else "") + f" by {', '.join(d['reviewers'])}")
         cv.text(y, 1, f"in force: {force}", "", w)
         y += 1
-        mine = self.log.replay.decision(self.reviewer, it["id"])
+        mine = self.log.current(self.reviewer, it["id"])
         cv.text(y, 1, "your decision: " + ("none yet" if mine is None else mine["decision"]
                 + (f" → {mine.get('answer')!r}" if mine.get("answer") else "")
                 + (f" ({mine.get('reason')})" if mine.get("reason") else "")),

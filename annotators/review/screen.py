@@ -347,7 +347,7 @@ class ItemReviewScreen(ReviewScreen):
         return f"{self.noun} {i + 1}/{len(self.items)} {self.items[i]['id']}" if self.items else f"no {self.kind}"
 
     def item_done(self, i):
-        return self.log.replay.decision(self.reviewer, self.items[i]["id"]) is not None
+        return self.log.current(self.reviewer, self.items[i]["id"]) is not None
 
     def goto_item(self, item_id):
         for i, it in enumerate(self.items):
@@ -385,5 +385,5 @@ class ItemReviewScreen(ReviewScreen):
         from pipeline.decisions import decide_item, load_quorum
         if self._quorum is None:
             self._quorum = load_quorum(self.data.run, self.kind)
-        votes = self.log.replay.votes(item)
+        votes = self.log.votes(item)
         return decide_item(self.kind, votes, self._quorum) if votes else None

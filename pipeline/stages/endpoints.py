@@ -64,8 +64,7 @@ class Endpoints(Stage):
     code = WORLD_CODE
 
     def extra_key(self, ctx, unit):
-        from ..decisions import digest
-        return digest(ctx.decisions("endpoints"), unit.id + "/")
+        return ctx.decisions("endpoints").digest(unit.id)
 
     def render_key(self, ctx, unit) -> str:
         blob = json.dumps([source_digest(self.code + (type(self).__module__,)),
@@ -89,9 +88,10 @@ class Endpoints(Stage):
             ev = world.evidence(pose, camera, target.id, frame=frame)
             cid = f"{unit.id}/c{i:02d}"
             image = ctx.folder.unit_file(self.name, unit.id, f"c{i:02d}.jpg")
-            save_view(ctx.folder.path(self.name, image), frame.rgb)
+            render = save_view(ctx.folder.path(self.name, image), frame.rgb)
             out.append(view_record(cid, pose, ev, image, index=i, elevation_deg=el, azimuth_deg=az, blocked=blocked,
-                                   legible=ev.legible_parts(), occlusion=round(1.0 - float(ev.unoccluded), 6)))
+                                   legible=ev.legible_parts(), occlusion=round(1.0 - float(ev.unoccluded), 6),
+                                   render_sha256=render))
         return out
 
     def run_unit(self, ctx, unit, inputs):
@@ -99,7 +99,7 @@ class Endpoints(Stage):
         human = ctx.decisions("endpoints")
         for c in cands:
             c["auto"] = auto_accept(c, ctx.spec)
-            d = human.get(c["id"])
+            d = human.get(c["id"], c["render_sha256"])
             if d is not None:
                 c["accepted"] = d["decision"] == "accept"
                 c["reviewer"] = ",".join(d.get("reviewers", [])) or "human"

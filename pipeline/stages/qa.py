@@ -14,7 +14,7 @@ Every filter's verdict is kept in the record, so a dataset's QA can be audited.
 """
 from __future__ import annotations
 
-from ..decisions import digest
+from ..decisions import content_hash
 from ..run_folder import ENDPOINTS, INITIAL_VIEWS, QA, TRAJECTORIES
 from ..stage import ANNOTATOR_CODE, Stage
 from ..views import annotator_view
@@ -34,7 +34,7 @@ class QAAnnotation(Stage):
     def extra_key(self, ctx, unit):
         a = ctx.spec.annotators
         who = [a.qa_generation.identity(), a.qa_verification.identity(), a.counterfactual.identity()]
-        return repr(who) + digest(ctx.decisions("qa"), unit.id + "/")
+        return repr(who) + ctx.decisions("qa").digest(unit.id)
 
     def run_unit(self, ctx, unit, inputs):
         spec = ctx.spec
@@ -48,6 +48,7 @@ class QAAnnotation(Stage):
         terminal = {cid: annotator_view(ctx, ENDPOINTS, endpoints[cid], target) for cid in ids}
         generated = ctx.annotator("qa_generation").generate([terminal[c] for c in ids]) if ids else []
         pool = []   # (endpoint id, QA, verdicts)
+        content: dict[str, str] = {}
         for cid, res in zip(ids, generated):
             if not isinstance(res, list):
                 failed += 1
@@ -63,6 +64,8 @@ class QAAnnotation(Stage):
                     _count(dropped, "over_max_per_endpoint")
                 else:
                     pool.append((cid, qa, {}))
+                    # what a reviewer judges: the QA as generated (a correction replaces the answer later)
+                    content[qa.id] = content_hash(qa.question, qa.answer)
                     n += 1
         # -- filter 1: self-consistency on the terminal view ----------------------------------
         verdicts = ctx.annotator("qa_verification").verify([(terminal[c], qa) for c, qa, _ in pool]) if pool else []
@@ -81,7 +84,7 @@ class QAAnnotation(Stage):
         human = ctx.decisions("qa")
         validated = []
         for cid, qa, v in survivors:
-            d = human.get(qa.id)
+            d = human.get(qa.id, content[qa.id])
             if d is None:
                 v["human"] = {"decision": "auto"}
                 reviewer = "auto"
@@ -128,6 +131,7 @@ class QAAnnotation(Stage):
         kept = sum(len(q) for q in per_episode.values())
         return {"qa": per_episode,
                 "generated": [{"endpoint": cid, "id": qa.id, "category": qa.category, "question": qa.question,
-                               "answer": qa.answer, "reasoning": qa.reasoning, "filters": v}
+                               "answer": qa.answer, "reasoning": qa.reasoning, "filters": v,
+                               "content": content[qa.id]}
                               for cid, qa, v in pool],
                 "summary": {"kept": kept, "dropped": dropped, "failed": failed}}

@@ -11,6 +11,7 @@ recorded per frame, and every frame is rendered into the unit's episode MCAP.
 """
 from __future__ import annotations
 
+import hashlib
 import time
 
 import numpy as np
@@ -25,6 +26,14 @@ from ..views import pose_from_list
 from ..world import WORLD_READS
 
 PERTURB_TRIES = 3
+
+
+def trajectory_hash(*arrays) -> str:
+    """What a reviewer of an episode judged: its states, commands and actions."""
+    h = hashlib.sha256()
+    for a in arrays:
+        h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+    return h.hexdigest()[:16]
 
 
 def perturbed_ids(episode_ids: list[str], share: float, seed: int, unit_id: str) -> set[str]:
@@ -106,7 +115,8 @@ class Trajectories(Stage):
                 states = np.array([p.state() for p in flight.poses])
                 w.write_episode(Episode(meta=meta, frames=images, states=states,
                                         commands=flight.commands, actions=flight.actions))
-                episodes.append(dict(meta, frames=len(images)))
+                episodes.append(dict(meta, frames=len(images),
+                                     trajectory_sha256=trajectory_hash(states, flight.commands, flight.actions)))
                 frames += len(images)
         return {"episodes": episodes, "mcap": rel, "sha256": sha256_file(path),
                 "summary": {"kept": len(episodes), "frames": frames, "render_s": render_s, "dropped": dropped,
