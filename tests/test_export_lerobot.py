@@ -14,6 +14,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+from conftest import fgeqa
 from pipeline.cli import main
 from pipeline.geometry import ACTION_NAMES, STATE_NAMES
 from pipeline.manifest import load_manifest, resolve
@@ -406,16 +407,68 @@ def test_failed_export_leaves_nothing(tmp_path_factory, tmp_path, capsys, keep_s
 
 
 def test_existing_output_is_refused_then_replaced(tmp_path_factory, tmp_path, capsys):
+    """An existing folder that is not a LeRobot dataset is refused, --overwrite or not; a previous
+    export is replaced with --overwrite only, and nothing is left beside it."""
     run = synthetic_run(tmp_path_factory)
     out = tmp_path / "ds"
     out.mkdir()
     (out / "keep.txt").write_text("mine")
+    for extra in ([], ["--overwrite"]):
+        assert main(["export", "lerobot", str(run), str(out), "--quiet", "--split", "val", *extra]) == 2
+        err = capsys.readouterr().err.strip()
+        assert f"{out}: already exists and is not a LeRobot dataset" in err and err.count("\n") == 0, err
+        assert (out / "keep.txt").read_text() == "mine"
+    shutil.rmtree(out)
+    assert main(["export", "lerobot", str(run), str(out), "--quiet", "--split", "val"]) == 0
+    (out / "meta" / "old-marker").write_text("from the first export")
     assert main(["export", "lerobot", str(run), str(out), "--quiet", "--split", "val"]) == 2
-    assert "already exists" in capsys.readouterr().err
-    assert (out / "keep.txt").read_text() == "mine"
+    assert "already exists (pass --overwrite" in capsys.readouterr().err
+    assert (out / "meta" / "old-marker").is_file()
     assert main(["export", "lerobot", str(run), str(out), "--quiet", "--split", "val", "--overwrite"]) == 0
-    assert not (out / "keep.txt").exists() and (out / "meta/info.json").is_file()
+    assert not (out / "meta" / "old-marker").exists() and (out / "meta/info.json").is_file()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]
+
+
+def test_failed_overwrite_keeps_the_previous_export(tmp_path_factory, tmp_path, capsys):
+    """--overwrite swaps only a complete export in: when the new one fails the old one stays."""
+    run = synthetic_run(tmp_path_factory)
+    out = tmp_path / "ds"
+    assert main(["export", "lerobot", str(run), str(out), "--quiet", "--split", "val"]) == 0
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    bad = tmp_path / "bad-run"
+    _corrupt_second_shard(run, bad, keep_sha=True)
+    assert main(["export", "lerobot", str(bad), str(out), "--quiet", "--overwrite"]) == 2
+    assert "sha256" in capsys.readouterr().err
+    assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad-run", "ds"]
+
+
+def test_export_never_replaces_or_deletes_the_run(smoke_run, tmp_path):
+    """OUT = RUN, a folder above RUN, or one inside it is refused whatever --overwrite says: the
+    run still verifies and an unrelated file beside it survives (issue 14: `fgeqa export lerobot
+    demo/run demo --overwrite` used to delete demo/)."""
+    demo = tmp_path / "demo"
+    run = demo / "run"
+    shutil.copytree(smoke_run, run)
+    (run / ".lock").unlink(missing_ok=True)
+    (demo / "notes.txt").write_text("my notes")
+    files = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    cases = [(run, run, "is the run folder itself"),
+             (run / "manifest.json", run, "is the run folder itself"),
+             (run, demo, f"contains the run folder {run}"),
+             (run, tmp_path, f"contains the run folder {run}"),
+             (run, run / "shards", f"lies inside the run folder {run}"),
+             (run, run / "lerobot", f"lies inside the run folder {run}")]
+    for src, out, why in cases:
+        for extra in ([], ["--overwrite"]):
+            r = fgeqa("export", "lerobot", src, out, "--quiet", *extra, check=False)
+            assert r.returncode == 2, (src, out, extra, r.stdout, r.stderr)
+            err = r.stderr.strip()
+            assert err == f"fgeqa: error: {out}: {why}" + err.split(why, 1)[1] and err.count("\n") == 0, err
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == files
+    assert (demo / "notes.txt").read_text() == "my notes"
+    r = fgeqa("verify", run, check=False)
+    assert r.returncode == 0, r.stdout + r.stderr
 
 
 def test_bad_input_one_line(tmp_path, capsys):

@@ -68,7 +68,9 @@ def register(subparsers) -> None:
                     "  action (7)                  dx, dy, dz, sin dyaw, cos dyaw, dgimbal_pitch, stop\n"
                     "The task of an episode is its first kept question; the QA pairs, split,\n"
                     "environment, scene and target are columns of meta/episodes. OUT is written\n"
-                    "to OUT.tmp-XXXX and renamed when complete: a failed export leaves nothing.")
+                    "to OUT.tmp-XXXX and renamed when complete: a failed export leaves nothing.\n"
+                    "OUT may not be RUN, a folder holding RUN or one inside it; an existing OUT\n"
+                    "must be a LeRobot dataset (a previous export), replaced only with --overwrite.")
     lr.add_argument("run", metavar="RUN", help="run folder (or its manifest.json)")
     lr.add_argument("out", metavar="OUT", help="dataset folder to create")
     lr.add_argument("--split", default="all", choices=["train", "val", "test", "all"],
@@ -79,7 +81,8 @@ def register(subparsers) -> None:
                     help="constant rate factor (default: 20 for h264, 30 for av1)")
     lr.add_argument("--name", default=None,
                     help="dataset name for the README card (default: the run's name [+ -SPLIT])")
-    lr.add_argument("--overwrite", action="store_true", help="replace OUT if it exists")
+    lr.add_argument("--overwrite", action="store_true", help="replace OUT if it is a previous export (a LeRobot dataset; "
+                         "anything else is refused), once the new one is complete")
     lr.add_argument("--quiet", action="store_true", help="no progress bar")
     lr.set_defaults(func=_export_lerobot)
 

@@ -353,11 +353,48 @@ def _select_episodes(manifest: dict, split: str, manifest_path: str) -> list[dic
     return [e for e in eps if e["split"] == split]
 
 
+def is_lerobot_dataset(path: Path) -> bool:
+    """Whether ``path`` is a folder holding a LeRobot dataset: ``meta/info.json`` is a JSON object
+    with a ``codebase_version`` string ("v2.1", "v3.0", ...), ``features`` and ``total_episodes``.
+    Only such a folder may be replaced by ``--overwrite``."""
+    try:
+        info = json.loads((Path(path) / "meta" / "info.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return (isinstance(info, dict) and isinstance(info.get("codebase_version"), str)
+            and info["codebase_version"].startswith("v") and isinstance(info.get("features"), dict)
+            and isinstance(info.get("total_episodes"), int))
+
+
+def check_output(run_root: Path, out: Path, overwrite: bool) -> None:
+    """Refuse an OUT whose writing or replacing could destroy what the export did not create:
+    the run folder itself, a folder holding it or one inside it, and (whatever ``overwrite``
+    says) anything existing that is not a LeRobot dataset. ``--overwrite`` replaces only a
+    previous export."""
+    run_root, target = Path(run_root).resolve(), Path(out).resolve()
+    if target == run_root:
+        raise ExportError(f"{out}: is the run folder itself; choose an OUT outside {run_root}")
+    if target in run_root.parents:
+        raise ExportError(f"{out}: contains the run folder {run_root}; choose an OUT outside it")
+    if run_root in target.parents:
+        raise ExportError(f"{out}: lies inside the run folder {run_root}; choose an OUT outside it")
+    if not (out.exists() or out.is_symlink()):
+        return
+    if not is_lerobot_dataset(out):
+        raise ExportError(f"{out}: already exists and is not a LeRobot dataset (no meta/info.json with a "
+                          f"codebase_version); --overwrite only replaces a previous export")
+    if not overwrite:
+        raise ExportError(f"{out}: already exists (pass --overwrite to replace this LeRobot dataset)")
+
+
 def export_lerobot(run: str | os.PathLike, out: str | os.PathLike, config: ExportConfig = ExportConfig()) -> ExportResult:
     """Write the run's episodes (``config.split``) as a LeRobot v3.0 dataset at ``out``.
 
-    The dataset is built in ``OUT.tmp-XXXX`` beside ``out`` and renamed into place only when
-    complete; on any failure the temporary folder is removed and ``out`` is untouched."""
+    ``out`` must not be the run folder, hold it or lie inside it, and an existing ``out`` must be a
+    LeRobot dataset (``check_output``), replaced only with ``config.overwrite``. The dataset is
+    built in ``OUT.tmp-XXXX`` beside ``out``; only when it is complete is a previous export moved
+    aside (``OUT.old-XXXX``), the new one renamed into place and the old one removed. On any
+    failure the temporary folder is removed and ``out`` is untouched."""
     from pipeline.manifest import ManifestError, load_manifest
 
     t_start = time.perf_counter()
@@ -366,10 +403,9 @@ def export_lerobot(run: str | os.PathLike, out: str | os.PathLike, config: Expor
     except ManifestError as e:
         raise ExportError(str(e)) from None
     mpath = str(Path(manifest["_root"]) / "manifest.json")
-    encoder = select_encoder(config.codec)
     out = Path(out).absolute()
-    if out.exists() and not config.overwrite:
-        raise ExportError(f"{out}: already exists (pass --overwrite to replace it)")
+    check_output(Path(manifest["_root"]), out, config.overwrite)
+    encoder = select_encoder(config.codec)
     episodes = _select_episodes(manifest, config.split, mpath)
     if not episodes:
         raise ExportError(f"{mpath}: episodes: none in split {config.split!r}")
@@ -378,19 +414,30 @@ def export_lerobot(run: str | os.PathLike, out: str | os.PathLike, config: Expor
     try:
         result = _write(manifest, mpath, episodes, tmp, config, encoder)
         os.chmod(tmp, 0o755)
-        if out.exists():
-            old = Path(tempfile.mkdtemp(prefix=out.name + ".old-", dir=out.parent))
-            os.replace(out, old / out.name)
-            os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
+        _swap_into_place(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     result.path = out
     result.seconds = time.perf_counter() - t_start
     return result
+
+
+def _swap_into_place(tmp: Path, out: Path) -> None:
+    """Rename the complete export ``tmp`` to ``out``; a previous export at ``out`` is moved aside
+    first and removed only once the new one is in place (put back should the rename fail)."""
+    if not out.exists():
+        os.replace(tmp, out)
+        return
+    old = Path(tempfile.mkdtemp(prefix=out.name + ".old-", dir=out.parent))
+    os.replace(out, old / out.name)
+    try:
+        os.replace(tmp, out)
+    except BaseException:
+        os.replace(old / out.name, out)
+        old.rmdir()
+        raise
+    shutil.rmtree(old, ignore_errors=True)
 
 
 def _write(manifest: dict, mpath: str, episodes: list[dict], root: Path, config: ExportConfig,
