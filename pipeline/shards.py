@@ -93,6 +93,28 @@ class ShardError(Exception):
     """A shard that cannot be read or is not a complete FG-EQA shard."""
 
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"   # an MCAP file starts and ends with these 8 bytes
+
+
+def check_mcap_file(path: str | os.PathLike) -> None:
+    """ShardError unless ``path`` starts and ends with the MCAP magic. A file cut short (a copy
+    interrupted, a writer killed) loses its closing magic and footer: it is named truncated here,
+    before the reader misreads its last bytes as a record."""
+    path = Path(path)
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        head = f.read(len(MCAP_MAGIC))
+        f.seek(max(0, size - len(MCAP_MAGIC)))
+        tail = f.read()
+    if size == 0:
+        raise ShardError(f"{path}: empty file (0 bytes), not an MCAP shard")
+    if not MCAP_MAGIC.startswith(head[:len(MCAP_MAGIC)]):
+        raise ShardError(f"{path}: not an MCAP file (no MCAP magic at its start)")
+    if size < 2 * len(MCAP_MAGIC) or tail != MCAP_MAGIC:
+        raise ShardError(f"{path}: truncated MCAP file ({size} bytes, its end is missing: the copy or the "
+                         f"writer was cut short)")
+
+
 def encode_jpeg(rgb: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
     ok, buf = cv2.imencode(".jpg", cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR),
                            [int(cv2.IMWRITE_JPEG_QUALITY), quality])
@@ -354,6 +376,7 @@ class ShardReader:
         self.path = Path(path)
         if not self.path.is_file():
             raise ShardError(f"{self.path}: no such shard")
+        check_mcap_file(self.path)
         self._f = open(self.path, "rb")
         try:
             self._reader = make_reader(self._f)

@@ -308,7 +308,9 @@ def _check(spec: Spec) -> None:
         need(cat in CATEGORIES, f"qa.categories[{i}]", f"unknown category {cat!r} (known: {', '.join(CATEGORIES)})")
     need(1 <= spec.qa.max_answer_chars <= 32, "qa.max_answer_chars", "must be between 1 and 32 (the paper's rule)")
     sp = spec.splits
-    need(0 <= sp.val < 1 and 0 <= sp.test < 1 and sp.val + sp.test < 1, "splits", "val + test must be below 1")
+    for name in ("val", "test"):
+        need(0 <= getattr(sp, name) < 1, f"splits.{name}", "must be at least 0 and below 1 (a share of the targets)")
+    need(sp.val + sp.test < 1, "splits", "val + test must be below 1 (the rest is the train share)")
     g = spec.generic_vqa
     if g.json:
         need((Path(spec.base_dir) / g.json).is_file(), "generic_vqa.json", f"no such file '{g.json}'")

@@ -6,11 +6,12 @@ import json
 import pytest
 from mcap.reader import make_reader
 
+from conftest import fgeqa
 from pipeline.cli import main
 from pipeline.export import FOXGLOVE_LAYOUT
 from pipeline.export.inspect import inspect_shard
 from pipeline.manifest import load_manifest, resolve
-from pipeline.shards import (TOPIC_ACTION, TOPIC_CALIB, TOPIC_IMAGE, TOPIC_POSE, TOPIC_QA, TOPIC_STATE,
+from pipeline.shards import (TOPIC_ACTION, ShardError, ShardReader, TOPIC_CALIB, TOPIC_IMAGE, TOPIC_POSE, TOPIC_QA, TOPIC_STATE,
                              TOPIC_TF, TOPIC_TRAJ)
 from test_export_common import RUN_KINDS, get_run
 
@@ -75,6 +76,22 @@ def test_inspect_bad_input(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert str(junk) in err and err.count("\n") == 0
     assert main(["inspect", str(tmp_path / "missing.mcap")]) == 2
+
+
+@pytest.mark.parametrize("keep", [0.5, 0.9, 0.999, 12], ids=["half", "most", "all-but-the-end", "12-bytes"])
+def test_inspect_truncated_shard_says_truncated(run, tmp_path, keep):
+    """A shard cut short (an interrupted copy) is named truncated, not misread as a bad record."""
+    m = load_manifest(run)
+    data = resolve(m, m["shards"][0]["path"]).read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:keep if isinstance(keep, int) else int(len(data) * keep)])
+    r = fgeqa("inspect", cut, check=False)
+    assert r.returncode == 2, r.stdout
+    err = r.stderr.strip()
+    assert err.startswith(f"fgeqa: error: {cut}: truncated MCAP file") and err.count("\n") == 0, err
+    assert r.stdout == ""
+    with pytest.raises(ShardError, match="truncated"):   # every reader of shards says the same
+        ShardReader(cut)
 
 
 def _panels(node):

@@ -231,6 +231,9 @@ BAD = [
     ({"environments": [{"name": "x", "scene_file": "missing.yaml"}]}, "environments[0].scene_file"),
     ({"annotators": {"visibility": {"backend": "vlm"}}}, "annotators.visibility.model"),
     ({"hemisphere": {"elevations_deg": [95]}}, "hemisphere.elevations_deg"),
+    ({"splits": {"test": -0.5}}, "splits.test: must be at least 0 and below 1"),
+    ({"splits": {"val": 1.5}}, "splits.val: must be at least 0 and below 1"),
+    ({"splits": {"val": 0.5, "test": 0.6}}, "splits: val + test must be below 1"),
 ]
 
 

@@ -10,6 +10,7 @@ import json
 import os
 import re
 import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -227,12 +228,17 @@ def _csv(path: Path, decisions, extra_rows=()):
 
 def test_two_reviewers_aggregate_kappa_import_export(run, tmp_path, capsys):
     spec, run = run
-    a = _csv(tmp_path / "alice.csv", ALICE, [["depot-000/t9/c00", "accept", ""], [f"{T1}/c00", "maybe", ""]])
-    assert cli.main(["review", "endpoints", str(run), "--reviewer", "alice", "--import", str(a)]) == 0
+    # an import is all or nothing: a file with invalid rows logs none of its rows
+    bad = _csv(tmp_path / "alice.csv", ALICE, [["depot-000/t9/c00", "accept", ""], [f"{T1}/c00", "maybe", ""]])
+    assert cli.main(["review", "endpoints", str(run), "--reviewer", "alice", "--import", str(bad)]) == 2
     out = capsys.readouterr()
-    assert "8 decisions logged for alice, 2 rows skipped" in out.out
-    assert "alice.csv: line 10: unknown endpoints item id 'depot-000/t9/c00', skipped" in out.err
+    assert "alice.csv: line 10: unknown endpoints item id 'depot-000/t9/c00'" in out.err
     assert "alice.csv: line 11: decision 'maybe'" in out.err
+    assert "alice.csv: 2 of 10 rows invalid (listed above); nothing logged" in out.err
+    assert not log_path(run, "endpoints").exists()
+    a = _csv(tmp_path / "alice.csv", ALICE)
+    assert cli.main(["review", "endpoints", str(run), "--reviewer", "alice", "--import", str(a)]) == 0
+    assert "8 decisions logged for alice" in capsys.readouterr().out
     assert cli.main(["review", "endpoints", str(run), "--reviewer", "bob", "--import",
                      str(_csv(tmp_path / "bob.csv", BOB))]) == 0
     agg = aggregate(run, "endpoints")
@@ -299,6 +305,42 @@ def test_bad_input_one_line_errors(run, tmp_path):
     r = fgeqa("review", "episodes", run, "--reviewer", "x", "--import", tmp_path / "missing.csv", check=False)
     assert r.returncode == 2 and "missing.csv: no such file" in r.stderr
     assert not (run / "reviews" / "episodes.jsonl").exists()
+
+
+@pytest.mark.parametrize("rows, needle", [
+    ([["depot-000/t9/c00", "accept"], [f"{T0}/c01", "maybe"]], "2 of 2 rows invalid (listed above); nothing logged"),
+    ([[f"{T0}/c00", "accept"], [f"{T0}/c01", "perhaps"]], "line 3: decision 'perhaps' is not one of"),
+    ([], "no decision rows"),
+], ids=["every-row-invalid", "one-row-invalid", "no-rows"])
+def test_import_with_invalid_rows_logs_nothing_and_fails(run, tmp_path, rows, needle):
+    """The real command: a file with an invalid row exits non-zero, names the file, logs nothing."""
+    spec, run = run
+    path = tmp_path / "decisions.csv"
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["item", "decision"])
+        w.writerows(rows)
+    r = fgeqa("review", "endpoints", run, "--reviewer", "erin", "--import", path, check=False)
+    assert r.returncode == 2, r.stdout + r.stderr
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"fgeqa: error: {path}: ") and needle in last, r.stderr
+    assert "logged" not in r.stdout
+    assert not log_path(run, "endpoints").exists()
+
+
+@pytest.mark.parametrize("kind", ["endpoints", "qa", "episodes"])
+def test_review_screen_without_a_terminal_refuses(run, kind):
+    """No terminal on stdin/stdout (a pipe, CI): one clear line pointing at the batch paths, exit 2,
+    no escape codes, nothing logged."""
+    spec, run = run
+    r = subprocess.run([sys.executable, "-m", "pipeline.cli", "review", kind, str(run), "--reviewer", "x"],
+                       cwd=ROOT, capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=120)
+    assert r.returncode == 2, r.stdout[:300] + r.stderr
+    assert r.stdout == ""
+    err = r.stderr.strip()
+    assert err.count("\n") == 0 and "needs a terminal" in err and "--import" in err and "--export" in err, err
+    assert "\x1b" not in r.stdout + r.stderr
+    assert not log_path(run, kind).exists()
 
 
 def test_plain_capture_of_the_endpoint_screen(run):

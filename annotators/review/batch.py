@@ -3,9 +3,11 @@
 Import: a CSV with a header row ``item,decision[,note|answer|reason]`` (or no header, the same
 columns by position). Per kind the decisions are those of ``log.DECISIONS``; the third column is
 the corrected answer for a QA ``correct`` (at most 32 characters), the reason for a QA ``reject`` or
-an episode ``defective``, and a free note otherwise. A row naming an item the run does not have,
-or with an invalid decision, is reported with its line number and skipped; the others are logged
-as one batch of the importing reviewer (one ``u`` in a review screen takes the import back).
+an episode ``defective``, and a free note otherwise. An import is all or nothing: a row naming an
+item the run does not have, with an invalid decision, or a correction without a valid answer makes
+the whole file refused (each such row reported with its line number, nothing logged, a non-zero
+exit), and so does a file with no decision rows; fix the file and import it again. A valid file is
+logged as one batch of the importing reviewer (one ``u`` in a review screen takes the import back).
 
 Export: the decisions in force after quorum (``log.aggregate``), one row per item:
 ``item,decision,answer,reason,reviewers`` (reviewers joined by ``;``), sorted by item, written to a
@@ -27,8 +29,9 @@ def _user_error(msg: str):
     return UserError(msg)
 
 
-def import_csv(run_dir: Path, kind: str, reviewer: str, path: Path, known: set[str], err=None) -> tuple[int, int]:
-    """Log the CSV's decisions; returns (imported, skipped)."""
+def import_csv(run_dir: Path, kind: str, reviewer: str, path: Path, known: set[str], err=None) -> int:
+    """Log the CSV's decisions; returns how many. Raises UserError, logging nothing, when any row
+    is invalid (the invalid rows listed on ``err`` first when there are several) or none is given."""
     err = err or sys.stderr
     path = Path(path)
     try:
@@ -43,17 +46,16 @@ def import_csv(run_dir: Path, kind: str, reviewer: str, path: Path, known: set[s
         header = [h.strip().lower() for h in rows[0]]
         if len(header) < 2 or header[1] != "decision":
             raise _user_error(f"{path}: line 1: expected the columns item,decision[,note|answer|reason]")
-    entries, skipped = [], 0
+    entries, invalid, given = [], [], 0
     for n, row in enumerate(rows, 1):
         if n == 1 and header is not None:
             continue
         if not row or not any(c.strip() for c in row):
             continue
+        given += 1
 
         def skip(why):
-            nonlocal skipped
-            skipped += 1
-            print(f"{path}: line {n}: {why}, skipped", file=err)
+            invalid.append(f"{path}: line {n}: {why}")
         item = row[0].strip()
         decision = row[1].strip().lower() if len(row) > 1 else ""
         extra = row[2].strip() if len(row) > 2 else ""
@@ -75,9 +77,17 @@ def import_csv(run_dir: Path, kind: str, reviewer: str, path: Path, known: set[s
             e["note"] = extra
         e["note"] = e.get("note", "") or f"imported from {path.name}:{n}"
         entries.append(e)
-    if entries:
-        ReviewLog(run_dir, kind).decide(reviewer, entries)
-    return len(entries), skipped
+    if len(invalid) == 1:
+        raise _user_error(f"{invalid[0]}; nothing logged (fix the file and import it again)")
+    if invalid:
+        for line in invalid:
+            print(line, file=err)
+        raise _user_error(f"{path}: {len(invalid)} of {given} rows invalid (listed above); nothing logged "
+                          "(fix the file and import it again)")
+    if not entries:
+        raise _user_error(f"{path}: no decision rows (expected item,decision[,note|answer|reason])")
+    ReviewLog(run_dir, kind).decide(reviewer, entries)
+    return len(entries)
 
 
 def export_csv(run_dir: Path, kind: str, path: Path) -> int:

@@ -42,7 +42,8 @@ def register(sub) -> None:
         k.add_argument("run", help="run folder (built by `fgeqa run SPEC --out RUN`)")
         k.add_argument("--reviewer", help="your name as it goes into the log (letters, digits, _ . @ -)")
         k.add_argument("--import", dest="import_csv", metavar="CSV",
-                       help="log the decisions of a CSV (item,decision[,note|answer|reason]) instead of the screen")
+                       help="log the decisions of a CSV (item,decision[,note|answer|reason]) instead of the screen; "
+                            "all or nothing: a file with an invalid row is refused and nothing is logged")
         k.add_argument("--export", metavar="CSV", help="write the aggregated decisions to a CSV and exit")
         k.add_argument("--images", choices=["auto", "halfblock", "kitty", "iterm", "sixel", "ascii"], default="auto",
                        help="how views are drawn (default auto: from TERM, TERM_PROGRAM, KITTY_WINDOW_ID, "
@@ -90,8 +91,8 @@ def cmd_review(args) -> int:
         if not args.reviewer:
             raise UserError("--import: needs --reviewer NAME (who the decisions are logged for)")
         from .batch import import_csv
-        n, skipped = import_csv(data.run, kind, args.reviewer, Path(args.import_csv), set(data.item_ids(kind)))
-        print(f"{args.import_csv}: {n} decisions logged for {args.reviewer}" + (f", {skipped} rows skipped" if skipped else ""))
+        n = import_csv(data.run, kind, args.reviewer, Path(args.import_csv), set(data.item_ids(kind)))
+        print(f"{args.import_csv}: {n} decisions logged for {args.reviewer}")
         done = True
     if args.export:
         from .batch import export_csv
@@ -102,6 +103,11 @@ def cmd_review(args) -> int:
         return 0
     if not args.reviewer and not args.plain:
         raise UserError("--reviewer: needed to review (your name goes into the log)")
+    if not args.plain and not (sys.stdin.isatty() and sys.stdout.isatty()):
+        not_tty = [n for n, f in (("stdin", sys.stdin), ("stdout", sys.stdout)) if not f.isatty()]
+        why = f"{not_tty[0]} is not a terminal" if len(not_tty) == 1 else "stdin and stdout are not terminals"
+        raise UserError(f"review {kind}: the review screen needs a terminal ({why}); for batch use "
+                        f"--import CSV or --export CSV, or --plain to print the first screen")
     mode = termimage.detect() if args.images == "auto" else args.images
     log = ReviewLog(data.run, kind)
     screen = _screen(kind, data, log, args.reviewer or "(nobody)", "ascii" if args.plain else mode, args)

@@ -1,7 +1,8 @@
 """``fgeqa inspect SHARD``: what a shard holds, read from its MCAP summary.
 
 Topics, schemas, encodings and message counts come from the summary section alone; the episode
-index (id, start time, frame count) from the ``fgeqa.episodes`` metadata record. Only the per-episode
+index (id, start time, frame count) from the ``fgeqa.episodes`` metadata record. A file that is
+not MCAP, or is truncated (no closing magic), is named so before anything is read. Only the per-episode
 details that the summary does not carry (environment, target, QA count) are read from the
 ``/fgeqa/episode`` and ``/fgeqa/qa`` messages, one small message each at an episode's start.
 """
@@ -21,11 +22,15 @@ def inspect_shard(path: str | os.PathLike, episodes: bool = True) -> dict:
     "vqa_samples"}``."""
     from mcap.reader import make_reader
 
-    from pipeline.shards import TOPIC_EPISODE, TOPIC_QA
+    from pipeline.shards import TOPIC_EPISODE, TOPIC_QA, ShardError, check_mcap_file
 
     p = Path(path)
     if not p.is_file():
         raise ExportError(f"{p}: no such shard")
+    try:
+        check_mcap_file(p)
+    except ShardError as e:
+        raise ExportError(str(e)) from None
     with open(p, "rb") as f:
         try:
             reader = make_reader(f)
