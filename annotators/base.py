@@ -5,7 +5,8 @@ bounded thread pool; the oracle simply loops). Results come back in the order of
 
 A backend that cannot answer one unit (a timeout, a malformed reply, a view without ground truth
 for the oracle) returns ``Verdict(failed=True, reason=...)`` for it: the stage records the
-failure, it never treats it as a yes or a no.
+failure, it never treats it as a yes or a no. Every annotator has ``close()`` (``Annotator``):
+whoever builds one calls it when the run is over.
 """
 from __future__ import annotations
 
@@ -60,13 +61,35 @@ class Verdict:
         return Verdict(ok=False, reason=reason, source=source, failed=True)
 
 
+UNSCORED_SCORE = 1.0   # what an item its panel could not score counts as in QAS (and it is not correct)
+
+
 @dataclass
 class PanelScore:
-    """A judge panel's score of one answer: the mean of the judges that answered (QAS)."""
+    """A judge panel's score of one answer (``annotators.judges.JudgePanel``).
 
-    mean: float                      # 0.0 when no judge could score it
+    The item is *scored* when a quorum of the panel scored it (``judges.panel_quorum``: a majority
+    of its judges); ``mean`` is then the mean of the judges that scored it. Otherwise ``mean`` is
+    0.0 and the item counts in QAS as ``UNSCORED_SCORE`` (1), not correct: an item nobody could
+    score never flatters the figures by leaving the denominator. ``incomplete``: some judge of
+    the panel failed on it (scored or not), counted as ``panel_incomplete``."""
+
+    mean: float                      # 0.0 when the panel has no quorum for it (unscored)
     scores: list[int] = field(default_factory=list)   # one per judge; 0 = that judge failed
     failed: list[str] = field(default_factory=list)   # reasons of the judges that failed
+
+    @property
+    def scored(self) -> bool:
+        return self.mean > 0.0
+
+    @property
+    def incomplete(self) -> bool:
+        return bool(self.failed)
+
+    @property
+    def value(self) -> float:
+        """The item's score in QAS: the panel mean, or UNSCORED_SCORE when unscored."""
+        return self.mean if self.scored else UNSCORED_SCORE
 
     @property
     def correct(self) -> bool:
@@ -74,7 +97,22 @@ class PanelScore:
         return self.mean > 4.0
 
 
-class VisibilityAnnotator:
+class Annotator:
+    """What every annotator has: ``close()`` releases what it holds for the run (a VLM backend's
+    thread pool, HTTP and SQLite connections); a no-op for the oracle and the offline judges.
+    Also a context manager."""
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class VisibilityAnnotator(Annotator):
     """Stage 2: is the target fully, partially or not visible in each initial view?
 
     ``label`` is one of VISIBILITY_LABELS; ``ok`` is ``label != "invisible"``.
@@ -84,38 +122,39 @@ class VisibilityAnnotator:
         raise NotImplementedError
 
 
-class QAGenerator:
+class QAGenerator(Annotator):
     """Stage 5: QA pairs supported by each terminal view, across the seven categories."""
 
     def generate(self, views: list[View]) -> list[list[QA] | Verdict]:
         raise NotImplementedError
 
 
-class QAVerifier:
+class QAVerifier(Annotator):
     """Stage 5, filter 1: self-consistency of a QA on its terminal view (``ok`` = verified)."""
 
     def verify(self, items: list[tuple[View, QA]]) -> list[Verdict]:
         raise NotImplementedError
 
 
-class CounterfactualChecker:
+class CounterfactualChecker(Annotator):
     """Stage 5, filter 2: ``ok=True`` means the INITIAL view already answers it (drop it)."""
 
     def answerable(self, items: list[tuple[View, QA]]) -> list[Verdict]:
         raise NotImplementedError
 
 
-class Answerer:
+class Answerer(Annotator):
     """Answers a question from a view (``None`` = blind, from language priors only)."""
 
     def answer(self, items: list[tuple[View | None, str]]) -> list[str]:
         raise NotImplementedError
 
 
-class Judge:
+class Judge(Annotator):
     """Scores ``(question, reference, candidate)`` from 1 (unrelated) to 5 (same meaning).
 
-    A judge that could not score an item returns 0 for it (the panel leaves it out of the mean).
+    A judge that could not score an item returns 0 for it (the panel leaves it out of the mean and
+    marks the item incomplete).
     """
 
     name: str = "judge"

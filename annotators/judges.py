@@ -2,23 +2,38 @@
 
 The offline judge scores a candidate answer against the reference on the 1-5 scale after
 ``annotators.answers.normalise`` (case, articles, punctuation, number words, colour and unit
-synonyms):
+synonyms), holding to the examples of the VLM judge's prompt (``prompts/judge.txt``; a test
+parses them from there):
 
 ====  =====================================================================================
-5     same normalised tokens (any order): "Red." vs "red", "three" vs "3", "12 metres" vs "12 m"
-1     empty or "unknown"-style candidate, or a contradiction: the reference has a number or a
-      colour that the candidate lacks while the candidate names a different one ("blue" vs "red")
-4     token F1 >= 0.8, or every reference token present with precision >= 0.5 ("red car" for "red")
-3     token F1 >= 0.5
+5     the same normalised tokens: "Red." vs "red", "three" vs "3", "12 metres" vs "12 m"; in a
+      number answer the words the question already names are dropped first, so for "How many
+      crates ...?" "three crates" is "3"
+1     empty or "unknown"-style candidate ("I cannot tell"), or a contradiction: the reference has
+      a number or a colour that the candidate lacks while the candidate names a different one
+      ("blue" vs "red")
+4     the same tokens once near-synonyms are folded ("bin" vs "a trash can"), or token F1 >= 0.8,
+      or every reference token present with precision >= 0.5 ("red car" for "red")
+3     token F1 >= 0.5 ("K7X 3P" for "K7X 3PL", and "3PL K7X" too)
 2     token F1 > 0
 1     no shared token
 ====  =====================================================================================
 
+Word order counts for *text answers*: when the question asks what something reads, says or has
+written on it (``TEXT_CUES``), or the reference mixes letters and digits like a code ("EX 355",
+"K7X 3PL"). Their tokens must match in order, and token F1 counts the tokens shared in order
+(the longest common subsequence), so a plate read out of order ("3PL K7X" for "K7X 3PL") is a 3,
+not the same text. Other answers match in any order ("door open" for "the open door" is a 5).
+
 A panel averages its judges (QAS is the mean over items of the per-item panel mean; an item is
-correct for QAC when its panel mean exceeds 4). A judge that could not score an item returns 0
-and is left out of that item's mean. ``JudgePanel.agreement`` reports pairwise exact agreement,
-mean absolute difference and Krippendorff's alpha (interval metric) when there is more than one
-judge.
+correct for QAC when its panel mean exceeds 4). A judge that could not score an item returns 0;
+the item is then *incomplete* (counted as ``panel_incomplete``) and its mean is that of the judges
+that scored it, provided they are a majority of the panel (``panel_quorum``: 1 of 1, 2 of 2, 2 of
+3, 3 of 4 ...). Without that quorum the item is *unscored*: it counts as score 1 and not correct
+(``annotators.base.PanelScore``), so a single surviving judge of a larger panel never decides an
+item alone and an item nobody could score never leaves the denominator. ``JudgePanel.agreement``
+reports pairwise exact agreement, mean absolute difference and Krippendorff's alpha (interval
+metric) when there is more than one judge.
 """
 from __future__ import annotations
 
@@ -31,7 +46,21 @@ from .base import Judge, PanelScore
 COLOURS = {"red", "orange", "yellow", "green", "blue", "purple", "pink", "brown", "black",
            "white", "gray", "tan", "cyan", "magenta", "teal", "maroon", "olive", "beige"}
 NON_ANSWERS = {"unknown", "unsure", "unclear", "none", "n/a", "na", "dont know", "i dont know",
-               "cannot tell", "cant tell", "not sure", "not visible", "cannot see"}
+               "cannot tell", "cant tell", "not sure", "not visible", "cannot see", "i cannot tell",
+               "i cant tell", "im not sure", "i am not sure", "no idea", "i cannot see", "i cant see"}
+# Different words for the same thing (a 4, not a 5: the prompt's "bin" for "a trash can"), as
+# normalised token phrases -> the word they fold to. Spelling variants of one word are
+# ``answers.SYNONYMS`` instead (a 5).
+NEAR_SYNONYMS = {
+    ("trash", "can"): "bin", ("garbage", "can"): "bin", ("garbage", "bin"): "bin",
+    ("rubbish", "bin"): "bin", ("litter", "bin"): "bin", ("waste", "bin"): "bin",
+    ("trash", "bin"): "bin", ("dustbin",): "bin", ("lorry",): "truck", ("bike",): "bicycle",
+    ("automobile",): "car", ("shut",): "closed",
+}
+_NEAR_LONGEST = max(len(k) for k in NEAR_SYNONYMS)
+# A question with one of these (normalised) words asks for text: its answer is compared in order.
+TEXT_CUES = {"read", "reads", "say", "says", "written", "writing", "text", "spell", "spells", "printed",
+             "painted", "inscription", "plate", "label", "code", "id", "number"}
 
 
 def _is_number(t: str) -> bool:
@@ -57,16 +86,74 @@ def contradicts(reference: str, candidate: str) -> bool:
     return _contradicts(tokens(reference), tokens(candidate))
 
 
-def offline_score(reference: str, candidate: str) -> int:
+def _forms(word: str) -> set[str]:
+    """A word and its singular guesses ("crates" -> crate, "boxes" -> box)."""
+    out = {word}
+    if word.endswith("s") and len(word) > 3:
+        out.add(word[:-1])
+        if word.endswith("es"):
+            out.add(word[:-2])
+    return out
+
+
+def _drop_restated(tok: list[str], question: list[str]) -> list[str]:
+    """In a number answer, the words the question already names ("3 crates" for "How many crates
+    ...?" is "3"); any other answer is left as it is."""
+    if not any(_is_number(t) for t in tok):
+        return tok
+    named = set().union(*(_forms(w) for w in question)) if question else set()
+    return [t for t in tok if _is_number(t) or not (_forms(t) & named)]
+
+
+def _fold_near(tok: list[str]) -> list[str]:
+    out, i = [], 0
+    while i < len(tok):
+        for n in range(min(_NEAR_LONGEST, len(tok) - i), 0, -1):
+            word = NEAR_SYNONYMS.get(tuple(tok[i:i + n]))
+            if word is not None:
+                out.append(word)
+                i += n
+                break
+        else:
+            out.append(tok[i])
+            i += 1
+    return out
+
+
+def is_text_answer(question: list[str], reference: list[str]) -> bool:
+    """Whether word order counts (normalised tokens): the question asks for text, or the
+    reference mixes letters and digits like a code ("ex 355")."""
+    chars = "".join(reference)
+    return bool(TEXT_CUES & set(question)) or (any(c.isdigit() for c in chars) and any(c.isalpha() for c in chars))
+
+
+def _common_in_order(a: list[str], b: list[str]) -> int:
+    """Length of the longest common subsequence of two token lists."""
+    prev = [0] * (len(b) + 1)
+    for x in a:
+        cur = [0]
+        for j, y in enumerate(b):
+            cur.append(prev[j] + 1 if x == y else max(prev[j + 1], cur[j]))
+        prev = cur
+    return prev[-1]
+
+
+def offline_score(reference: str, candidate: str, question: str = "") -> int:
     """The offline judge's 1-5 score (see the module docstring for the mapping)."""
-    ref, cand = tokens(reference), tokens(candidate)
+    q = tokens(question)
+    ref, cand = _drop_restated(tokens(reference), q), _drop_restated(tokens(candidate), q)
     if not cand or " ".join(cand).replace("'", "") in NON_ANSWERS:
         return 1
-    if sorted(ref) == sorted(cand):
+    ordered = is_text_answer(q, ref)
+    same = (lambda a, b: a == b) if ordered else (lambda a, b: sorted(a) == sorted(b))
+    if same(ref, cand):
         return 5
     if _contradicts(ref, cand):
         return 1
-    common = sum((Counter(ref) & Counter(cand)).values())
+    ref, cand = _fold_near(ref), _fold_near(cand)
+    if same(ref, cand):
+        return 4
+    common = _common_in_order(ref, cand) if ordered else sum((Counter(ref) & Counter(cand)).values())
     if common == 0:
         return 1
     precision, recall = common / len(cand), common / len(ref)
@@ -78,11 +165,27 @@ def offline_score(reference: str, candidate: str) -> int:
     return 2
 
 
+def panel_quorum(judges: int) -> int:
+    """How many of a panel's judges must score an item for it to be scored: a majority."""
+    return judges // 2 + 1
+
+
+def summarize_scores(scores: list[PanelScore]) -> dict:
+    """QAS (mean of the items' scores, 1-5) and QAC (% of items with a panel mean above 4) over
+    every item, an unscored one counting 1 and not correct; with the counts of ``unscored`` and
+    ``panel_incomplete`` items. QAS and QAC are None when there are no items."""
+    n = len(scores)
+    return {"qas": sum(s.value for s in scores) / n if n else None,
+            "qac": 100.0 * sum(s.correct for s in scores) / n if n else None,
+            "items": n, "unscored": sum(not s.scored for s in scores),
+            "panel_incomplete": sum(s.incomplete for s in scores)}
+
+
 class OfflineJudge(Judge):
     name = "offline"
 
     def score(self, items: list[tuple[str, str, str]]) -> list[int]:
-        return [offline_score(ref, cand) for _q, ref, cand in items]
+        return [offline_score(ref, cand, q) for q, ref, cand in items]
 
 
 class JudgePanel:
@@ -95,24 +198,24 @@ class JudgePanel:
 
     def score(self, items: list[tuple[str, str, str]]) -> list[PanelScore]:
         per_judge = [j.score(items) for j in self.judges]
+        quorum = panel_quorum(len(self.judges))
         out = []
         for i in range(len(items)):
             scores = [int(s[i]) for s in per_judge]
             valid = [s for s in scores if 1 <= s <= 5]
             failed = [f"{j.name}: no score" for j, s in zip(self.judges, scores) if not 1 <= s <= 5]
-            out.append(PanelScore(mean=sum(valid) / len(valid) if valid else 0.0, scores=scores,
-                                  failed=failed))
+            out.append(PanelScore(mean=sum(valid) / len(valid) if len(valid) >= quorum else 0.0,
+                                  scores=scores, failed=failed))
         return out
 
     @staticmethod
     def summary(scores: list[PanelScore]) -> dict:
-        """QAS (mean of item means, 1-5) and QAC (% of items with mean > 4) over scored items."""
-        scored = [s for s in scores if s.mean > 0]
-        if not scored:
-            return {"qas": 0.0, "qac": 0.0, "items": 0, "unscored": len(scores)}
-        return {"qas": sum(s.mean for s in scored) / len(scored),
-                "qac": 100.0 * sum(s.correct for s in scored) / len(scored),
-                "items": len(scored), "unscored": len(scores) - len(scored)}
+        """``summarize_scores``: QAS and QAC over every item, unscored ones counting 1."""
+        return summarize_scores(scores)
+
+    def close(self) -> None:
+        for j in self.judges:
+            j.close()
 
     def agreement(self, scores: list[PanelScore]) -> dict | None:
         """Inter-judge agreement over items every judge scored; None with a single judge."""

@@ -70,8 +70,8 @@ class SemanticJudge(Judge):
         cands = self.embed([c if c.strip() else "unknown" for _q, _r, c in items])
         cos = (refs * cands).sum(-1).tolist()
         out = []
-        for (_q, ref, cand), c in zip(items, cos):
-            lexical = offline_score(ref, cand)
+        for (q, ref, cand), c in zip(items, cos):
+            lexical = offline_score(ref, cand, q)
             if contradicts(ref, cand) or not cand.strip():
                 out.append(lexical)
             else:

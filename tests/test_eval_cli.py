@@ -131,6 +131,67 @@ def test_reports(baselines):
     assert not [p for p in out.parent.iterdir() if ".partial-" in p.name]
 
 
+SHOUT = textwrap.dedent('''
+    import numpy as np
+    from train.eval import EvalPolicy
+
+    class Shout(EvalPolicy):
+        """Stays, and answers the depot's plate question right, in capitals."""
+        answers = True
+        def act(self, obs):
+            return {"commands": np.zeros((1, 5)), "stop": np.ones(1)}
+        def answer(self, rgb, question):
+            return "KX4 27B."
+''')
+
+
+def test_failed_judges_never_flatter_the_scores(depot, tmp_path):
+    """A panel of the offline judge and two VLM judges (the loopback server). Judge b fails on
+    every item: the expert's items are still scored, by the other two, but flagged incomplete.
+    Judge a also fails on Shout's answers: the lone offline judge (which would give them 5) does
+    not decide them; they are unscored and count as 1 and not correct."""
+    import shutil
+
+    from vlm_server import VLMServer
+
+    run = tmp_path / "run"
+    shutil.copytree(depot / "run", run)
+    (run / ".lock").unlink(missing_ok=True)
+    (tmp_path / "plugins").mkdir()
+    (tmp_path / "plugins" / "shout.py").write_text(SHOUT)
+    m = json.loads((run / "manifest.json").read_text())
+    n = sum(1 for e in m["episodes"] if e.get("qa"))
+    assert {e["qa"][0]["answer"] for e in m["episodes"] if e.get("qa")} == {"kx4 27b"}
+    with VLMServer() as srv:
+        vlm = {"backend": "vlm", "endpoint": srv.endpoint, "max_retries": 0, "timeout_s": 5.0, "backoff_s": 0.0}
+        m["spec"]["annotators"]["judges"] = {"judges": [{"backend": "oracle"}, dict(vlm, model="judge-a"),
+                                                        dict(vlm, model="judge-b")]}
+        (run / "manifest.json").write_text(json.dumps(m))
+        srv.inject("500", times=10 ** 6, model="judge-b")
+        srv.inject("500", times=10 ** 6, model="judge-a", match="Candidate: KX4 27B.")
+        out = tmp_path / "eval"
+        r = fgeqa("eval", run, "--policy", "expert", "--policy", "shout:Shout", "--split", "all", "--seeds", "1",
+                  "--gif", "0", "--out", out, "--quiet", env_extra={"PYTHONPATH": str(tmp_path / "plugins")})
+        assert r.returncode == 0, r.stdout + r.stderr
+        assert srv.by_task.get("judge", 0) > 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    expert, shout = metrics["policies"]["expert"], metrics["policies"]["Shout"]
+    seed = expert["per_seed"][0]
+    assert seed["n"] == n and seed["unscored"] == 0 and seed["panel_incomplete"] == n
+    assert seed["qas"] == 5.0 and seed["qac"] == 100.0
+    seed = shout["per_seed"][0]
+    assert seed["n"] == n and seed["unscored"] == n and seed["panel_incomplete"] == n
+    assert seed["qas"] == 1.0 and seed["qac"] == 0.0 and seed["ssr"] == 0.0
+    assert shout["summary"]["unscored"] == n and shout["summary"]["panel_incomplete"] == n
+    for e in shout["episodes"]:
+        assert e["answer"] == "KX4 27B." and e["scores"][0] == 5      # the offline judge alone said 5
+        assert e["scored"] is False and e["score"] == 1.0 and e["correct"] is False
+    t3 = metrics["terminal_view_answerability"]["rows"]["Shout"]["Shout"]
+    assert t3["unscored"] == n and t3["qas"] == 1.0
+    report = (out / "report.md").read_text()
+    assert "| unscored | panel incomplete |" in report and f"| Shout |" in report
+
+
 def test_bad_input(depot, tmp_path, capsys):
     from pipeline.cli import main
     assert main(["eval", str(depot / "run"), "--policy", "randomm", "--split", "all", "--out", str(tmp_path / "x")]) == 2

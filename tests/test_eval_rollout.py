@@ -14,7 +14,8 @@ from pipeline.spec import UAVSpec  # noqa: E402
 from train.eval import EpisodeInfo, EvalPolicy  # noqa: E402
 from train.eval.baselines import (BASELINES, ExpertPolicy, PolicyLoadError, RandomPolicy,  # noqa: E402
                                   load_policy)
-from train.eval.metrics import aggregate, summarize  # noqa: E402
+from annotators.base import PanelScore  # noqa: E402
+from train.eval.metrics import aggregate, per_category, summarize  # noqa: E402
 from train.eval.rollout import Limits, fly  # noqa: E402
 
 UAV = UAVSpec()
@@ -136,9 +137,12 @@ class Plain(EvalPolicy):
         return {"commands": np.zeros((0, 5)), "stop": np.zeros(0)}
 
 
-def _rec(detected, score, collided=False, dist=2.0, path=10.0, cat="Text Recognition"):
-    return {"detected": detected, "score": score, "correct": score > 4.0, "collided": collided,
-            "distance_m": dist, "path_length_m": path, "category": cat}
+def _rec(detected, score, collided=False, dist=2.0, path=10.0, cat="Text Recognition", incomplete=False):
+    """An item as ``evaluate`` records it; ``score=None``: its panel could not score it."""
+    ps = PanelScore(mean=0.0 if score is None else score, failed=["j: no score"] if incomplete else [])
+    return {"detected": detected, "score": ps.value, "correct": ps.correct, "scored": ps.scored,
+            "panel_incomplete": ps.incomplete, "collided": collided, "distance_m": dist,
+            "path_length_m": path, "category": cat}
 
 
 def test_metrics_as_the_paper_defines_them():
@@ -151,8 +155,14 @@ def test_metrics_as_the_paper_defines_them():
     assert s["collision_rate"] == 25.0
     blind = summarize(recs, navigates=False)
     assert blind["tdr"] is None and blind["ssr"] is None and blind["qac"] == 50.0
-    unscored = summarize([_rec(True, 0.0), _rec(True, 5.0)])
-    assert unscored["unscored"] == 1 and unscored["qas"] == 5.0 and unscored["ssr"] == 50.0
-    agg = aggregate([{"tdr": 50.0}, {"tdr": 100.0}])
+    # an unscored item stays in the denominator, as score 1 and not correct
+    unscored = summarize([_rec(True, None, incomplete=True), _rec(True, 5.0, incomplete=True), _rec(True, 5.0)])
+    assert unscored["unscored"] == 1 and unscored["panel_incomplete"] == 2
+    assert unscored["qas"] == pytest.approx(11 / 3) and unscored["qac"] == pytest.approx(200 / 3)
+    assert unscored["ssr"] == pytest.approx(200 / 3)
+    cats = per_category([_rec(True, None, cat="A"), _rec(True, 5.0, cat="A")])
+    assert cats["A"]["qas"] == 3.0 and cats["A"]["qac"] == 50.0 and cats["A"]["unscored"] == 1
+    agg = aggregate([{"tdr": 50.0, "unscored": 1, "panel_incomplete": 2}, {"tdr": 100.0, "unscored": 0,
+                                                                          "panel_incomplete": 1}])
     assert agg["tdr"]["mean"] == 75.0 and agg["tdr"]["std"] == pytest.approx(math.sqrt(1250.0))
-    assert agg["dt"] is None
+    assert agg["dt"] is None and agg["unscored"] == 1 and agg["panel_incomplete"] == 3

@@ -44,6 +44,7 @@ class Fault:
     kind: str
     times: int = 1
     match: str = ""           # only requests whose image sha256 or prompt text contains this
+    model: str = ""           # only requests for this model
     seconds: float = 0.0      # for timeout
     retry_after: float | None = None
 
@@ -107,9 +108,9 @@ class VLMServer:
         return sha
 
     def inject(self, kind: str, times: int = 1, match: str = "", seconds: float = 0.0,
-               retry_after: float | None = None) -> None:
+               retry_after: float | None = None, model: str = "") -> None:
         with self._lock:
-            self.faults.append(Fault(kind, times, match, seconds, retry_after))
+            self.faults.append(Fault(kind, times, match, model, seconds, retry_after))
 
     def reset_counts(self) -> None:
         with self._lock:
@@ -154,10 +155,11 @@ class VLMServer:
         self.stop()
 
     # -- answering ------------------------------------------------------------------------------
-    def _take_fault(self, shas: list[str], text: str) -> Fault | None:
+    def _take_fault(self, shas: list[str], text: str, model: str = "") -> Fault | None:
         with self._lock:
             for f in self.faults:
-                if f.times > 0 and (not f.match or f.match in text or f.match in shas):
+                if f.times > 0 and (not f.match or f.match in text or f.match in shas) \
+                        and (not f.model or f.model == model):
                     f.times -= 1
                     return f
         return None
@@ -187,7 +189,7 @@ class VLMServer:
         if task == "answer":
             return json.dumps({"answer": t.answers.get(q, "unknown") if images else "unknown"})
         if task == "judge":
-            return str(offline_score(_field(user, "Reference"), _field(user, "Candidate")))
+            return str(offline_score(_field(user, "Reference"), _field(user, "Candidate"), q))
         return "I do not understand the request."
 
 
@@ -249,7 +251,7 @@ class _Handler(BaseHTTPRequestHandler):
         if not srv.json_schema and "response_format" in body:
             self._send(400, b'{"error": {"message": "response_format json_schema is not supported"}}')
             return
-        fault = srv._take_fault([s for s, _ in images], system + "\n" + user)
+        fault = srv._take_fault([s for s, _ in images], system + "\n" + user, body.get("model", ""))
         if srv.latency_s:
             time.sleep(srv.latency_s)
         content = srv.answer(task, system, user, images)

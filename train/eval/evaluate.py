@@ -138,6 +138,18 @@ def _policy_type(p: EvalPolicy) -> str:
 
 def evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig = EvalConfig(),
              progress: bool = True) -> EvalResult:
+    """Every item flown by every policy and seed, answered and judged (see the module docstring);
+    the answerer and the judge panel are closed at the end, whatever happens."""
+    opened: list = []
+    try:
+        return _evaluate(manifest_path, policies, cfg, progress, opened)
+    finally:
+        for a in opened:
+            a.close()
+
+
+def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progress: bool,
+              opened: list) -> EvalResult:
     import annotators
     from annotators.base import View
     from pipeline.world import build_scene
@@ -157,7 +169,9 @@ def evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig = EvalCo
     fps = float(m.get("fps", spec.output.fps))
     cache = Path(m["_root"]) / "cache" / "vlm.sqlite"
     answerer = annotators.build("answerer", spec.annotators.answerer, cache)
+    opened.append(answerer)
     panel = annotators.build_panel(spec.annotators.judges, cache)
+    opened.append(panel)
     plans = {p.id: p for p in spec.scene_plans()}
     own_heads = [p for p in policies if p.answers]
     seeds = list(range(cfg.seeds))
@@ -293,10 +307,12 @@ def evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig = EvalCo
         recs = records[p.name]
         for r in recs:
             ps = scored[(r["question"], r["reference"], r["answer"])]
-            r["score"], r["scores"], r["correct"] = _r(ps.mean), list(ps.scores), bool(ps.correct)
+            r["score"], r["scores"], r["correct"] = _r(ps.value), list(ps.scores), bool(ps.correct)
+            r["scored"], r["panel_incomplete"] = ps.scored, ps.incomplete
             r["success"] = bool(r["detected"] and r["correct"])
             sh = scored[(r["question"], r["reference"], r["answer_shared"])]
-            r["score_shared"], r["correct_shared"] = _r(sh.mean), bool(sh.correct)
+            r["score_shared"], r["correct_shared"] = _r(sh.value), bool(sh.correct)
+            r["scored_shared"], r["panel_incomplete_shared"] = sh.scored, sh.incomplete
         per_seed = [metrics.summarize([r for r in recs if r["seed"] == s], p.navigates) for s in seeds]
         entry = {"type": _policy_type(p), "navigates": p.navigates, "answers": "own" if p.answers else
                  ("blind" if p.blind else "shared"),
@@ -306,7 +322,8 @@ def evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig = EvalCo
                  "end_reasons": dict(sorted(Counter(r["end"] for r in recs).items())),
                  "episodes": recs}
         if p.answers:
-            alt = [dict(r, score=r["score_shared"], correct=r["correct_shared"]) for r in recs]
+            alt = [dict(r, score=r["score_shared"], correct=r["correct_shared"], scored=r["scored_shared"],
+                        panel_incomplete=r["panel_incomplete_shared"]) for r in recs]
             alt_seed = [metrics.summarize([r for r in alt if r["seed"] == s], p.navigates) for s in seeds]
             entry["shared_answerer"] = {"per_seed": [{k: _r(v) if isinstance(v, float) else v for k, v in s.items()}
                                                      for s in alt_seed],
@@ -320,7 +337,7 @@ def evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig = EvalCo
                                   **{f"{h.name}:blind": f"{h.name} (own head), no image" for h in own_heads}},
               "rows": {}}
     for src, row in t3.items():
-        cols = {a: metrics.answer_summary([scored[t].mean for t in lst]) for a, lst in row.items()}
+        cols = {a: metrics.answer_summary([scored[t] for t in lst]) for a, lst in row.items()}
         seeing = [c for a, c in cols.items() if a != "blind" and not a.endswith(":blind") and c["qas"] is not None]
         cols["mean"] = {"qas": sum(c["qas"] for c in seeing) / len(seeing) if seeing else None,
                         "qac": sum(c["qac"] for c in seeing) / len(seeing) if seeing else None}

@@ -14,8 +14,11 @@ flight's terminal view is its last free pose and is scored like any other, as th
 definitions say nothing of collisions), ``ssr_no_collision`` (SSR counting a collided flight as a
 failure), and QAC/QAS per question category pooled over seeds.
 
-An item the panel could not score (every judge failed; mean 0) is left out of QAS and QAC and
-counts as not correct for SSR; ``unscored`` says how many.
+s_i is the item's score as ``annotators.base.PanelScore.value`` gives it: an item its judge panel
+could not score (fewer judges than the panel's quorum scored it, ``annotators.judges``) counts as
+s_i = 1 and c_i = 0, in QAS, QAC and SSR alike; it never leaves the denominator. ``unscored``
+counts those items and ``panel_incomplete`` the items on which some judge failed (scored or not),
+per seed and, in ``aggregate``, summed over seeds.
 """
 from __future__ import annotations
 
@@ -24,17 +27,19 @@ import math
 NAV = ("tdr", "dt", "atl")
 QA = ("qas", "qac")
 ALL = ("ssr", "tdr", "dt", "atl", "qas", "qac", "collision_rate", "ssr_no_collision")
+COUNTS = ("unscored", "panel_incomplete")   # item counts, summed over seeds
 
 
 def summarize(records: list[dict], navigates: bool = True) -> dict:
-    """The metrics of one seed's items (``records``: the per-item dicts of ``evaluate``)."""
+    """The metrics of one seed's items (``records``: the per-item dicts of ``evaluate``, whose
+    ``score`` is the item's s_i, 1 when ``scored`` is false)."""
     n = len(records)
     if n == 0:
         return {"n": 0}
-    scored = [r for r in records if r["score"] > 0]
-    out = {"n": n, "unscored": n - len(scored)}
-    out["qas"] = sum(r["score"] for r in scored) / len(scored) if scored else None
-    out["qac"] = 100.0 * sum(r["correct"] for r in scored) / len(scored) if scored else None
+    out = {"n": n, "unscored": sum(not r["scored"] for r in records),
+           "panel_incomplete": sum(bool(r["panel_incomplete"]) for r in records)}
+    out["qas"] = sum(r["score"] for r in records) / n
+    out["qac"] = 100.0 * sum(r["correct"] for r in records) / n
     if navigates:
         out["tdr"] = 100.0 * sum(r["detected"] for r in records) / n
         out["dt"] = sum(r["distance_m"] for r in records) / n
@@ -59,8 +64,10 @@ def mean_std(values: list) -> dict | None:
 
 
 def aggregate(per_seed: list[dict]) -> dict:
-    """mean +- std over seeds of each metric (None where not applicable)."""
-    return {k: mean_std([s.get(k) for s in per_seed]) for k in ALL}
+    """mean +- std over seeds of each metric (None where not applicable); COUNTS summed."""
+    out = {k: mean_std([s.get(k) for s in per_seed]) for k in ALL}
+    out.update({k: sum(s.get(k, 0) for s in per_seed) for k in COUNTS})
+    return out
 
 
 def per_category(records: list[dict]) -> dict:
@@ -71,18 +78,16 @@ def per_category(records: list[dict]) -> dict:
     out = {}
     for cat in sorted(cats):
         rs = cats[cat]
-        scored = [r for r in rs if r["score"] > 0]
         out[cat] = {"n": len(rs),
-                    "qac": 100.0 * sum(r["correct"] for r in scored) / len(scored) if scored else None,
-                    "qas": sum(r["score"] for r in scored) / len(scored) if scored else None,
-                    "ssr": 100.0 * sum(r["detected"] and r["correct"] for r in rs) / len(rs)}
+                    "qac": 100.0 * sum(r["correct"] for r in rs) / len(rs),
+                    "qas": sum(r["score"] for r in rs) / len(rs),
+                    "ssr": 100.0 * sum(r["detected"] and r["correct"] for r in rs) / len(rs),
+                    "unscored": sum(not r["scored"] for r in rs)}
     return out
 
 
-def answer_summary(scores: list[float]) -> dict:
-    """QAS / QAC of a list of panel means (0 = unscored, left out)."""
-    s = [x for x in scores if x > 0]
-    if not s:
-        return {"qas": None, "qac": None, "items": 0, "unscored": len(scores)}
-    return {"qas": sum(s) / len(s), "qac": 100.0 * sum(x > 4.0 for x in s) / len(s), "items": len(s),
-            "unscored": len(scores) - len(s)}
+def answer_summary(scores) -> dict:
+    """QAS / QAC of a list of ``PanelScore`` (unscored items count 1), with the counts of
+    unscored and panel-incomplete items (``annotators.judges.summarize_scores``)."""
+    from annotators.judges import summarize_scores
+    return summarize_scores(scores)
