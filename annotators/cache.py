@@ -1,9 +1,11 @@
 """A persistent response cache for the VLM backend: SQLite in WAL mode, safe across processes.
 
-Keyed by the request's meaning, not its transport: model, a hash of the prompt text, the sha256
-of each image and of the requested JSON schema (and the temperature). A rerun or a resumed stage
-finds every reply here and makes no request. Only model replies that parsed are stored; nothing
-from the request headers (the API key) ever reaches the file.
+Keyed by the request body as sent (``request_key``): the model, the system and user prompt, the
+images, the sampling fields (temperature, max_tokens) and the ``response_format`` with its schema,
+or its absence. Every field that can change a reply is in the key by construction, and a field
+added to the request later joins it; only the transport (endpoint, headers, timeouts) is not. A
+rerun or a resumed stage finds every reply here and makes no request. Only model replies that
+parsed are stored; nothing from the request headers (the API key) ever reaches the file.
 """
 from __future__ import annotations
 
@@ -16,24 +18,21 @@ import time
 from pathlib import Path
 
 
-def request_key(model: str, prompt: str, image_hashes: list[str], schema: dict | None,
-                temperature: float) -> str:
-    blob = json.dumps({"model": model,
-                       "prompt": hashlib.sha256(prompt.encode()).hexdigest(),
-                       "images": list(image_hashes),
-                       "schema": hashlib.sha256(json.dumps(schema, sort_keys=True).encode()).hexdigest()
-                       if schema is not None else None,
-                       "temperature": float(temperature)}, sort_keys=True)
+def request_key(body: dict) -> str:
+    """The cache key of a chat-completions request body (the JSON object POSTed)."""
+    blob = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
 class ResponseCache:
-    """``get(key) -> str | None`` and ``put(key, model, reply)``; one connection per thread."""
+    """``get(key) -> str | None`` and ``put(key, model, reply)``; one connection per thread, all
+    of them closed by ``close()`` (a later call opens new ones)."""
 
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._local = threading.local()
+        self._open: list[sqlite3.Connection] = []
         self.hits = 0
         self.misses = 0
         self._count_lock = threading.Lock()
@@ -50,16 +49,19 @@ class ResponseCache:
             con.execute("PRAGMA synchronous=NORMAL")
             con.execute("PRAGMA busy_timeout=60000")
             self._local.con = con
+            with self._count_lock:
+                self._open.append(con)
         return con
 
     def __getstate__(self):  # picklable for process pools: connections and locks are per process
         d = self.__dict__.copy()
-        d.pop("_local"), d.pop("_count_lock")
+        d.pop("_local"), d.pop("_count_lock"), d.pop("_open")
         return d
 
     def __setstate__(self, d):
         self.__dict__.update(d)
         self._local = threading.local()
+        self._open = []
         self._count_lock = threading.Lock()
 
     def get(self, key: str) -> str | None:
@@ -79,7 +81,9 @@ class ResponseCache:
         return self._con().execute("SELECT COUNT(*) FROM responses").fetchone()[0]
 
     def close(self) -> None:
-        con = getattr(self._local, "con", None)
-        if con is not None:
+        """Close every thread's connection."""
+        with self._count_lock:
+            cons, self._open = self._open, []
+            self._local = threading.local()
+        for con in cons:
             con.close()
-            self._local.con = None

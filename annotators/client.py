@@ -5,14 +5,17 @@ with the images as base64 JPEG data URLs in ``image_url`` content parts and, whe
 ``response_format`` of type ``json_schema``. A server that rejects ``response_format`` (HTTP 400
 naming it) is remembered and asked again without it; replies are then parsed tolerantly.
 
-Retries: timeouts, connection errors, 429 and 5xx are retried up to ``max_retries`` times with
-exponential backoff (``backoff_s * 2**attempt``, capped at 30 s) times a jitter in [0.5, 1.5)
-derived from the request key and the attempt (deterministic, no global random state); a
-``Retry-After`` header, when present, sets the delay instead (capped at 120 s).
+Retries: timeouts, connection errors, 429 and 5xx, and malformed replies (a body that is not
+JSON, or a reply the caller's ``parse`` rejects with ``MalformedReply``: no JSON object, a field
+missing, a wrong type) are retried up to ``max_retries`` times with exponential backoff
+(``backoff_s * 2**attempt``, capped at 30 s) times a jitter in [0.5, 1.5) derived from the
+request key and the attempt (deterministic, no global random state); a ``Retry-After`` header,
+when present, sets the delay instead (capped at 120 s). Only a reply that parsed is cached.
 
 The API key is read from the environment variable named in the config at each request; it goes
 into the ``Authorization`` header and nowhere else (not logs, not errors, not the cache).
-Standard library only (``http.client``), one persistent connection per thread.
+Standard library only (``http.client``), one persistent connection per thread; ``close()`` closes
+all of them.
 """
 from __future__ import annotations
 
@@ -44,6 +47,11 @@ RETRY_STATUSES = {408, 409, 425, 429, 500, 502, 503, 504}
 
 class VLMError(Exception):
     """A request that ended without a usable reply; its message is the recorded reason."""
+
+
+class MalformedReply(VLMError):
+    """A reply that does not say what was asked (no JSON object, a field missing or of the wrong
+    type): retried like a 5xx, never cached."""
 
 
 def encode_image(rgb: np.ndarray, quality: int = 90) -> bytes:
@@ -78,7 +86,7 @@ def parse_json_reply(text: str) -> dict:
                 continue
             if isinstance(obj, dict):
                 return obj
-    raise VLMError(f"malformed reply: no JSON object in {text[:80]!r}")
+    raise MalformedReply(f"malformed reply: no JSON object in {text[:80]!r}")
 
 
 def _jitter(key: str, attempt: int) -> float:
@@ -106,6 +114,10 @@ class _Retryable(Exception):
         self.delay = delay
 
 
+class _SchemaRejected(Exception):
+    """The server refused ``response_format``: ask the same again without it."""
+
+
 class ChatClient:
     """One model at one endpoint; thread-safe; counts requests, retries and cache hits."""
 
@@ -122,18 +134,20 @@ class ChatClient:
         if cfg.api_key_env and cfg.api_key_env not in os.environ:
             raise ValueError(f"api_key_env: environment variable {cfg.api_key_env} is not set")
         self._local = threading.local()
+        self._open: set[http.client.HTTPConnection] = set()
         self._lock = threading.Lock()
         self.schema_supported = cfg.json_schema
         self.stats = {"requests": 0, "retries": 0, "cache_hits": 0, "failures": 0}
 
     def __getstate__(self):  # picklable for process pools: connections and locks are per process
         d = self.__dict__.copy()
-        d.pop("_local"), d.pop("_lock")
+        d.pop("_local"), d.pop("_lock"), d.pop("_open")
         return d
 
     def __setstate__(self, d):
         self.__dict__.update(d)
         self._local = threading.local()
+        self._open = set()
         self._lock = threading.Lock()
 
     # -- transport -------------------------------------------------------------------------
@@ -143,6 +157,8 @@ class ChatClient:
             cls = http.client.HTTPSConnection if self._https else http.client.HTTPConnection
             con = cls(self._host, self._port, timeout=self.cfg.timeout_s)
             self._local.con = con
+            with self._lock:
+                self._open.add(con)
         return con
 
     def _drop_connection(self) -> None:
@@ -150,6 +166,16 @@ class ChatClient:
         if con is not None:
             con.close()
             self._local.con = None
+            with self._lock:
+                self._open.discard(con)
+
+    def close(self) -> None:
+        """Close every thread's connection (a later request opens a new one)."""
+        with self._lock:
+            cons, self._open = list(self._open), set()
+            self._local = threading.local()
+        for con in cons:
+            con.close()
 
     def _headers(self) -> dict:
         h = {"Content-Type": "application/json", "Accept": "application/json"}
@@ -182,7 +208,8 @@ class ChatClient:
             raise _Retryable(f"connection error: {type(e).__name__}") from e
 
     # -- one request -----------------------------------------------------------------------
-    def _body(self, system: str, user: str, urls: list[str], schema: dict | None, name: str) -> bytes:
+    def _body(self, system: str, user: str, urls: list[str], schema: dict | None, name: str) -> dict:
+        """The request as sent; the cache key hashes exactly this (``cache.request_key``)."""
         content = [{"type": "text", "text": user}]
         content += [{"type": "image_url", "image_url": {"url": u}} for u in urls]
         body = {"model": self.cfg.model, "temperature": self.cfg.temperature,
@@ -192,15 +219,17 @@ class ChatClient:
         if schema is not None and self.schema_supported:
             body["response_format"] = {"type": "json_schema",
                                        "json_schema": {"name": name, "schema": schema, "strict": True}}
-        return json.dumps(body).encode()
+        return body
 
-    def _once(self, system, user, urls, schema, name) -> str:
-        status, headers, data = self._post(self._body(system, user, urls, schema, name))
-        if status == 400 and schema is not None and self.schema_supported \
+    def _once(self, body: dict) -> str:
+        status, headers, data = self._post(json.dumps(body).encode())
+        if status == 400 and "response_format" in body \
                 and (b"response_format" in data or b"json_schema" in data):
-            log.info("%s: server does not support response_format json_schema; parsing replies", self.cfg.model)
+            if self.schema_supported:
+                log.info("%s: server does not support response_format json_schema; parsing replies",
+                         self.cfg.model)
             self.schema_supported = False
-            return self._once(system, user, urls, schema, name)
+            raise _SchemaRejected()
         if status in RETRY_STATUSES or status >= 500:
             raise _Retryable(f"HTTP {status}", _retry_after(headers.get("retry-after")))
         if status != 200:
@@ -209,38 +238,56 @@ class ChatClient:
             reply = json.loads(data)
             content = reply["choices"][0]["message"]["content"]
         except (ValueError, KeyError, IndexError, TypeError) as e:
-            raise VLMError(f"malformed response body: {type(e).__name__}") from e
+            raise _Retryable(f"malformed response body: {type(e).__name__}") from e
         if isinstance(content, list):  # some servers return content parts
             content = "".join(p.get("text", "") for p in content if isinstance(p, dict))
         if not isinstance(content, str):
-            raise VLMError("malformed response body: message content is not text")
+            raise _Retryable("malformed response body: message content is not text")
         return content
+
+    def _cached(self, key: str, parse):
+        """``(True, value)`` for a cached reply that parses, else ``(False, None)``."""
+        if self.cache is None:
+            return False, None
+        hit = self.cache.get(key)
+        if hit is None:
+            return False, None
+        try:
+            value = parse(hit)
+        except MalformedReply:   # stored before its parser changed: ask again
+            return False, None
+        with self._lock:
+            self.stats["cache_hits"] += 1
+        return True, value
 
     def complete(self, system: str, user: str, images: list[bytes], schema: dict | None,
                  name: str, parse=parse_json_reply):
-        """The parsed reply (``parse(text)``); cached; raises VLMError with the reason on failure."""
-        image_hashes = [hashlib.sha256(b).hexdigest() for b in images]
-        key = request_key(self.cfg.model, system + "\n" + user, image_hashes, schema,
-                          self.cfg.temperature)
-        if self.cache is not None:
-            hit = self.cache.get(key)
-            if hit is not None:
-                with self._lock:
-                    self.stats["cache_hits"] += 1
-                return parse(hit)
+        """The parsed reply (``parse(text)``); cached; raises VLMError with the reason on failure.
+
+        ``parse`` raises ``MalformedReply`` for a reply that does not say what was asked: that
+        attempt is retried like a 5xx, within ``max_retries``, and nothing is cached."""
         urls = ["data:image/jpeg;base64," + base64.b64encode(b).decode() for b in images]
         attempt = 0
         while True:
+            body = self._body(system, user, urls, schema, name)
+            key = request_key(body)
+            hit, value = self._cached(key, parse)
+            if hit:
+                return value
             try:
-                text = self._once(system, user, urls, schema, name)
+                text = self._once(body)
+                value = parse(text)
                 break
-            except _Retryable as e:
+            except _SchemaRejected:
+                continue                  # the same request without response_format
+            except (_Retryable, MalformedReply) as e:
                 if attempt >= self.cfg.max_retries:
                     with self._lock:
                         self.stats["failures"] += 1
                     raise VLMError(f"{e} (gave up after {attempt + 1} attempts)") from None
-                delay = e.delay if e.delay is not None else \
-                    min(MAX_BACKOFF_S, self.cfg.backoff_s * 2 ** attempt) * _jitter(key, attempt)
+                delay = getattr(e, "delay", None)
+                if delay is None:
+                    delay = min(MAX_BACKOFF_S, self.cfg.backoff_s * 2 ** attempt) * _jitter(key, attempt)
                 log.warning("%s: %s; retry %d/%d in %.2f s", self.cfg.model, e, attempt + 1,
                             self.cfg.max_retries, delay)
                 with self._lock:
@@ -251,12 +298,6 @@ class ChatClient:
                 with self._lock:
                     self.stats["failures"] += 1
                 raise
-        try:
-            value = parse(text)
-        except VLMError:
-            with self._lock:
-                self.stats["failures"] += 1
-            raise
         if self.cache is not None:
             self.cache.put(key, self.cfg.model, text)
         return value

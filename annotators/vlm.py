@@ -3,10 +3,13 @@
 The prompts are the text files in ``annotators/prompts/`` (a system part, then the user part
 after a ``---- user ----`` line, with ``$name`` placeholders). Replies are JSON objects checked
 against the question's schema; the schema is also sent as ``response_format`` where the server
-supports it. Work runs on a thread pool of ``concurrency``; every reply that parsed is cached
-(``annotators.cache``), so a rerun asks nothing. A unit whose request or reply failed becomes
-``Verdict(failed=True, reason=...)`` (the answerer, which returns text, gives "" and records the
-reason in ``failures``).
+supports it. A reply that does not parse (no JSON object, a field missing or of the wrong type:
+``MalformedReply``) is asked again like a 5xx, within ``max_retries``. Work runs on one thread
+pool of ``concurrency`` per annotator, kept for the whole run with its threads' HTTP and SQLite
+connections; ``close()`` shuts the pool down and closes them all. Every reply that parsed is
+cached (``annotators.cache``), so a rerun asks nothing. A unit whose request or reply still
+failed becomes ``Verdict(failed=True, reason=...)`` (the answerer, which returns text, gives ""
+and records the reason in ``failures``; the judge gives 0) and the other units go on.
 """
 from __future__ import annotations
 
@@ -24,7 +27,7 @@ from .answers import MAX_ANSWER_CHARS
 from .base import (QA, VISIBILITY_LABELS, Answerer, CounterfactualChecker, Judge, QAGenerator,
                    QAVerifier, Verdict, View, VisibilityAnnotator)
 from .cache import ResponseCache
-from .client import ChatClient, VLMError, encode_image, parse_json_reply, strip_thinking
+from .client import ChatClient, MalformedReply, VLMError, encode_image, parse_json_reply, strip_thinking
 from .config import AnnotatorConfig
 
 log = logging.getLogger("annotators.vlm")
@@ -65,7 +68,8 @@ def load_prompt(name: str) -> tuple[string.Template, string.Template]:
 
 def _require(obj: dict, key: str, kind):
     if key not in obj or not isinstance(obj[key], kind):
-        raise VLMError(f"malformed reply: field {key!r} missing or not {kind.__name__ if isinstance(kind, type) else kind}")
+        raise MalformedReply(f"malformed reply: field {key!r} missing or not "
+                             f"{kind.__name__ if isinstance(kind, type) else kind}")
     return obj[key]
 
 
@@ -86,7 +90,7 @@ def _category_name(target) -> str:
 
 
 class _VLMBackend:
-    """Shared machinery: prompt, images, cache, the thread pool."""
+    """Shared machinery: prompt, images, cache, the thread pool (one for the annotator's life)."""
 
     def __init__(self, cfg: AnnotatorConfig, cache_path: Path | None = None):
         self.cfg = cfg
@@ -95,15 +99,27 @@ class _VLMBackend:
         self.client = ChatClient(cfg, self.cache)
         self._prompts: dict[str, tuple[string.Template, string.Template]] = {}
         self._lock = threading.Lock()
+        self._pool: ThreadPoolExecutor | None = None
 
     def __getstate__(self):
         d = self.__dict__.copy()
-        d.pop("_lock")
+        d.pop("_lock"), d.pop("_pool")
         return d
 
     def __setstate__(self, d):
         self.__dict__.update(d)
         self._lock = threading.Lock()
+        self._pool = None
+
+    def close(self) -> None:
+        """Shut the thread pool down and close every HTTP and SQLite connection it opened."""
+        with self._lock:
+            pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=True)
+        self.client.close()
+        if self.cache is not None:
+            self.cache.close()
 
     @property
     def stats(self) -> dict:
@@ -123,8 +139,12 @@ class _VLMBackend:
     def _map(self, fn, items: list) -> list:
         if len(items) <= 1 or self.cfg.concurrency == 1:
             return [fn(x) for x in items]
-        with ThreadPoolExecutor(max_workers=min(self.cfg.concurrency, len(items))) as pool:
-            return list(pool.map(fn, items))
+        with self._lock:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(max_workers=self.cfg.concurrency,
+                                                thread_name_prefix=f"{type(self).__name__}")
+            pool = self._pool
+        return list(pool.map(fn, items))
 
     def _verdict(self, fn):
         """Wrap ``fn(item) -> Verdict`` so a VLMError becomes a failed Verdict."""
@@ -147,7 +167,7 @@ def parse_visibility(text: str) -> dict:
     label = str(_require(r, "visibility", str)).strip().lower()
     label = _VIS_ALIASES.get(label, label)
     if label not in VISIBILITY_LABELS:
-        raise VLMError(f"malformed reply: visibility {label!r} is not one of {VISIBILITY_LABELS}")
+        raise MalformedReply(f"malformed reply: visibility {label!r} is not one of {VISIBILITY_LABELS}")
     return {"visibility": label, "reason": str(r.get("reason", ""))[:300]}
 
 
@@ -260,7 +280,7 @@ def parse_score(text: str) -> int:
             pass
     m = _SCORE.search(t)
     if not m:
-        raise VLMError(f"malformed reply: no score 1-5 in {t[:60]!r}")
+        raise MalformedReply(f"malformed reply: no score 1-5 in {t[:60]!r}")
     return int(m.group(1))
 
 

@@ -150,3 +150,48 @@ def test_vlm_backend_flows_through_stages_2_and_5(tmp_path):
         assert srv.requests == 0
         again = json.loads((run / "manifest.json").read_text())
         assert [e["qa"] for e in again["episodes"]] == [e["qa"] for e in manifest["episodes"]]
+
+
+@pytest.mark.slow
+def test_one_candidates_malformed_qa_reply_does_not_fail_the_target(tmp_path):
+    """Stage 5 with a VLM whose QA-generation reply for one selected endpoint is malformed on
+    every try: after its retries that candidate is recorded as failed, with the reason, and the
+    target keeps the QA of its other endpoint, through to the manifest."""
+    from annotators.client import encode_image
+    from pipeline.views import annotator_view
+
+    with VLMServer() as srv:
+        vlm = ("{backend: vlm, model: test-vl, endpoint: %s, api_key_env: FGEQA_E2E_KEY, concurrency: 4, "
+               "backoff_s: 0.01, max_retries: 2}" % srv.endpoint)
+        spec = tmp_path / "spec.yaml"
+        spec.write_text(SPEC.format(vlm=vlm).replace("max_per_target: 1", "max_per_target: 2"))
+        run = tmp_path / "run"
+        truth = RunTruth(spec, run)
+        srv.truth_fn = truth
+        env = dict(os.environ, FGEQA_E2E_KEY=KEY)
+        proc = subprocess.run([sys.executable, "-m", "pipeline.cli", "run", str(spec), "--out", str(run),
+                               "--workers", "1", "--stage", "4"], cwd=ROOT, env=env, capture_output=True,
+                              text=True, timeout=400)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        unit = truth.units[0]
+        rec3 = truth.ctx.record("3_endpoints", unit.id)
+        selected = [rec3["candidates"][i] for i in rec3["selected"]]
+        assert len(selected) == 2, rec3["selected"]
+        target = truth.ctx.target(unit)
+        bad, good = selected
+        sha = hashlib.sha256(encode_image(annotator_view(truth.ctx, unit, "3_endpoints", bad, target).rgb)).hexdigest()
+        srv.inject("malformed", times=10 ** 6, match=sha)
+        srv.reset_counts()
+        proc = _run(spec, run)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        assert srv.by_task["qa_generation"] == 1 + 3 >= 4     # the good one once, the bad one 3 times
+
+    rec5 = json.loads((run / "stages" / "5_qa" / f"{unit.id.replace('/', '__')}.json").read_text())
+    assert rec5["summary"]["dropped"].get("generation_failed") == 1 and rec5["summary"]["failed"] == 1
+    (failure,) = rec5["failures"]
+    assert failure["endpoint"] == bad["id"] and failure["step"] == "generation"
+    assert "malformed reply: no JSON object" in failure["reason"] and "gave up after 3 attempts" in failure["reason"]
+    assert {g["endpoint"] for g in rec5["generated"]} == {good["id"]}
+    assert rec5["summary"]["kept"] > 0
+    manifest = json.loads((run / "manifest.json").read_text())
+    assert manifest["episodes"] and all(e["endpoint"] == good["id"] for e in manifest["episodes"])

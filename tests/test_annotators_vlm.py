@@ -59,6 +59,7 @@ def test_visibility_and_cache_rerun_makes_zero_requests(srv, tmp_path):
     assert body["response_format"]["type"] == "json_schema"
     assert body["response_format"]["json_schema"]["name"] == "visibility"
 
+    srv.faults.clear()
     srv.reset_counts()
     again = annotators.build("visibility", cfg(srv), cache).classify(views)
     assert [v.label for v in again] == labels
@@ -122,18 +123,19 @@ def test_faults_end_as_failed_verdicts_and_are_not_cached(srv, tmp_path):
     register_views(srv, views, ["fully"] * 4)
     shas = [hashlib.sha256(encode_image(v.rgb)).hexdigest() for v in views]
     srv.inject("timeout", times=2, match=shas[0], seconds=0.6)
-    srv.inject("malformed", times=1, match=shas[1])
-    srv.inject("bad_body", times=1, match=shas[2])
+    srv.inject("malformed", times=2, match=shas[1])     # a malformed reply is retried: fail both tries
+    srv.inject("bad_body", times=2, match=shas[2])
     cache = tmp_path / "c.sqlite"
     vis = annotators.build("visibility", cfg(srv, timeout_s=0.25, max_retries=1), cache)
     out = vis.classify(views)
     assert [v.failed for v in out] == [True, True, True, False]
     assert not any(v.ok for v in out[:3])
     assert "timeout" in out[0].reason and "gave up after 2 attempts" in out[0].reason
-    assert "malformed reply" in out[1].reason
-    assert "malformed response body" in out[2].reason
+    assert "malformed reply: no JSON object in" in out[1].reason and "gave up after 2 attempts" in out[1].reason
+    assert "malformed response body" in out[2].reason and "gave up after 2 attempts" in out[2].reason
     assert out[3].label == "fully"
     # failures are not cached: a rerun asks again for exactly those three and now succeeds
+    srv.faults.clear()
     srv.reset_counts()
     again = annotators.build("visibility", cfg(srv), cache).classify(views)
     assert [v.label for v in again] == ["fully"] * 4 and srv.requests == 3
@@ -181,7 +183,7 @@ def test_api_key_reaches_only_the_authorization_header(srv, tmp_path, monkeypatc
         c = cfg(srv, api_key_env="FGEQA_TEST_KEY", max_retries=2)
         out = annotators.build("visibility", c, cache).classify(views)
         annotators.build("qa_generation", c, cache).generate(views)
-        assert sum(v.failed for v in out) == 2
+        assert sum(v.failed for v in out) == 1    # the 401; the malformed reply was asked again
         reasons = " ".join(v.reason for v in out)
         assert "HTTP 401: " in reasons and "invalid key Bearer ***" in reasons and secret not in reasons
     finally:
@@ -245,3 +247,150 @@ def test_cache_is_safe_across_processes(tmp_path):
     c = ResponseCache(path)
     assert len(c) == 300 and c.get("b-149") == "reply b149"
     assert Path(str(path)).exists()
+
+
+# -- malformed replies, the cache key, resources ------------------------------------------------
+
+@pytest.mark.parametrize("kind", ["malformed", "missing_field", "wrong_type"])
+def test_malformed_replies_are_retried_within_max_retries_and_never_cached(srv, tmp_path, kind):
+    """A reply without a JSON object, without a field or with a wrong type is asked again like a
+    5xx; only the good reply is cached. Past max_retries the unit fails, and the rest go on."""
+    views = [synthetic_view(i) for i in range(4)]
+    register_views(srv, views, ["fully", "partially", "invisible", "fully"])
+    shas = [hashlib.sha256(encode_image(v.rgb)).hexdigest() for v in views]
+    srv.inject(kind, times=2, match=shas[0])          # retried twice, then answered
+    srv.inject(kind, times=10, match=shas[1])         # never answered well: fails after 3 attempts
+    cache = tmp_path / "c.sqlite"
+    vis = annotators.build("visibility", cfg(srv, max_retries=2), cache)
+    out = vis.classify(views)
+    assert [v.failed for v in out] == [False, True, False, False]
+    assert [v.label for v in out[2:]] == ["invisible", "fully"] and out[0].label == "fully"
+    assert "malformed reply" in out[1].reason and "gave up after 3 attempts" in out[1].reason
+    assert srv.requests == 4 + 2 + 2 and vis.stats["retries"] == 4
+    vis.close()
+    from annotators.cache import ResponseCache
+    stored = ResponseCache(cache)
+    assert len(stored) == 3                            # the three good replies, nothing malformed
+    srv.faults.clear()
+    srv.reset_counts()
+    again = annotators.build("visibility", cfg(srv), cache)
+    assert [v.label for v in again.classify(views)] == ["fully", "partially", "invisible", "fully"]
+    assert srv.requests == 1                           # only the unit that had failed is asked
+    again.close()
+    stored.close()
+
+
+def test_every_third_reply_garbled_still_gives_every_answer_once_cached(srv, tmp_path):
+    views = [synthetic_view(i) for i in range(24)]
+    labels = ["fully", "partially", "invisible"] * 8
+    register_views(srv, views, labels)
+    srv.garble_every = 3
+    cache = tmp_path / "c.sqlite"
+    with annotators.build("visibility", cfg(srv, max_retries=4), cache) as vis:
+        out = vis.classify(views)
+        assert [v.label for v in out] == labels and not any(v.failed for v in out)
+        assert vis.stats["retries"] == srv.requests - 24 > 0
+    srv.garble_every = 0
+    srv.reset_counts()
+    with annotators.build("visibility", cfg(srv), cache) as vis:
+        assert [v.label for v in vis.classify(views)] == labels
+    assert srv.requests == 0
+
+
+def test_cache_key_covers_every_request_field():
+    from annotators.cache import request_key
+    base = {"model": "m", "temperature": 0.0, "max_tokens": 1024,
+            "messages": [{"role": "system", "content": "sys"},
+                         {"role": "user", "content": [{"type": "text", "text": "user"},
+                                                      {"type": "image_url", "image_url": {"url": "data:a"}}]}],
+            "response_format": {"type": "json_schema", "json_schema": {"name": "n", "schema": {"type": "object"},
+                                                                       "strict": True}}}
+
+    def variant(path, value):
+        import copy
+        b = copy.deepcopy(base)
+        node = b
+        for k in path[:-1]:
+            node = node[k]
+        if value is KeyError:
+            del node[path[-1]]
+        else:
+            node[path[-1]] = value
+        return b
+    variants = [(("model",), "m2"), (("temperature",), 0.7), (("max_tokens",), 64),
+                (("messages", 0, "content"), "sys2"), (("messages", 1, "content", 0, "text"), "user2"),
+                (("messages", 1, "content", 1, "image_url", "url"), "data:b"),
+                (("response_format", "json_schema", "schema"), {"type": "array"}),
+                (("response_format",), KeyError)]
+    keys = {request_key(base)} | {request_key(variant(p, v)) for p, v in variants}
+    assert len(keys) == len(variants) + 1
+    assert request_key(dict(reversed(list(base.items())))) == request_key(base)   # order-free
+
+
+def test_a_changed_request_field_is_not_served_from_the_cache(srv, tmp_path):
+    """max_tokens, temperature, response_format on or off, the model, the image encoding: each
+    asks again; where and how fast the model is reached does not."""
+    views = [synthetic_view(i) for i in range(3)]
+    register_views(srv, views, ["fully"] * 3)
+    cache = tmp_path / "c.sqlite"
+    for change, asks in [({}, 3), ({}, 0), ({"concurrency": 1, "timeout_s": 9.0, "max_retries": 0}, 0),
+                         ({"max_tokens": 64}, 3), ({"temperature": 0.5}, 3), ({"json_schema": False}, 3),
+                         ({"model": "other-vl"}, 3), ({"jpeg_quality": 60}, 3), ({"max_tokens": 64}, 0)]:
+        srv.reset_counts()
+        with annotators.build("visibility", cfg(srv, **change), cache) as vis:
+            assert not any(v.failed for v in vis.classify(views))   # (other JPEG bytes: other truth)
+        assert srv.requests == asks, change
+
+
+def _fds() -> int:
+    import os
+    return len(os.listdir("/proc/self/fd"))
+
+
+def _until(cond, timeout=5.0) -> bool:
+    import time
+    end = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.02)
+    return True
+
+
+def test_one_pool_for_the_run_and_close_releases_every_connection(srv, tmp_path):
+    """Batch after batch reuses one thread pool and its keep-alive connections; close() ends the
+    threads and closes every HTTP and SQLite connection (the server sees them closed, and the
+    process's open file descriptors are back where they were)."""
+    import threading
+
+    def pool_threads():
+        return sum(t.name.startswith(("VLMVisibility", "VLMJudge")) for t in threading.enumerate())
+    views = [synthetic_view(i) for i in range(24)]
+    register_views(srv, views, ["fully"] * 24)
+    fds = _fds()
+    vis = annotators.build("visibility", cfg(srv, concurrency=4), tmp_path / "c.sqlite")
+    panel = annotators.build_panel(JudgePanelConfig(judges=(AnnotatorConfig(), cfg(srv, model="judge-a"))),
+                                   tmp_path / "c.sqlite")
+    for k in range(3):
+        assert not any(v.failed for v in vis.classify(views[8 * k: 8 * (k + 1)]))
+        assert all(s.scored for s in panel.score([("q", "red", f"red {i}") for i in range(8 * k, 8 * (k + 1))]))
+        assert 0 < pool_threads() <= 8                  # two pools of 4, whatever the batches
+    assert srv.connections_opened <= 8, srv.connections_opened    # on keep-alive, per pool thread
+    assert srv.open_connections > 0
+    vis.close()
+    panel.close()
+    assert _until(lambda: srv.open_connections == 0), srv.open_connections
+    assert pool_threads() == 0
+    assert _until(lambda: _fds() == fds), (_fds(), fds)
+    # a closed annotator still works (it opens what it needs again), and closes again
+    assert vis.classify(views[:2])[0].label == "fully"
+    vis.close()
+    assert _until(lambda: srv.open_connections == 0 and _fds() == fds)
+
+
+def test_close_is_a_no_op_on_the_oracle_and_offline_judges():
+    for q in annotators.QUESTIONS:
+        with annotators.build(q, AnnotatorConfig()) as a:
+            pass
+        a.close()
+    annotators.build_panel(JudgePanelConfig()).close()

@@ -10,10 +10,13 @@ Faults, injected per request: ``timeout`` (sleep ``seconds`` before replying), `
 ``retry_after``), ``500`` / ``503``, ``malformed`` (a reply that is not JSON), ``bad_body`` (an
 HTTP body that is not JSON), ``echo_auth`` (HTTP 401 whose message echoes the Authorization
 header), ``drop`` (close the connection without answering), ``fenced`` (JSON
-inside a Markdown code fence with chatter: must still parse). ``json_schema=False`` makes the
+inside a Markdown code fence with chatter: must still parse), ``missing_field`` (the reply's JSON
+object without its first field), ``wrong_type`` (every value of the reply's JSON object made a
+number). ``garble_every = N`` makes every Nth reply malformed. ``json_schema=False`` makes the
 server reject ``response_format`` with HTTP 400, as some servers do.
 
-It counts requests (in total and per question) and records every ``Authorization`` header.
+It counts requests (in total and per question), connections (``connections_opened``, and
+``open_connections`` now) and records every ``Authorization`` header.
 
 Usage::
 
@@ -96,6 +99,9 @@ class VLMServer:
         self.bodies: list[dict] = []
         self.keep_bodies = True
         self.truth_fn = None      # optional: callable(jpeg_bytes) -> Truth | None for unregistered images
+        self.garble_every = 0     # > 0: every Nth reply (by request number) is malformed
+        self.connections_opened = 0
+        self.open_connections = 0
         self._lock = threading.Lock()
         self._httpd: ThreadingHTTPServer | None = None
         self._thread: threading.Thread | None = None
@@ -200,6 +206,19 @@ class _Handler(BaseHTTPRequestHandler):
     def log_message(self, format, *args):  # quiet
         pass
 
+    def setup(self):          # one handler per connection: setup when accepted, finish when closed
+        super().setup()
+        with self.srv._lock:
+            self.srv.connections_opened += 1
+            self.srv.open_connections += 1
+
+    def finish(self):
+        try:
+            super().finish()
+        finally:
+            with self.srv._lock:
+                self.srv.open_connections -= 1
+
     def _send(self, status: int, payload: bytes, headers: dict | None = None) -> None:
         try:
             self.send_response(status)
@@ -242,6 +261,7 @@ class _Handler(BaseHTTPRequestHandler):
         task = task_of(body, system + "\n" + user)
         with srv._lock:
             srv.requests += 1
+            garble = srv.garble_every > 0 and srv.requests % srv.garble_every == 0
             srv.by_task[task] = srv.by_task.get(task, 0) + 1
             srv.auth_headers.append(self.headers.get("Authorization", ""))
             if srv.keep_bodies:
@@ -255,6 +275,8 @@ class _Handler(BaseHTTPRequestHandler):
         if srv.latency_s:
             time.sleep(srv.latency_s)
         content = srv.answer(task, system, user, images)
+        if garble and fault is None:
+            fault = Fault("malformed")
         if fault is not None:
             if fault.kind == "timeout":
                 time.sleep(fault.seconds)
@@ -278,6 +300,13 @@ class _Handler(BaseHTTPRequestHandler):
                 except OSError:
                     pass
                 return
+            elif fault.kind in ("missing_field", "wrong_type"):
+                obj = json.loads(content)
+                if fault.kind == "missing_field":
+                    obj.pop(next(iter(obj)))
+                else:
+                    obj = {k: 0 for k in obj}
+                content = json.dumps(obj)
             elif fault.kind == "fenced":
                 content = "Here is the result:\n```json\n" + content + "\n```\nHope this helps."
         reply = {"id": f"chatcmpl-{srv.requests}", "object": "chat.completion", "created": int(time.time()),

@@ -42,15 +42,17 @@ class QAAnnotation(Stage):
         endpoints = {cands[i]["id"]: cands[i] for i in inputs["3_endpoints"]["selected"]}
         dropped: dict[str, int] = {}
         failed = 0
+        failures = []   # candidates whose generation request still failed after its retries
         # -- generation on the terminal views -----------------------------------------------
         ids = sorted(endpoints)
         terminal = {cid: annotator_view(ctx, unit, "3_endpoints", endpoints[cid], target) for cid in ids}
         generated = ctx.annotator("qa_generation").generate([terminal[c] for c in ids]) if ids else []
         pool = []   # (endpoint id, QA, verdicts)
         for cid, res in zip(ids, generated):
-            if not isinstance(res, list):
+            if not isinstance(res, list):   # that candidate fails; the target's other QA go on
                 failed += 1
                 _count(dropped, "generation_failed")
+                failures.append({"endpoint": cid, "step": "generation", "reason": res.reason, "source": res.source})
                 continue
             n = 0
             for qa in res:
@@ -129,4 +131,5 @@ class QAAnnotation(Stage):
                 "generated": [{"endpoint": cid, "id": qa.id, "category": qa.category, "question": qa.question,
                                "answer": qa.answer, "reasoning": qa.reasoning, "filters": v}
                               for cid, qa, v in pool],
+                "failures": failures,
                 "summary": {"kept": kept, "dropped": dropped, "failed": failed}}
