@@ -60,7 +60,7 @@ NEAR_SYNONYMS = {
 _NEAR_LONGEST = max(len(k) for k in NEAR_SYNONYMS)
 # A question with one of these (normalised) words asks for text: its answer is compared in order.
 TEXT_CUES = {"read", "reads", "say", "says", "written", "writing", "text", "spell", "spells", "printed",
-             "painted", "inscription", "plate", "label", "code", "id", "number"}
+             "painted", "inscription", "plate", "label", "code", "id"}
 
 
 def _is_number(t: str) -> bool:
