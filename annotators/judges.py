@@ -48,14 +48,13 @@ COLOURS = {"red", "orange", "yellow", "green", "blue", "purple", "pink", "brown"
 NON_ANSWERS = {"unknown", "unsure", "unclear", "none", "n/a", "na", "dont know", "i dont know",
                "cannot tell", "cant tell", "not sure", "not visible", "cannot see", "i cannot tell",
                "i cant tell", "im not sure", "i am not sure", "no idea", "i cannot see", "i cant see"}
-# Different words for the same thing (a 4, not a 5: the prompt's "bin" for "a trash can"), as
-# normalised token phrases -> the word they fold to. Spelling variants of one word are
-# ``answers.SYNONYMS`` instead (a 5).
+# Near-synonyms: a different, looser word for the thing (a 4, not a 5: the judge prompt's "bin"
+# for "a trash can"), as normalised token phrases -> the word they fold to. Spellings of the
+# same word are ``answers.SYNONYMS`` instead (a 5).
 NEAR_SYNONYMS = {
     ("trash", "can"): "bin", ("garbage", "can"): "bin", ("garbage", "bin"): "bin",
     ("rubbish", "bin"): "bin", ("litter", "bin"): "bin", ("waste", "bin"): "bin",
-    ("trash", "bin"): "bin", ("dustbin",): "bin", ("lorry",): "truck", ("bike",): "bicycle",
-    ("automobile",): "car", ("shut",): "closed",
+    ("trash", "bin"): "bin", ("dustbin",): "bin",
 }
 _NEAR_LONGEST = max(len(k) for k in NEAR_SYNONYMS)
 # A question with one of these (normalised) words asks for text: its answer is compared in order.

@@ -118,7 +118,6 @@ def test_offline_judge_agrees_with_the_judge_prompts_examples():
     ("What colours is the flag?", "red and white", "white and red", 5),
     # near-synonyms are a 4, spelling variants a 5
     ("What is next to the bench?", "a trash can", "garbage bin", 4),
-    ("What vehicle is parked there?", "truck", "lorry", 4),
     ("What colour is the bench?", "grey", "gray", 5),
 ])
 def test_offline_judge_counted_nouns_text_order_and_synonyms(question, ref, cand, score):
