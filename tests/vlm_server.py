@@ -10,10 +10,13 @@ Faults, injected per request: ``timeout`` (sleep ``seconds`` before replying), `
 ``retry_after``), ``500`` / ``503``, ``malformed`` (a reply that is not JSON), ``bad_body`` (an
 HTTP body that is not JSON), ``echo_auth`` (HTTP 401 whose message echoes the Authorization
 header), ``drop`` (close the connection without answering), ``fenced`` (JSON
-inside a Markdown code fence with chatter: must still parse). ``json_schema=False`` makes the
+inside a Markdown code fence with chatter: must still parse), ``missing_field`` (the reply's JSON
+object without its first field), ``wrong_type`` (every value of the reply's JSON object made a
+number). ``garble_every = N`` makes every Nth reply malformed. ``json_schema=False`` makes the
 server reject ``response_format`` with HTTP 400, as some servers do.
 
-It counts requests (in total and per question) and records every ``Authorization`` header.
+It counts requests (in total and per question), connections (``connections_opened``, and
+``open_connections`` now) and records every ``Authorization`` header.
 
 Usage::
 
@@ -44,6 +47,7 @@ class Fault:
     kind: str
     times: int = 1
     match: str = ""           # only requests whose image sha256 or prompt text contains this
+    model: str = ""           # only requests for this model
     seconds: float = 0.0      # for timeout
     retry_after: float | None = None
 
@@ -95,6 +99,9 @@ class VLMServer:
         self.bodies: list[dict] = []
         self.keep_bodies = True
         self.truth_fn = None      # optional: callable(jpeg_bytes) -> Truth | None for unregistered images
+        self.garble_every = 0     # > 0: every Nth reply (by request number) is malformed
+        self.connections_opened = 0
+        self.open_connections = 0
         self._lock = threading.Lock()
         self._httpd: ThreadingHTTPServer | None = None
         self._thread: threading.Thread | None = None
@@ -107,9 +114,9 @@ class VLMServer:
         return sha
 
     def inject(self, kind: str, times: int = 1, match: str = "", seconds: float = 0.0,
-               retry_after: float | None = None) -> None:
+               retry_after: float | None = None, model: str = "") -> None:
         with self._lock:
-            self.faults.append(Fault(kind, times, match, seconds, retry_after))
+            self.faults.append(Fault(kind, times, match, model, seconds, retry_after))
 
     def reset_counts(self) -> None:
         with self._lock:
@@ -154,10 +161,11 @@ class VLMServer:
         self.stop()
 
     # -- answering ------------------------------------------------------------------------------
-    def _take_fault(self, shas: list[str], text: str) -> Fault | None:
+    def _take_fault(self, shas: list[str], text: str, model: str = "") -> Fault | None:
         with self._lock:
             for f in self.faults:
-                if f.times > 0 and (not f.match or f.match in text or f.match in shas):
+                if f.times > 0 and (not f.match or f.match in text or f.match in shas) \
+                        and (not f.model or f.model == model):
                     f.times -= 1
                     return f
         return None
@@ -187,7 +195,7 @@ class VLMServer:
         if task == "answer":
             return json.dumps({"answer": t.answers.get(q, "unknown") if images else "unknown"})
         if task == "judge":
-            return str(offline_score(_field(user, "Reference"), _field(user, "Candidate")))
+            return str(offline_score(_field(user, "Reference"), _field(user, "Candidate"), q))
         return "I do not understand the request."
 
 
@@ -197,6 +205,19 @@ class _Handler(BaseHTTPRequestHandler):
 
     def log_message(self, format, *args):  # quiet
         pass
+
+    def setup(self):          # one handler per connection: setup when accepted, finish when closed
+        super().setup()
+        with self.srv._lock:
+            self.srv.connections_opened += 1
+            self.srv.open_connections += 1
+
+    def finish(self):
+        try:
+            super().finish()
+        finally:
+            with self.srv._lock:
+                self.srv.open_connections -= 1
 
     def _send(self, status: int, payload: bytes, headers: dict | None = None) -> None:
         try:
@@ -240,6 +261,7 @@ class _Handler(BaseHTTPRequestHandler):
         task = task_of(body, system + "\n" + user)
         with srv._lock:
             srv.requests += 1
+            garble = srv.garble_every > 0 and srv.requests % srv.garble_every == 0
             srv.by_task[task] = srv.by_task.get(task, 0) + 1
             srv.auth_headers.append(self.headers.get("Authorization", ""))
             if srv.keep_bodies:
@@ -249,10 +271,12 @@ class _Handler(BaseHTTPRequestHandler):
         if not srv.json_schema and "response_format" in body:
             self._send(400, b'{"error": {"message": "response_format json_schema is not supported"}}')
             return
-        fault = srv._take_fault([s for s, _ in images], system + "\n" + user)
+        fault = srv._take_fault([s for s, _ in images], system + "\n" + user, body.get("model", ""))
         if srv.latency_s:
             time.sleep(srv.latency_s)
         content = srv.answer(task, system, user, images)
+        if garble and fault is None:
+            fault = Fault("malformed")
         if fault is not None:
             if fault.kind == "timeout":
                 time.sleep(fault.seconds)
@@ -276,6 +300,13 @@ class _Handler(BaseHTTPRequestHandler):
                 except OSError:
                     pass
                 return
+            elif fault.kind in ("missing_field", "wrong_type"):
+                obj = json.loads(content)
+                if fault.kind == "missing_field":
+                    obj.pop(next(iter(obj)))
+                else:
+                    obj = {k: 0 for k in obj}
+                content = json.dumps(obj)
             elif fault.kind == "fenced":
                 content = "Here is the result:\n```json\n" + content + "\n```\nHope this helps."
         reply = {"id": f"chatcmpl-{srv.requests}", "object": "chat.completion", "created": int(time.time()),

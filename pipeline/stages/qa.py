@@ -43,6 +43,7 @@ class QAAnnotation(Stage):
         endpoints = {cands[i]["id"]: cands[i] for i in inputs[ENDPOINTS]["selected"]}
         dropped: dict[str, int] = {}
         failed = 0
+        failures = []   # candidates whose generation request still failed after its retries
         # -- generation on the terminal views -----------------------------------------------
         ids = sorted(endpoints)
         terminal = {cid: annotator_view(ctx, ENDPOINTS, endpoints[cid], target) for cid in ids}
@@ -50,9 +51,10 @@ class QAAnnotation(Stage):
         pool = []   # (endpoint id, QA, verdicts)
         content: dict[str, str] = {}
         for cid, res in zip(ids, generated):
-            if not isinstance(res, list):
+            if not isinstance(res, list):   # that candidate fails; the target's other QA go on
                 failed += 1
                 _count(dropped, "generation_failed")
+                failures.append({"endpoint": cid, "step": "generation", "reason": res.reason, "source": res.source})
                 continue
             n = 0
             for qa in res:
@@ -134,4 +136,5 @@ class QAAnnotation(Stage):
                                "answer": qa.answer, "reasoning": qa.reasoning, "filters": v,
                                "content": content[qa.id]}
                               for cid, qa, v in pool],
+                "failures": failures,
                 "summary": {"kept": kept, "dropped": dropped, "failed": failed}}
