@@ -23,7 +23,7 @@ from .manifest import FORMAT
 from .run_folder import ENDPOINTS, QA, STAGE_FOLDERS, TRAJECTORIES
 from .shards import ShardReader, ShardWriter
 from .spec import derive_seed
-from .stage import CODE_VERSION, RunContext, StageReport, Step, source_digest
+from .stage import CODE_VERSION, RunContext, StageReport, Step, record_digest, source_digest
 
 
 def assign_splits(targets: dict[str, str], spec) -> dict[str, str]:
@@ -96,7 +96,7 @@ def publish(ctx: RunContext, units, step: Publish) -> dict:
         vqa_key = sha256_file(Path(spec.base_dir) / spec.generic_vqa.json)
     key = hashlib.sha256(json.dumps([CODE_VERSION, source_digest(("pipeline.publish", "pipeline.shards")),
                                      spec.part_hash(*step.reads),
-                                     [(u.id, recs4[u.id]["key"], recs5[u.id]["key"]) for u in units],
+                                     [(u.id, record_digest(recs4[u.id]), record_digest(recs5[u.id])) for u in units],
                                      review.digest(), vqa_key]).encode()).hexdigest()
     manifest_path = folder.manifest_path
     if manifest_path.is_file():

@@ -175,8 +175,9 @@ class Stage(Step):
         return ""
 
     def fingerprint(self, stage: str, rec: dict) -> str:
-        """What this stage takes from an input record; by default all of it (its key)."""
-        return rec["key"]
+        """What this stage takes from an input record; by default all of it. (Its content, not
+        only its key: a unit retried after a failure keeps its key and changes its content.)"""
+        return record_digest(rec)
 
     def key(self, ctx: RunContext, unit: Unit) -> str:
         ins = []
@@ -192,12 +193,17 @@ class Stage(Step):
         raise NotImplementedError
 
     def execute(self, ctx: RunContext, unit: Unit, key: str) -> dict:
-        """Run one unit and write its record; returns the record's summary (with ``_wall_s``)."""
+        """Run one unit and write its record; returns the record's summary with this run's
+        timings (``run_unit``'s ``timing``, kept out of the record so records are deterministic)."""
         inputs = {s: ctx.record(s, unit.id) for s in self.inputs}
         t0 = time.perf_counter()
-        out = self.run_unit(ctx, unit, inputs)
+        out = dict(self.run_unit(ctx, unit, inputs))
+        timing = out.pop("timing", {})
         rec = dict(out, unit=unit.id, stage=self.name, key=key)
         ctx.folder.write_record(self.name, unit.id, rec)
-        summary = dict(rec.get("summary", {}))
-        summary["_wall_s"] = time.perf_counter() - t0
-        return summary
+        return dict(rec.get("summary", {}), **timing, _wall_s=time.perf_counter() - t0)
+
+
+def record_digest(rec: dict) -> str:
+    """A record's content as a hash (records hold no timings, so equal work gives equal hashes)."""
+    return hashlib.sha256(json.dumps(rec, sort_keys=True).encode()).hexdigest()

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 
+from pipeline.run_folder import RunFolder
 from vlm_server import Truth, VLMServer
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -179,14 +180,14 @@ def test_one_candidates_malformed_qa_reply_does_not_fail_the_target(tmp_path):
         assert len(selected) == 2, rec3["selected"]
         target = truth.ctx.target(unit)
         bad, good = selected
-        sha = hashlib.sha256(encode_image(annotator_view(truth.ctx, unit, "3_endpoints", bad, target).rgb)).hexdigest()
+        sha = hashlib.sha256(encode_image(annotator_view(truth.ctx, "3_endpoints", bad, target).rgb)).hexdigest()
         srv.inject("malformed", times=10 ** 6, match=sha)
         srv.reset_counts()
         proc = _run(spec, run)
         assert proc.returncode == 0, proc.stderr[-3000:]
         assert srv.by_task["qa_generation"] == 1 + 3 >= 4     # the good one once, the bad one 3 times
 
-    rec5 = json.loads((run / "stages" / "5_qa" / f"{unit.id.replace('/', '__')}.json").read_text())
+    rec5 = RunFolder(run).record("5_qa", unit.id)
     assert rec5["summary"]["dropped"].get("generation_failed") == 1 and rec5["summary"]["failed"] == 1
     (failure,) = rec5["failures"]
     assert failure["endpoint"] == bad["id"] and failure["step"] == "generation"
@@ -195,3 +196,43 @@ def test_one_candidates_malformed_qa_reply_does_not_fail_the_target(tmp_path):
     assert rec5["summary"]["kept"] > 0
     manifest = json.loads((run / "manifest.json").read_text())
     assert manifest["episodes"] and all(e["endpoint"] == good["id"] for e in manifest["episodes"])
+
+
+@pytest.mark.slow
+def test_a_vlm_outage_during_stage_5_then_a_plain_rerun_gives_the_same_shards(tmp_path):
+    """Stages 1-4 done, the server goes down for stage 5: every QA request fails after its
+    retries and the units are recorded as failed. The server comes back, a plain rerun retries
+    them (without --no-retry-failed) and the dataset equals an uninterrupted run's, byte for byte."""
+    from depot_scene import tree_digest
+    with VLMServer() as srv:
+        vlm = ("{backend: vlm, model: test-vl, endpoint: %s, api_key_env: FGEQA_E2E_KEY, concurrency: 2, "
+               "max_retries: 1, backoff_s: 0.01, timeout_s: 5}" % srv.endpoint)
+        spec = tmp_path / "spec.yaml"
+        spec.write_text(SPEC.replace("visibility: {vlm}", "visibility: {{backend: oracle}}").format(vlm=vlm))
+        ref, out = tmp_path / "ref", tmp_path / "out"
+        truth = RunTruth(spec, ref)
+        srv.truth_fn = truth
+        assert _run(spec, ref).returncode == 0
+        assert json.loads((ref / "manifest.json").read_text())["episodes"]
+
+        env = dict(os.environ, FGEQA_E2E_KEY=KEY)
+        base = [sys.executable, "-m", "pipeline.cli", "run", str(spec), "--out", str(out), "--workers", "1"]
+        assert subprocess.run(base + ["--stage", "4"], cwd=ROOT, env=env, capture_output=True).returncode == 0
+        port = srv.port
+        srv.stop()                                                   # the outage
+        down = _run(spec, out)
+        assert down.returncode == 0, down.stderr[-2000:]
+        rec5 = RunFolder(out).record("5_qa", "urban_block-000/t0")
+        assert rec5["summary"]["failed"] > 0 and rec5["failures"]
+        assert "connection error" in rec5["failures"][0]["reason"]
+        skipped = subprocess.run(base + ["--no-retry-failed"], cwd=ROOT, env=env, capture_output=True, text=True)
+        assert "| QA + filters | 0 | 1 | 0 |" in skipped.stdout, skipped.stdout
+        assert tree_digest(out) != tree_digest(ref)
+
+        srv.start(port)                                              # back on the same address
+        srv.reset_counts()
+        back = _run(spec, out)
+        assert back.returncode == 0, back.stderr[-2000:]
+        assert "| QA + filters | 1 | 0 | 1 | 0 |" in back.stdout, back.stdout   # done 1, retried 1, failed 0
+        assert srv.requests > 0
+        assert tree_digest(out) == tree_digest(ref)

@@ -314,3 +314,38 @@ def test_splits_are_stratified_by_category():
             held = sum(1 for t, v in splits.items() if targets[t] == c and v != "train")
             assert held < n, (seed, c)                       # one of its kind in training
             assert abs(held - 0.3 * n) < 1.5, (seed, c, held)   # about its share held out
+
+
+def test_bad_scene_file_is_one_line_and_leaves_nothing(depot, tmp_path):
+    folder = tmp_path / "bad"
+    spec_path = make_depot(folder)
+    scene = yaml.safe_load((folder / "depot.yaml").read_text())
+    scene["bodies"][2]["mesh"] = "meshes/missing.stl"
+    (folder / "depot.yaml").write_text(yaml.safe_dump(scene))
+    out = tmp_path / "run"
+    r = fgeqa("run", spec_path, "--out", out, "--quiet", check=False)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "depot.yaml: bodies[2].mesh" in r.stderr
+    assert not out.exists()
+
+
+def test_copies_of_a_user_scene_share_one_split(tmp_path):
+    """A scene_file with scenes: 3 is one physical target three times: all copies land in one split."""
+    spec_path = make_depot(tmp_path / "copies")
+    spec = yaml.safe_load(spec_path.read_text())
+    spec["environments"][0]["scenes"] = 3
+    spec["starts"]["yaw_offsets_deg"] = [0]
+    spec["splits"] = {"val": 0.0, "test": 0.4}
+    spec_path.write_text(yaml.safe_dump(spec))
+    out = tmp_path / "run"
+    fgeqa("run", spec_path, "--out", out, "--workers", "2", "--quiet")
+    m = load(out)
+    by_target = {}
+    for e in m["episodes"]:
+        by_target.setdefault(e["target"].split("/", 1)[1], set()).add(e["split"])
+        assert m["splits"][e["target"]] == e["split"]
+    assert by_target and all(len(s) == 1 for s in by_target.values()), by_target
+    groups = m["split_groups"]
+    assert groups and all(len({m["splits"][u] for u in us}) == 1 for us in groups.values())
+    assert set(groups) <= {"depot/t0", "depot/t1"}

@@ -352,3 +352,62 @@ def test_plain_capture_of_the_endpoint_screen(run):
     assert "target 1/2 depot-000/t0" in lines[0]
     assert "keep: 2 4 5 6 7" in r.stdout and "legible: rear_plate" in r.stdout
     assert "\x1b" not in r.stdout
+
+
+def test_decisions_about_items_that_changed_go_stale_and_are_named(run, tmp_path, capsys):
+    """A QA correction and a defective mark on target 0, then its selected endpoint is rejected: the
+    rerun selects another endpoint, so that QA and that episode no longer exist. The run names the
+    two stale decisions, the stages ignore them, and review status no longer counts them."""
+    spec, run = run
+    r5 = json.loads(rec(run, "5_qa", T0).read_text())
+    r4 = json.loads(rec(run, "4_trajectories", T0).read_text())
+    qa = next(g for g in r5["generated"] if g["filters"]["self_consistency"]["ok"])
+    ep = r4["episodes"][0]
+    assert qa["endpoint"] == ep["endpoint"] == f"{T0}/c02"
+    (tmp_path / "qa.csv").write_text(f"item,decision,answer\n{qa['id']},correct,zz9 99z\n")
+    (tmp_path / "ep.csv").write_text(f"item,decision,reason\n{ep['id']},defective,bad render\n")
+    (tmp_path / "end.csv").write_text(f"item,decision\n{T0}/c02,reject\n")
+    for kind, who, f in (("qa", "dora", "qa.csv"), ("episodes", "erin", "ep.csv")):
+        assert cli.main(["review", kind, str(run), "--reviewer", who, "--import", str(tmp_path / f)]) == 0
+    assert cli.main(["review", "stale", str(run)]) == 0
+    assert "every review decision applies" in capsys.readouterr().out
+    out = rerun(spec, run)
+    m = json.loads((run / "manifest.json").read_text())
+    assert any(q["answer"] == "zz9 99z" for e in m["episodes"] for q in e["qa"])   # applied while current
+    assert ep["id"] not in {e["id"] for e in m["episodes"]}
+
+    assert cli.main(["review", "endpoints", str(run), "--reviewer", "alice", "--import", str(tmp_path / "end.csv")]) == 0
+    out = rerun(spec, run)
+    assert json.loads(rec(run, "3_endpoints", T0).read_text())["selected"] != [2]
+    assert "review decisions that no longer apply (2;" in out
+    assert re.search(rf"qa\s+dora\s+{re.escape(qa['id'])}\s+\(correct: the item no longer exists\)", out), out
+    assert re.search(rf"episodes\s+erin\s+{re.escape(ep['id'])}\s+\(defective: the item no longer exists\)", out), out
+    m = json.loads((run / "manifest.json").read_text())
+    assert not any(q["answer"] == "zz9 99z" for e in m["episodes"] for q in e["qa"])
+    capsys.readouterr()
+    assert cli.main(["review", "status", str(run)]) == 0
+    status = capsys.readouterr().out
+    qa_part = status.split("\nqa:")[1].split("\nepisodes:")[0]
+    assert "in force after quorum: 0 ()" in qa_part and "stale: 1 decisions no longer apply" in qa_part
+    assert re.search(r"dora\s+0/", qa_part)
+    assert "in force after quorum: 1 (reject 1)" in status.split("\nendpoints:")[1].split("\nqa:")[0]
+    assert cli.main(["review", "stale", str(run)]) == 0
+    listed = capsys.readouterr().out
+    assert "2 review decisions no longer apply" in listed and qa["id"] in listed and ep["id"] in listed
+
+
+def test_a_changed_item_is_offered_again(run, tmp_path):
+    """A decision stamped with what the reviewer saw stops applying when the item changes: the
+    screen shows the item as not yet decided."""
+    from pipeline.decisions import ReviewLog, current_items
+    spec, run = run
+    contents = current_items(run, "endpoints")
+    log = ReviewLog(run, "endpoints", contents)
+    log.decide("gil", [{"item": f"{T0}/c02", "decision": "reject"}])
+    assert log.current("gil", f"{T0}/c02")["content"] == contents[f"{T0}/c02"]
+    changed = dict(contents, **{f"{T0}/c02": "another render"})
+    again = ReviewLog(run, "endpoints", changed)
+    assert again.current("gil", f"{T0}/c02") is None and again.votes(f"{T0}/c02") == {}
+    stale = __import__("pipeline.decisions", fromlist=["load"]).load(run, "endpoints").stale(changed)
+    assert [(d["reviewer"], d["item"], d["why"]) for d in stale] == [
+        ("gil", f"{T0}/c02", "the item changed since it was judged")]

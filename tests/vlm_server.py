@@ -131,7 +131,8 @@ class VLMServer:
         assert self._httpd is not None, "server not started"
         return f"http://127.0.0.1:{self._httpd.server_address[1]}/v1"
 
-    def start(self) -> "VLMServer":
+    def start(self, port: int = 0) -> "VLMServer":
+        """Serve on ``port`` (0: a free one); a stopped server can start again on its old port."""
         server = self
 
         class Handler(_Handler):
@@ -142,11 +143,16 @@ class VLMServer:
             request_queue_size = 256
             allow_reuse_address = True
 
-        self._httpd = Httpd(("127.0.0.1", 0), Handler)
+        self._httpd = Httpd(("127.0.0.1", port), Handler)
         self._thread = threading.Thread(target=self._httpd.serve_forever, kwargs={"poll_interval": 0.05},
                                         daemon=True)
         self._thread.start()
         return self
+
+    @property
+    def port(self) -> int:
+        assert self._httpd is not None, "server not started"
+        return self._httpd.server_address[1]
 
     def stop(self) -> None:
         if self._httpd is not None:

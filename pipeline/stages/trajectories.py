@@ -119,5 +119,6 @@ class Trajectories(Stage):
                                      trajectory_sha256=trajectory_hash(states, flight.commands, flight.actions)))
                 frames += len(images)
         return {"episodes": episodes, "mcap": rel, "sha256": sha256_file(path),
-                "summary": {"kept": len(episodes), "frames": frames, "render_s": render_s, "dropped": dropped,
+                "timing": {"render_s": render_s},
+                "summary": {"kept": len(episodes), "frames": frames, "dropped": dropped,
                             "perturbed": sum(e["perturbed"] for e in episodes)}}
