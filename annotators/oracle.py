@@ -187,8 +187,15 @@ def match_part(target, question: str, qa_evidence: str = ""):
 
 
 def _legible(view: View, part_name: str) -> bool:
+    """The strict pixel rule (``pipeline.world.evidence``): a reader makes the answer out."""
     pe = view.evidence.parts.get(part_name) if view.evidence is not None else None
     return bool(pe is not None and pe.legible)
+
+
+def _answerable(view: View, part_name: str) -> bool:
+    """The generous pixel rule: a reader could already make the answer out."""
+    pe = view.evidence.parts.get(part_name) if view.evidence is not None else None
+    return bool(pe is not None and pe.answerable)
 
 
 class OracleVisibility(VisibilityAnnotator):
@@ -274,7 +281,8 @@ class OracleQAVerifier(QAVerifier):
 
 
 class OracleCounterfactual(CounterfactualChecker):
-    """Answerable from the initial view iff its evidence part is already legible there."""
+    """Answerable from the initial view iff a reader could already make its evidence out there
+    (the generous pixel rule: the benchmark must not ask what the start already shows)."""
 
     def answerable(self, items: list[tuple[View, QA]]) -> list[Verdict]:
         return _judge_each(items, self._one)
@@ -284,10 +292,12 @@ class OracleCounterfactual(CounterfactualChecker):
         if part is None:
             return Verdict(ok=False, label="not answerable", source=SOURCE,
                            reason="the question matches no evidence part")
-        legible = _legible(v, part.name)
-        return Verdict(ok=legible, label="answerable" if legible else "not answerable", source=SOURCE,
-                       reason=f"evidence part {part.name} is {'legible' if legible else 'not legible'} "
-                              f"in the initial view")
+        pe = v.evidence.parts.get(part.name)
+        seen = _answerable(v, part.name)
+        size = f" ({pe.feature_px:.1f} px feature, {pe.unoccluded:.0%} unoccluded, {pe.in_frame:.0%} in frame)" if pe else ""
+        return Verdict(ok=seen, label="answerable" if seen else "not answerable", source=SOURCE,
+                       reason=f"evidence part {part.name} {'could' if seen else 'could not'} be made out "
+                              f"in the initial view{size}")
 
 
 class OracleAnswerer(Answerer):

@@ -43,7 +43,7 @@ def cmd_run(args) -> int:
 
     from .errors import UserError
     from .executors import make_executor
-    from .runner import RunLocked, Runner, default_steps, summary_table
+    from .runner import RunLocked, Runner, counterfactual_table, default_steps, summary_table
     from .spec import SpecError, load_spec
     try:
         spec = load_spec(args.spec)
@@ -62,6 +62,9 @@ def cmd_run(args) -> int:
     except (RunLocked, SceneFileError) as e:
         raise UserError(str(e)) from None
     print(summary_table(reports))
+    cf = counterfactual_table(reports)
+    if cf:
+        print("\ncounterfactual filter (stage 5) by question category:\n" + cf)
     if runner.stale:
         from .decisions import describe_stale
         print(f"\nreview decisions that no longer apply ({len(runner.stale)}; the stages ignored them, "

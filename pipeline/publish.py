@@ -190,15 +190,11 @@ def publish(ctx: RunContext, units, step: Publish) -> dict:
                  "source_split": "train" if states_train else "all"}
     stage_counts = {}
     for stage in STAGE_FOLDERS:
-        kept, drop, failed = 0, {}, 0
+        report = StageReport(stage)
         for u in units:
-            rec = ctx.record(stage, u.id) or {}
-            s = rec.get("summary", {})
-            kept += s.get("kept", 0)
-            failed += s.get("failed", 0)
-            for k, v in s.get("dropped", {}).items():
-                drop[k] = drop.get(k, 0) + v
-        stage_counts[stage] = {"kept": kept, "dropped": drop, "failed": failed}
+            report.merge((ctx.record(stage, u.id) or {}).get("summary", {}))
+        stage_counts[stage] = {"kept": report.kept, "dropped": report.dropped, "failed": report.failed,
+                               **report.tallies}
     stage_counts["publish"] = {"kept": len(episodes), "dropped": dropped}
     manifest = {"format": FORMAT, "name": spec.name, "spec": spec.to_dict(), "spec_hash": spec.hash(),
                 "spec_dir": spec.base_dir,

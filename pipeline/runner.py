@@ -127,3 +127,24 @@ def summary_table(reports: list[StageReport]) -> str:
         rows.append(f"| {r.title} | {r.done} | {r.skipped} | {r.retried} | {r.failed} | {r.kept} | {dropped} | "
                     f"{r.frames} | {fps} | {r.wall_s:.1f} |")
     return "\n".join(rows)
+
+
+def counterfactual_table(reports: list[StageReport]) -> str:
+    """Per question category: QA the counterfactual checked on initial views, and the share it
+    dropped as already answerable there; then where a pixel reader and the geometry disagreed."""
+    tallies: dict = {}
+    disagree: dict = {}
+    for r in reports:
+        tallies.update(r.tallies.get("counterfactual", {}))
+        disagree.update(r.tallies.get("reader_disagreements", {}))
+    if not tallies:
+        return ""
+    rows = ["| category | QA checked on initial views | answerable there (dropped) | drop rate |",
+            "| --- | ---: | ---: | ---: |"]
+    for cat, (checked, dropped) in sorted(tallies.items()):
+        rows.append(f"| {cat} | {checked} | {dropped} | {100 * dropped / max(1, checked):.1f}% |")
+    if disagree:
+        rows.append("")
+        rows.append("geometry and pixel reader disagreed on: " +
+                    ", ".join(f"{k.replace('_', '-')} {v}" for k, v in sorted(disagree.items())))
+    return "\n".join(rows)

@@ -85,12 +85,27 @@ class HemisphereSpec:
 
 
 @dataclass(frozen=True)
+class EvidenceRingSpec:
+    """Phase 3 candidates close to each evidence part: around its normal, at the distance where
+    its answering feature is ``margin`` times the pixel rule's legibility minimum (never nearer
+    than the UAV can fly, never beyond the hemisphere), the camera aimed at the part."""
+    azimuths_deg: tuple[float, ...] = (-25.0, 0.0, 25.0)   # about the vertical, from the part's normal
+    elevations_deg: tuple[float, ...] = (15.0, 35.0)       # above the normal (parts facing up: tilt from vertical)
+    margin: float = 1.3
+
+    @property
+    def enabled(self) -> bool:
+        return bool(self.azimuths_deg and self.elevations_deg)
+
+
+@dataclass(frozen=True)
 class EndpointSpec:
-    """Phase 3 review. The automated reviewer ("auto") accepts a candidate whose target is
-    unoccluded and complete in frame and which exposes at least one legible evidence part;
-    human decisions from ``fgeqa review endpoints`` override it."""
+    """Phase 3 review. The automated reviewer ("auto") accepts a candidate whose target centre
+    is in frame, whose target is unoccluded, which exposes at least one legible evidence part, and
+    (a hemisphere view) which has the whole target in frame; human decisions from ``fgeqa review
+    endpoints`` override it."""
     min_unoccluded: float = 0.95    # share of the target's pixels not hidden by occluders
-    min_completeness: float = 0.98  # share of the target's surface inside the frame
+    min_completeness: float = 0.98  # share of the target's surface inside the frame (hemisphere views)
     min_legible_parts: int = 1
     max_per_target: int = 2         # endpoints flown to per target, chosen to cover distinct evidence
 
@@ -152,6 +167,7 @@ class Spec:
     camera: CameraSpec = field(default_factory=CameraSpec)            # every render
     visibility: VisibilitySpec = field(default_factory=VisibilitySpec)  # phase 2
     hemisphere: HemisphereSpec = field(default_factory=HemisphereSpec)  # phase 3 candidates
+    evidence_ring: EvidenceRingSpec = field(default_factory=EvidenceRingSpec)  # phase 3 close-up candidates
     endpoints: EndpointSpec = field(default_factory=EndpointSpec)     # phase 3 review
     uav: UAVSpec = field(default_factory=UAVSpec)                     # limits for flights and collision
     perturbation: PerturbationSpec = field(default_factory=PerturbationSpec)  # recovery samples
@@ -314,6 +330,10 @@ def _check(spec: Spec) -> None:
     need(1 <= h.azimuth_step_deg <= 180, "hemisphere.azimuth_step_deg", "must be between 1 and 180")
     need(len(h.elevations_deg) > 0 and all(0 < e < 90 for e in h.elevations_deg), "hemisphere.elevations_deg",
          "must list elevations strictly between 0 and 90 degrees (the upper hemisphere)")
+    er = spec.evidence_ring
+    need(all(-90 < a < 90 for a in er.azimuths_deg), "evidence_ring.azimuths_deg", "must be within +-90 degrees")
+    need(all(0 <= e < 90 for e in er.elevations_deg), "evidence_ring.elevations_deg", "must be in [0, 90) degrees")
+    need(er.margin >= 1.0, "evidence_ring.margin", "must be at least 1 (the legibility minimum itself)")
     ep = spec.endpoints
     for name in ("min_unoccluded", "min_completeness"):
         need(0 <= getattr(ep, name) <= 1, f"endpoints.{name}", "must be between 0 and 1")

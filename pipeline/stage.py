@@ -145,13 +145,27 @@ class StageReport:
     wall_s: float = 0.0
     dropped: dict = field(default_factory=dict)
     kept: int = 0
+    tallies: dict = field(default_factory=dict)   # a stage's other counts (e.g. per category), summed
 
     def merge(self, summary: dict) -> None:
         self.frames += summary.get("frames", 0)
         self.kept += summary.get("kept", 0)
         self.failed += summary.get("failed", 0)
-        for reason, n in summary.get("dropped", {}).items():
-            self.dropped[reason] = self.dropped.get(reason, 0) + n
+        add_counts(self.dropped, summary.get("dropped", {}))
+        for k, v in summary.items():
+            if isinstance(v, dict) and k != "dropped":
+                add_counts(self.tallies.setdefault(k, {}), v)
+
+
+def add_counts(into: dict, counts: dict) -> dict:
+    """Add ``counts`` ({key: n} or {key: [n, m, ...]}) into ``into``, key by key."""
+    for k, n in counts.items():
+        if isinstance(n, list):
+            old = into.get(k, [0] * len(n))
+            into[k] = [a + b for a, b in zip(old, n)]
+        else:
+            into[k] = into.get(k, 0) + n
+    return into
 
 
 class Step:

@@ -43,11 +43,17 @@ def _stats(args) -> int:
     from . import ExportError
     from .stats import write_stats
 
+    if not args.out and not args.sheets:
+        raise _user_error("give --out FIGURE.png, --sheets DIR, or both")
     try:
-        md = write_stats(args.run, args.out)
+        if args.out:
+            print(write_stats(args.run, args.out))
+        if args.sheets:
+            from .sheets import draw_sheets
+            for p in draw_sheets(args.run, args.sheets, per_category=args.per_category):
+                print(f"wrote {p}")
     except ExportError as e:
         raise _user_error(e) from None
-    print(md)
     return 0
 
 
@@ -106,5 +112,9 @@ def register(subparsers) -> None:
                     "and write the same numbers as a Markdown table beside it (FIGURE.md), also "
                     "printed.")
     st.add_argument("run", metavar="RUN", help="run folder (or its manifest.json)")
-    st.add_argument("--out", required=True, metavar="FIGURE.png", help="where to write the figure")
+    st.add_argument("--out", metavar="FIGURE.png", help="where to write the figure")
+    st.add_argument("--sheets", metavar="DIR",
+                    help="also write contact sheets, DIR/evidence_<category>.png: sample episodes' first and "
+                         "last frames with their question, answer and the pixel rule's verdict on both views")
+    st.add_argument("--per-category", type=int, default=6, metavar="N", help="episodes per contact sheet (default 6)")
     st.set_defaults(func=_stats)

@@ -1,18 +1,25 @@
 """Phase 3: optimal endpoint generation and expert review.
 
 Candidate terminal views are sampled on an upper hemisphere centred on the target, its radius
-scaled to the target's size, the camera aimed at the target centre. Each candidate is rendered and
-pre-scored: how much of the target is hidden (occlusion), how much of it is in frame
-(completeness), which evidence parts are legible. The paper's panel of UAV experts keeps only
-clear, unoccluded, complete views; the automated reviewer (``auto``) accepts by the thresholds of
-``spec.endpoints``, and a human decision from ``fgeqa review endpoints`` overrides it. Among the
-accepted candidates up to ``max_per_target`` are flown to, chosen to expose distinct evidence.
+scaled to the target's size, the camera aimed at the target centre; and, because a licence plate's
+glyphs need the camera within a metre or so, on a second ring around each evidence part
+(``spec.evidence_ring``): around the part's normal, at the distance where its answering feature
+reaches the pixel rule's legibility minimum with a margin, the camera aimed at the part. Each
+candidate is collision-checked, rendered and pre-scored: how much of the target is hidden
+(occlusion), how much of it is in frame (completeness), which evidence parts are legible. The
+paper's panel of UAV experts keeps only clear, unoccluded, complete views; the automated reviewer
+(``auto``) accepts by the thresholds of ``spec.endpoints`` (a close-up of a part need not hold
+the whole target, only its centre in frame), and a human decision from ``fgeqa review
+endpoints`` overrides it. Among the accepted candidates up to ``max_per_target`` are flown to,
+chosen to expose distinct evidence.
 """
 from __future__ import annotations
 
 import hashlib
 import json
 import math
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -21,9 +28,22 @@ from ..run_folder import ENDPOINTS
 from ..stage import WORLD_CODE, Stage, source_digest
 from ..views import save_view, view_record
 from ..world import WORLD_READS
+from ..world.evidence import PIXEL_RULES
+
+ENDPOINT_CLEARANCE_M = 0.3    # free space around an endpoint beyond the UAV's radius
 
 
-def hemisphere(target, spec) -> list[tuple[float, float, np.ndarray]]:
+@dataclass(frozen=True)
+class Candidate:
+    ring: str                 # "hemisphere" | "evidence"
+    part: str                 # the evidence part an evidence-ring view is for ("" on the hemisphere)
+    elevation_deg: float
+    azimuth_deg: float
+    position: np.ndarray
+    look_at: np.ndarray
+
+
+def hemisphere(target, spec) -> list[Candidate]:
     h = spec.hemisphere
     r = h.radius(target.radius)
     c = np.asarray(target.centre, dtype=np.float64)
@@ -31,15 +51,65 @@ def hemisphere(target, spec) -> list[tuple[float, float, np.ndarray]]:
     for el in h.elevations_deg:
         for az in np.arange(0.0, 360.0, h.azimuth_step_deg):
             e, a = math.radians(el), math.radians(float(az))
-            out.append((float(el), float(az), c + r * np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])))
+            pos = c + r * np.array([math.cos(e) * math.cos(a), math.cos(e) * math.sin(a), math.sin(e)])
+            out.append(Candidate("hemisphere", "", float(el), float(az), pos, c))
     return out
+
+
+def _direction(normal, azimuth_deg: float, elevation_deg: float) -> np.ndarray:
+    """A viewing direction off a part's normal: turned about the vertical and raised above it;
+    for a part facing up (a truck bed, a roof), tilted from the vertical toward an azimuth."""
+    n = np.asarray(normal, dtype=np.float64)
+    n = n / np.linalg.norm(n)
+    horiz = np.array([n[0], n[1], 0.0])
+    if np.linalg.norm(horiz) < 0.5:          # faces up: look down on it from around it
+        tilt = math.radians(30.0 + elevation_deg)
+        a = math.radians(azimuth_deg * 4.0)   # spread the views around the vertical
+        return np.array([math.sin(tilt) * math.cos(a), math.sin(tilt) * math.sin(a), math.cos(tilt)])
+    yaw = math.atan2(horiz[1], horiz[0]) + math.radians(azimuth_deg)
+    el = math.radians(elevation_deg)
+    return np.array([math.cos(yaw) * math.cos(el), math.sin(yaw) * math.cos(el), math.sin(el)])
+
+
+def evidence_ring(target, spec, camera) -> list[Candidate]:
+    """Close-up candidates for every evidence part with a feature size (module docstring)."""
+    ring = spec.evidence_ring
+    if not ring.enabled:
+        return []
+    nearest = spec.uav.radius_m + ENDPOINT_CLEARANCE_M + 0.1
+    farthest = spec.hemisphere.radius(target.radius)
+    centre = np.asarray(target.centre, dtype=np.float64)
+    out = []
+    for e in target.evidence:
+        if e.feature_m <= 0:
+            continue
+        c = np.asarray(e.centre, dtype=np.float64)
+        look = (c + centre) / 2 if e.with_target else c
+        # both objects of a spatial question in frame: far enough for their separation
+        fit = 1.3 * np.linalg.norm(c - centre) / (2 * math.tan(math.radians(camera.fov_deg) / 2)) if e.with_target else 0
+        rule = PIXEL_RULES[e.category]
+        for el in ring.elevations_deg:
+            for az in ring.azimuths_deg:
+                d_hat = _direction(e.normal, az, el)
+                cos_off = float(np.clip(np.dot(d_hat, np.asarray(e.normal) / np.linalg.norm(e.normal)), 0.0, 1.0))
+                d = camera.focal_px * e.feature_m * cos_off / (rule.legible_px * ring.margin)
+                d = float(np.clip(max(d, fit), nearest, farthest))
+                out.append(Candidate("evidence", e.name, float(el), float(az), look + d * d_hat, look))
+    return out
+
+
+def candidates(target, spec, camera) -> list[Candidate]:
+    """Every candidate endpoint of a target, in a fixed order: the hemisphere, then each part's ring."""
+    return hemisphere(target, spec) + evidence_ring(target, spec, camera)
 
 
 def auto_accept(c: dict, spec) -> bool:
     ep = spec.endpoints
     ev = c["evidence"]
-    return (not c["blocked"] and ev["unoccluded"] >= ep.min_unoccluded
-            and ev["completeness"] >= ep.min_completeness and len(c["legible"]) >= ep.min_legible_parts)
+    if c["blocked"] or not ev["in_frustum"] or ev["unoccluded"] < ep.min_unoccluded \
+            or len(c["legible"]) < ep.min_legible_parts:
+        return False
+    return c.get("ring", "hemisphere") != "hemisphere" or ev["completeness"] >= ep.min_completeness
 
 
 def select(candidates: list[dict], k: int) -> list[int]:
@@ -59,7 +129,7 @@ class Endpoints(Stage):
     name = ENDPOINTS
     title = "endpoints + review"
     # what the renders depend on; the review thresholds (``endpoints``) only decide among them
-    render_reads = WORLD_READS + ("camera", "hemisphere")
+    render_reads = WORLD_READS + ("camera", "hemisphere", "evidence_ring", "uav.radius_m")
     reads = render_reads + ("endpoints",)
     code = WORLD_CODE
 
@@ -79,10 +149,11 @@ class Endpoints(Stage):
         if old and old.get("render_key") == rkey:
             return [{k: v for k, v in c.items() if k not in ("accepted", "reviewer", "auto")} for c in old["candidates"]]
         spec, world, target, camera = ctx.spec, ctx.world(unit.plan), ctx.target(unit), ctx.camera()
-        need = spec.uav.radius_m + 0.3
+        need = spec.uav.radius_m + ENDPOINT_CLEARANCE_M
         out = []
-        for i, (el, az, pos) in enumerate(hemisphere(target, spec)):
-            pose = Pose.looking_at(pos, target.centre)
+        for i, cand in enumerate(candidates(target, spec, camera)):
+            pos, el, az = cand.position, cand.elevation_deg, cand.azimuth_deg
+            pose = Pose.looking_at(pos, cand.look_at)
             blocked = bool(world.clearance(pos) < need)
             frame = world.render(pose, camera)
             ev = world.evidence(pose, camera, target.id, frame=frame)
@@ -91,7 +162,7 @@ class Endpoints(Stage):
             render = save_view(ctx.folder.path(self.name, image), frame.rgb)
             out.append(view_record(cid, pose, ev, image, index=i, elevation_deg=el, azimuth_deg=az, blocked=blocked,
                                    legible=ev.legible_parts(), occlusion=round(1.0 - float(ev.unoccluded), 6),
-                                   render_sha256=render))
+                                   render_sha256=render, ring=cand.ring, part=cand.part))
         return out
 
     def run_unit(self, ctx, unit, inputs):

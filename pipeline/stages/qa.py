@@ -10,7 +10,10 @@ offline default is the scene oracle's templates). Then:
 3. *human validation*: ``fgeqa review qa`` decisions (accept, reject, correct the answer); without
    one the automated verdicts stand (reviewer ``auto``).
 
-Every filter's verdict is kept in the record, so a dataset's QA can be audited.
+Every filter's verdict is kept in the record, so a dataset's QA can be audited; where a filter
+has both a geometry verdict and a pixel reader's (the ``ocr`` backend for Text Recognition), both
+are kept and the summary counts where they disagree. The summary also counts, per category, the
+QA the counterfactual checked and those it found answerable from the initial view.
 """
 from __future__ import annotations
 
@@ -22,6 +25,20 @@ from ..views import annotator_view
 
 def _count(d: dict, k: str, n: int = 1):
     d[k] = d.get(k, 0) + n
+
+
+def _verdict(v) -> dict:
+    """A filter's verdict as the record keeps it, with the separate checks behind it (the
+    geometry's and a pixel reader's, where the annotator has both)."""
+    out = {"ok": v.ok, "failed": v.failed, "reason": v.reason, "source": v.source}
+    if v.checks:
+        out["checks"] = dict(v.checks)
+    return out
+
+
+def _disagreement(counts: dict, name: str, v) -> None:
+    if v.checks and "geometry" in v.checks and "reader" in v.checks and v.checks["geometry"] != v.checks["reader"]:
+        _count(counts, name)
 
 
 class QAAnnotation(Stage):
@@ -49,6 +66,7 @@ class QAAnnotation(Stage):
         terminal = {cid: annotator_view(ctx, ENDPOINTS, endpoints[cid], target) for cid in ids}
         generated = ctx.annotator("qa_generation").generate([terminal[c] for c in ids]) if ids else []
         pool = []   # (endpoint id, QA, verdicts)
+        disagree: dict[str, int] = {}   # per filter: QA where the geometry and the pixel reader differ
         content: dict[str, str] = {}
         for cid, res in zip(ids, generated):
             if not isinstance(res, list):   # that candidate fails; the target's other QA go on
@@ -73,8 +91,8 @@ class QAAnnotation(Stage):
         verdicts = ctx.annotator("qa_verification").verify([(terminal[c], qa) for c, qa, _ in pool]) if pool else []
         survivors = []
         for (cid, qa, v), verdict in zip(pool, verdicts):
-            v["self_consistency"] = {"ok": verdict.ok, "failed": verdict.failed, "reason": verdict.reason,
-                                     "source": verdict.source}
+            v["self_consistency"] = _verdict(verdict)
+            _disagreement(disagree, "self_consistency", verdict)
             if verdict.failed:
                 failed += 1
                 _count(dropped, "verification_failed")
@@ -114,20 +132,24 @@ class QAAnnotation(Stage):
         cf = ctx.annotator("counterfactual").answerable(items) if items else []
         per_episode: dict[str, list] = {e["id"]: [] for e in episodes}
         cf_dropped = {}
+        by_category: dict[str, list[int]] = {}   # category -> [checked, answerable from the initial view]
         for (eid, j), verdict in zip(where, cf):
             cid, qa, v, reviewer = validated[j]
             if verdict.failed:
                 failed += 1
                 _count(cf_dropped, "counterfactual_failed")
                 continue
+            _disagreement(disagree, "counterfactual", verdict)
+            tally = by_category.setdefault(qa.category, [0, 0])
+            tally[0] += 1
             if verdict.ok:
+                tally[1] += 1
                 _count(cf_dropped, "answerable_from_initial_view")
                 continue
             per_episode[eid].append({"id": qa.id, "category": qa.category, "question": qa.question,
                                      "answer": qa.answer, "reasoning": qa.reasoning, "evidence": qa.evidence,
                                      "reviewer": reviewer,
-                                     "filters": dict(v, counterfactual={"ok": verdict.ok, "reason": verdict.reason,
-                                                                        "source": verdict.source})})
+                                     "filters": dict(v, counterfactual=_verdict(verdict))})
         for k, n in cf_dropped.items():
             _count(dropped, k, n)
         kept = sum(len(q) for q in per_episode.values())
@@ -137,4 +159,5 @@ class QAAnnotation(Stage):
                                "content": content[qa.id]}
                               for cid, qa, v in pool],
                 "failures": failures,
-                "summary": {"kept": kept, "dropped": dropped, "failed": failed}}
+                "summary": {"kept": kept, "dropped": dropped, "failed": failed,
+                            "counterfactual": by_category, "reader_disagreements": disagree}}

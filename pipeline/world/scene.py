@@ -94,10 +94,12 @@ class EvidencePart:
     ``link`` names a Part of the body ``body_id`` (the target's own body unless it is a
     neighbour, for spatial questions). ``centre`` and ``normal`` are in the world frame; the
     normal points out of the readable face (for counting items in a bed it points up).
-    Reading it takes at least ``pixels_needed(camera)`` unoccluded pixels of the part and a viewing
-    angle of at most ``max_angle_deg`` from the normal. The need is either stated as a reading
-    distance (``read_area_m2`` seen from ``read_distance`` metres, 53 degrees off its normal,
-    through the camera of the view) or, where no reading distance is given, ``min_pixels``.
+    ``feature_m`` is the size of the feature that answers it (a glyph's cap height, the gap
+    between counted items, a crack's width, the person's height); a view makes the part legible
+    by the pixel rule of ``pipeline.world.evidence`` (that feature's size in the view's pixels, the
+    part unoccluded and inside the frame with its ``frame_links``, at most ``max_angle_deg`` off its
+    normal). A part without a feature size (a user scene may give only ``min_pixels``) needs
+    ``min_pixels`` visible pixels instead.
     """
 
     name: str
@@ -108,21 +110,13 @@ class EvidencePart:
     link: str
     centre: tuple[float, float, float]
     normal: tuple[float, float, float]
-    min_pixels: int = 150        # the pixel need when no reading distance is given
+    min_pixels: int = 150        # the pixel need of a part without a feature size
     max_angle_deg: float = 60.0
     min_unoccluded: float = 0.8  # share of the part's pixels that must not be hidden
     facts: dict = field(default_factory=dict)   # phrasing aids for QA templates ("object": "car")
-    read_area_m2: float = 0.0    # the face to read (m^2) ...
-    read_distance: float = 0.0   # ... and the distance (m) it must be read from (0: use min_pixels)
-
-    def pixels_needed(self, camera) -> int:
-        """Unoccluded pixels of the part a view through ``camera`` needs to read it."""
-        if self.read_distance <= 0:
-            return self.min_pixels
-        return max(30, int(round(self.read_area_m2 * camera.focal_px ** 2 / self.read_distance ** 2 * FORESHORTENING)))
-
-
-FORESHORTENING = 0.6   # cos(53 deg): the obliquity a reading distance allows for
+    feature_m: float = 0.0       # size of the answering feature (m); 0: count pixels instead
+    frame_links: tuple[str, ...] = ()   # other links of its body that must be in frame with it
+    with_target: bool = False    # the target must be in frame with it too (spatial: both objects)
 
 
 @dataclass

@@ -14,6 +14,7 @@ the unoccluded share.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import os
@@ -31,7 +32,7 @@ from PIL import Image
 
 from ..geometry import Camera, Pose
 from .collision import CollisionWorld
-from .evidence import PartEvidence, TargetEvidence
+from .evidence import PartEvidence, TargetEvidence, part_evidence
 from .scene import Body, Part, Scene
 
 # createVisualShape's in-memory mesh limits (pybullet 3.2.7); larger meshes go through an OBJ file.
@@ -40,6 +41,7 @@ _MAX_INDICES = 524288
 # Per-corner normals within this angle of the vertex normal are smoothed; sharper edges stay flat.
 _CREASE_COS = math.cos(math.radians(30.0))
 SURFACE_SAMPLES = 1024
+PART_SAMPLES = 256
 # seg = uid + ((link + 1) << 24) in an int32: link + 1 must stay below 128
 _PARTS_PER_MULTIBODY = 127
 SURFACE_SEED = 0
@@ -143,9 +145,11 @@ def _probe_egl() -> tuple[bool, str]:
 
 
 class BulletScene:
-    """One pybullet DIRECT client holding some of a scene's bodies, with its own temp dir."""
+    """One pybullet DIRECT client holding some of a scene's bodies, with its own temp dir.
+    ``only_part`` ({body index: part index}) keeps just that part of a body (the reference
+    render of an evidence part alone)."""
 
-    def __init__(self, scene: Scene, body_indices=None, renderer: str = "tiny"):
+    def __init__(self, scene: Scene, body_indices=None, renderer: str = "tiny", only_part: dict | None = None):
         self.scene = scene
         self.renderer = renderer
         self.client = pybullet.connect(pybullet.DIRECT)
@@ -162,9 +166,13 @@ class BulletScene:
             indices = range(len(scene.bodies)) if body_indices is None else body_indices
             uid_to_body, uid_offset = {}, {}
             for bi in indices:
-                for uid, first in self._add_body(scene.bodies[bi]):
+                body, offset = scene.bodies[bi], 0
+                if only_part and bi in only_part:
+                    offset = only_part[bi]
+                    body = dataclasses.replace(body, parts=[body.parts[offset]])
+                for uid, first in self._add_body(body):
                     uid_to_body[uid] = bi
-                    uid_offset[uid] = first
+                    uid_offset[uid] = first + offset
             n = max(uid_to_body, default=-1) + 1
             self._uid_map = np.full(n + 1, -1, dtype=np.int32)    # last entry: the sky sentinel
             self._part_offset = np.zeros(n + 1, dtype=np.int32)
@@ -346,21 +354,33 @@ class World:
         return (frame.seg_body == bi) & (frame.seg_link == pi)
 
     # -- evidence --------------------------------------------------------------------------
-    def _isolated_render(self, body_indices: tuple[int, ...], pose: Pose, camera: Camera) -> Frame:
-        bs = self._isolated.get(body_indices)
+    def _isolated_render(self, bi: int, pose: Pose, camera: Camera, part: int | None = None) -> Frame:
+        """Body ``bi`` (or only its part ``part``) rendered with nothing else in the scene."""
+        key = (bi, part)
+        bs = self._isolated.get(key)
         if bs is None:
-            bs = BulletScene(self.scene, body_indices, self.renderer)
-            self._isolated[body_indices] = bs
+            bs = BulletScene(self.scene, (bi,), self.renderer, only_part=None if part is None else {bi: part})
+            self._isolated[key] = bs
         return bs.render(pose, camera)
 
     def surface_samples(self, target_id: str) -> np.ndarray:
         """Area-weighted surface points of the target's body (world frame), fixed seed, cached."""
-        if target_id not in self._samples:
-            t = self.scene.target(target_id)
-            mesh = self.scene.body(t.body_id).world_mesh()
-            pts, _ = trimesh.sample.sample_surface(mesh, SURFACE_SAMPLES, seed=SURFACE_SEED)
-            self._samples[target_id] = np.asarray(pts, dtype=np.float64)
-        return self._samples[target_id]
+        t = self.scene.target(target_id)
+        return self._samples_of(t.body_id, None)
+
+    def _samples_of(self, body_id: str, links: tuple[str, ...] | None) -> np.ndarray:
+        """Area-weighted surface points of a body, or of some of its parts (world frame)."""
+        key = (body_id, links)
+        if key not in self._samples:
+            body = self.scene.body(body_id)
+            if links is None:
+                mesh, n = body.world_mesh(), SURFACE_SAMPLES
+            else:
+                mesh = trimesh.util.concatenate([body.world_mesh(p) for p in body.parts if p.name in links])
+                n = PART_SAMPLES
+            pts, _ = trimesh.sample.sample_surface(mesh, n, seed=SURFACE_SEED)
+            self._samples[key] = np.asarray(pts, dtype=np.float64)
+        return self._samples[key]
 
     def evidence(self, pose: Pose, camera: Camera, target_id: str, frame: Frame | None = None) -> TargetEvidence:
         """What this view shows of the target and of each of its evidence parts."""
@@ -371,12 +391,12 @@ class World:
             raise ValueError("evidence: the frame passed in does not match the camera's size")
         eye = pose.position
         tb = self.body_index(target.body_id)
-        # One isolated render per body in question: each alone, so neighbours do not hide it.
-        bodies = [tb] + sorted({self.body_index(e.body_id) for e in target.evidence} - {tb})
-        alone = {bi: self._isolated_render((bi,), pose, camera) for bi in bodies}
+        # the target alone, so occluders do not hide it; each evidence part alone, so neither
+        # occluders nor the target's own parts hide it (a pole through a sign plate occludes it)
+        alone = self._isolated_render(tb, pose, camera)
 
         vis_t = int(np.count_nonzero(frame.seg_body == tb))
-        iso_t = int(np.count_nonzero(alone[tb].seg_body == tb))
+        iso_t = int(np.count_nonzero(alone.seg_body == tb))
         unocc_t = min(1.0, vis_t / iso_t) if iso_t else 0.0
         samples = self.surface_samples(target_id)
         completeness = float(np.mean(camera.in_frustum(pose, samples))) if len(samples) else 0.0
@@ -385,9 +405,12 @@ class World:
         for e in target.evidence:
             bi, pi = self.part_index(e.body_id, e.link)
             vis = int(np.count_nonzero((frame.seg_body == bi) & (frame.seg_link == pi)))
-            iso_f = alone[bi]
-            iso = int(np.count_nonzero((iso_f.seg_body == bi) & (iso_f.seg_link == pi)))
+            iso = int(np.count_nonzero(self._isolated_render(bi, pose, camera, pi).seg_body == bi))
             unocc = min(1.0, vis / iso) if iso else 0.0
+            inside = self._samples_of(e.body_id, (e.link, *e.frame_links))
+            in_frame = float(np.mean(camera.in_frustum(pose, inside)))
+            if e.with_target:
+                in_frame = min(in_frame, completeness)
             c = np.asarray(e.centre, dtype=np.float64)
             n = np.asarray(e.normal, dtype=np.float64)
             to_cam = eye - c
@@ -398,9 +421,7 @@ class World:
                 angle = math.degrees(math.acos(cosang))
             else:
                 angle = 0.0
-            legible = bool(vis >= e.pixels_needed(camera) and angle <= e.max_angle_deg and unocc >= e.min_unoccluded)
-            parts[e.name] = PartEvidence(name=e.name, category=e.category, pixels=vis, unoccluded=unocc,
-                                         angle_deg=angle, distance=dist, legible=legible)
+            parts[e.name] = part_evidence(e, camera, vis, unocc, angle, dist, in_frame)
         return TargetEvidence(
             target_id=target.id,
             in_frustum=bool(camera.in_frustum(pose, centre[None])[0]),

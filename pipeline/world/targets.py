@@ -8,11 +8,11 @@ Body frame of every target: +x is its front, +y its left side, +z up, origin on 
 its middle. "Left of X" in spatial answers means to the left as seen by someone facing X's
 front (the target's -y side); ``facts["frame"]`` says so for the QA templates.
 
-What it takes to read a part is stated as a reading distance: the part needs at least the pixels
-it would cover, seen 53 degrees off its normal, from ``read_distance`` metres through the camera
-of the view (``EvidencePart.pixels_needed``). Reading distances are a few metres, so evidence
-is never legible from the pipeline's start positions 12-22 m away and is legible from some
-endpoints on the target's hemisphere.
+Every evidence part states the size of the feature that answers it (``feature``, metres: see
+``pipeline.world.evidence`` for the pixel rule that decides, per view, whether a reader makes
+it out). Features are a few centimetres to a metre or two, so evidence is legible from close
+endpoints and, with few exceptions (a large door, a towel's colour), not from the start
+positions 8-16 m away; where it is, the counterfactual filter drops the question.
 
 ``EvidencePart.facts`` carries phrasing aids for the QA templates; every part has ``object``
 (what the target is called) and, by category: ``part`` (Text, State, Defect, Attribute: the
@@ -62,11 +62,7 @@ def _code(rng: np.random.Generator, pattern: str) -> str:
     return "".join(pick(rng, LETTERS) if ch == "L" else pick(rng, DIGITS) if ch == "D" else ch for ch in pattern)
 
 
-def projected_area(mesh: trimesh.Trimesh, direction) -> float:
-    """Area of ``mesh`` seen along ``direction`` (front-facing triangles only)."""
-    d = np.asarray(direction, dtype=np.float64)
-    d = d / np.linalg.norm(d)
-    return float(np.sum(mesh.area_faces * np.clip(mesh.face_normals @ d, 0.0, None)))
+PERSON_HEIGHT_M = 1.7   # the feature of an activity: the person, whatever they are doing
 
 
 class Assembly:
@@ -104,22 +100,21 @@ class Assembly:
                     position=tuple(float(v) for v in self.position), yaw=self.yaw)
 
     def evidence(self, name: str, category: str, attribute: str, answer: str, link: str, normal,
-                 read_distance: float, max_angle: float = 60.0, min_unoccluded: float = 0.8,
-                 centre=None, area_direction=None, area=None, **facts) -> EvidencePart:
-        """An evidence part on link ``link``; its pixel need comes from its area seen along
-        ``area_direction`` (default: its normal) from ``read_distance`` metres. State parts pass
-        ``area`` (that of the closed state) so the need does not depend on the answer."""
+                 feature: float, max_angle: float = 60.0, min_unoccluded: float = 0.8,
+                 centre=None, frame_links=(), with_target: bool = False, **facts) -> EvidencePart:
+        """An evidence part on link ``link`` whose answering feature is ``feature`` metres (see
+        ``pipeline.world.evidence``: a glyph's cap height, the gap between counted items, ...).
+        It never depends on the answer (an open and a closed door have the same feature), so
+        legibility cannot leak the answer."""
         mesh = self.part(link).mesh
         c = mesh.bounds.mean(axis=0) if centre is None else centre
-        if area is None:
-            area = projected_area(mesh, normal if area_direction is None else area_direction)
         if len(answer) > MAX_ANSWER_CHARS:
             raise ValueError(f"evidence {name}: answer {answer!r} is longer than {MAX_ANSWER_CHARS} characters")
         return EvidencePart(name=name, category=category, attribute=attribute, answer=answer.lower(),
                             body_id=self.body_id, link=link, centre=self.to_world(c),
-                            normal=self.dir_to_world(normal), read_area_m2=float(area),
-                            read_distance=float(read_distance), max_angle_deg=float(max_angle),
-                            min_unoccluded=float(min_unoccluded), facts=dict(facts))
+                            normal=self.dir_to_world(normal), feature_m=float(feature),
+                            max_angle_deg=float(max_angle), min_unoccluded=float(min_unoccluded),
+                            frame_links=tuple(frame_links), with_target=bool(with_target), facts=dict(facts))
 
 
 # ------------------------------------------------------------------------------------------------
@@ -233,16 +228,17 @@ def neighbour_object(rng: np.random.Generator, body_id: str, position, yaw: floa
 
 
 def activity_evidence(fa: Assembly, name: str, activity: str, obj: str, who: str) -> EvidencePart:
-    """A figure's activity: read on its torso and arms, sized by its silhouette seen from the
-    front (from above for a lying figure)."""
+    """A figure's activity: read on its torso and arms; the feature is the person's height, and
+    the whole person (legs and head too) must be in frame."""
     return fa.evidence(name, "Activity Recognition", "person_activity", activity, "shirt", (0, 0, 1),
-                       read_distance=5.5, max_angle=80, min_unoccluded=0.6,
-                       area_direction=(0, 0, 1) if activity == "lying down" else (1, 0, 0), object=obj, who=who)
+                       feature=PERSON_HEIGHT_M, max_angle=80, min_unoccluded=0.6, frame_links=("legs", "head"),
+                       object=obj, who=who)
 
 
 def spatial_evidence(host: Assembly, neigh: Assembly, kind: str, relation: str, obj: str) -> EvidencePart:
+    size = float(np.max(np.ptp(neigh.part("object").mesh.vertices, axis=0)))   # how big the object is
     ev = neigh.evidence("neighbour", "Spatial Reasoning", "object_" + relation.replace(" ", "_"), kind, "object",
-                        (0, 0, 1), read_distance=5.0, max_angle=80.0, min_unoccluded=0.6,
+                        (0, 0, 1), feature=size, max_angle=80.0, min_unoccluded=0.6, with_target=True,
                         object=obj, relation=relation, frame=f"facing the {obj}'s front", neighbour=kind[2:])
     return ev
 
@@ -259,8 +255,10 @@ def place_neighbour(rng, host: Assembly, base_id: str, obj: str, dist: float, se
     return nb, spatial_evidence(host, na, kind, rel, obj)
 
 
-def defect_quad(rng, kind: str, base, centre, normal, up, w: float, h: float) -> tuple[trimesh.Trimesh, np.ndarray]:
-    return M.quad(centre, normal, up, w, h), T.defect_patch(kind, base, rng)
+def defect_quad(rng, kind: str, base, centre, normal, up, w: float, h: float) -> tuple[trimesh.Trimesh, np.ndarray, float]:
+    """A w x h quad with a defect texture, and the defect's feature size: the width of its finest
+    stroke (a crack's width) in metres, whichever defect it is."""
+    return M.quad(centre, normal, up, w, h), T.defect_patch(kind, base, rng), T.DEFECT_DETAIL * math.sqrt(w * h)
 
 
 def _target(a: Assembly, target_id: str, category: str, evidence: list[EvidencePart], colour: str,
@@ -318,11 +316,11 @@ def car(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     a.add("roof_box", M.box((1.3, 0.75, 0.3), (-0.6, 0, 1.6)), COLOURS[box_c])
     ev = [
         a.evidence("rear_plate", "Text Recognition", "plate_text", plate.lower(), "rear_plate", (-1, 0, 0),
-                   read_distance=3.0, max_angle=60, min_unoccluded=0.9, object="car", part="rear licence plate"),
+                   feature=0.07, max_angle=60, min_unoccluded=0.9, object="car", part="rear licence plate"),
         a.evidence("hood", "State Recognition", "hood_state", "open" if hood_open else "closed", "hood", (0, 0, 1),
-                   read_distance=6.0, max_angle=70, area=1.35 * (W - 0.1), object="car", part="hood"),
+                   feature=1.35 * math.sin(math.radians(40)), max_angle=70, object="car", part="hood"),
         a.evidence("roof_box", "Attribute Recognition", "part_colour", box_c, "roof_box", (0, 0, 1),
-                   read_distance=6.0, max_angle=70, object="car", part="roof box", asks="colour"),
+                   feature=0.5, max_angle=70, object="car", part="roof box", asks="colour"),
     ]
     return [a.body()], _target(a, target_id, "car", ev, cname)
 
@@ -358,14 +356,14 @@ def truck(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     face = pick(rng, ("left side", "right side"))
     kind = pick(rng, ("rust", "crack"))
     s = 1 if face == "left side" else -1
-    q, tex = defect_quad(rng, kind, grey, ((x0 + x1) / 2 - 0.8, s * (W / 2 + 0.005), 1.5), (0, s, 0), (0, 0, 1), 0.9, 0.55)
+    q, tex, detail = defect_quad(rng, kind, grey, ((x0 + x1) / 2 - 0.8, s * (W / 2 + 0.005), 1.5), (0, s, 0), (0, 0, 1), 0.9, 0.55)
     a.add("defect", q, (1, 1, 1), tex)
     ev = [
-        a.evidence("crates", "Object Counting", "crate_count", str(n), "crates", (0, 0, 1), read_distance=9.0,
+        a.evidence("crates", "Object Counting", "crate_count", str(n), "crates", (0, 0, 1), feature=0.36,
                    max_angle=45, min_unoccluded=0.8, object="truck", items="crates", where="in the truck bed"),
         a.evidence("rear_plate", "Text Recognition", "plate_text", plate.lower(), "rear_plate", (-1, 0, 0),
-                   read_distance=3.5, max_angle=60, min_unoccluded=0.9, object="truck", part="rear licence plate"),
-        a.evidence("defect", "Defect Detection", "defect_type", kind, "defect", (0, s, 0), read_distance=5.0,
+                   feature=0.07, max_angle=60, min_unoccluded=0.9, object="truck", part="rear licence plate"),
+        a.evidence("defect", "Defect Detection", "defect_type", kind, "defect", (0, s, 0), feature=detail,
                    max_angle=60, object="truck", part="cargo bed wall", face=face),
     ]
     return [a.body()], _target(a, target_id, "truck", ev, cname)
@@ -406,10 +404,10 @@ def bicycle(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     bodies = [a.body()]
     nb, spatial = place_neighbour(rng, a, body_id, "bicycle", 1.1, setting)
     ev = [
-        a.evidence("helmet", "Attribute Recognition", "part_colour", helmet_c, "helmet", (0, 0, 1), read_distance=3.0,
+        a.evidence("helmet", "Attribute Recognition", "part_colour", helmet_c, "helmet", (0, 0, 1), feature=0.2,
                    max_angle=75, object="bicycle", part="helmet on the saddle", asks="colour"),
         a.evidence("basket_items", "Object Counting", "item_count", str(n), "basket_items", (0, 0, 1),
-                   read_distance=3.0, max_angle=45, object="bicycle", items="oranges", where="in the front basket"),
+                   feature=0.065, max_angle=45, object="bicycle", items="oranges", where="in the front basket"),
         spatial,
     ]
     return bodies + [nb], _target(a, target_id, "bicycle", ev, cname)
@@ -440,9 +438,9 @@ def basketball(rng, target_id, body_id, position, yaw, colour=None, setting=None
     spots = [(x, y) for y in (-0.12, 0.12) for x in (-0.25, 0.0, 0.25)]
     c.add("balls", [M.sphere(0.12, (x, y, 0.16)) for x, y in spots[:n]], (0.85, 0.4, 0.1))
     ev = [
-        a.evidence("towel", "Attribute Recognition", "part_colour", towel_c, "towel", (0, 0, 1), read_distance=4.5,
+        a.evidence("towel", "Attribute Recognition", "part_colour", towel_c, "towel", (0, 0, 1), feature=0.55,
                    max_angle=75, object="basketball", part="towel under the basketball", asks="colour"),
-        c.evidence("ball_crate", "Object Counting", "ball_count", str(n), "balls", (0, 0, 1), read_distance=3.5,
+        c.evidence("ball_crate", "Object Counting", "ball_count", str(n), "balls", (0, 0, 1), feature=0.12,
                    max_angle=45, object="basketball", items="basketballs", where="in the crate next to the basketball"),
         spatial,
     ]
@@ -462,7 +460,7 @@ def road_sign(rng, target_id, body_id, position, yaw, colour=None, setting=None)
     a.add("face", M.quad((0.035, 0, 2.35), (1, 0, 0), (0, 0, 1), 0.72, 0.72), (1, 1, 1), T.sign_face(shape, text))
     back_kind = pick(rng, ("rust", "crack"))
     a.add("back", [M.box((0.05, 0.72, 0.72), (0.0, 0, 2.35))], (0.6, 0.6, 0.62))
-    q, tex = defect_quad(rng, back_kind, (0.6, 0.6, 0.62), (-0.027, 0, 2.35), (-1, 0, 0), (0, 0, 1), 0.6, 0.6)
+    q, tex, detail = defect_quad(rng, back_kind, (0.6, 0.6, 0.62), (-0.027, 0, 2.35), (-1, 0, 0), (0, 0, 1), 0.6, 0.6)
     a.add("back_defect", q, (1, 1, 1), tex)
     plate_text = pick(rng, SIGN_PLATES)
     a.add("plate", M.quad((0.035, 0, 1.83), (1, 0, 0), (0, 0, 1), 0.6, 0.2), (1, 1, 1),
@@ -471,11 +469,11 @@ def road_sign(rng, target_id, body_id, position, yaw, colour=None, setting=None)
     band_c = pick(rng, ("red", "yellow", "blue", "green", "white", "orange"))
     a.add("band", M.cylinder(0.048, 0.3, (0, 0, 1.1), sections=10), COLOURS[band_c])
     ev = [
-        a.evidence("plate_text", "Text Recognition", "sign_text", plate_text, "plate", (1, 0, 0), read_distance=4.5,
+        a.evidence("plate_text", "Text Recognition", "sign_text", plate_text, "plate", (1, 0, 0), feature=0.045,
                    max_angle=60, min_unoccluded=0.9, object="road sign", part="plate under the sign"),
         a.evidence("back_defect", "Defect Detection", "defect_type", back_kind, "back_defect", (-1, 0, 0),
-                   read_distance=4.5, max_angle=60, object="road sign", part="back of the sign", face="back"),
-        a.evidence("band", "Attribute Recognition", "part_colour", band_c, "band", (1, 0, 0), read_distance=3.0,
+                   feature=detail, max_angle=60, object="road sign", part="back of the sign", face="back"),
+        a.evidence("band", "Attribute Recognition", "part_colour", band_c, "band", (1, 0, 0), feature=0.096,
                    max_angle=85, object="road sign", part="reflective band on the pole", asks="colour"),
     ]
     return [a.body()], _target(a, target_id, "road_sign", ev, "grey")
@@ -508,20 +506,20 @@ def excavator(rng, target_id, body_id, position, yaw, colour=None, setting=None)
     face = pick(rng, ("rear", "right side"))
     kind = pick(rng, ("rust", "crack"))
     if face == "rear":
-        q, tex = defect_quad(rng, kind, col, (-2.905, 0, 1.2), (-1, 0, 0), (0, 0, 1), 0.9, 0.6)
+        q, tex, detail = defect_quad(rng, kind, col, (-2.905, 0, 1.2), (-1, 0, 0), (0, 0, 1), 0.9, 0.6)
         n = (-1, 0, 0)
     else:
-        q, tex = defect_quad(rng, kind, col, (-1.3, -1.155, 1.3), (0, -1, 0), (0, 0, 1), 0.9, 0.6)
+        q, tex, detail = defect_quad(rng, kind, col, (-1.3, -1.155, 1.3), (0, -1, 0), (0, 0, 1), 0.9, 0.6)
         n = (0, -1, 0)
     a.add("defect", q, (1, 1, 1), tex)
     activity = pick(rng, ("waving", "crouching", "standing"))
     fb, fa = figure(rng, body_id + "_worker", a.to_world((0.4, 2.6, 0.0)), yaw - math.pi / 2, activity)
     ev = [
         a.evidence("bucket", "State Recognition", "bucket_state", "raised" if raised else "lowered", "bucket", (0, 0, 1),
-                   read_distance=6.0, max_angle=80, area=0.9, object="excavator", part="bucket"),
-        a.evidence("id_plate", "Text Recognition", "machine_id", ident.lower(), "id_plate", (0, 1, 0), read_distance=5.0,
+                   feature=1.0, max_angle=80, object="excavator", part="bucket"),
+        a.evidence("id_plate", "Text Recognition", "machine_id", ident.lower(), "id_plate", (0, 1, 0), feature=0.15,
                    max_angle=60, min_unoccluded=0.9, object="excavator", part="machine number on the left side"),
-        a.evidence("defect", "Defect Detection", "defect_type", kind, "defect", n, read_distance=5.0, max_angle=60,
+        a.evidence("defect", "Defect Detection", "defect_type", kind, "defect", n, feature=detail, max_angle=60,
                    object="excavator", part="counterweight" if face == "rear" else "engine housing", face=face),
         activity_evidence(fa, "worker", activity, "excavator", "the worker next to the excavator"),
     ]
@@ -547,7 +545,7 @@ def wooden_pier(rng, target_id, body_id, position, yaw, colour=None, setting=Non
     s = 1 if side == "left side" else -1
     kind = pick(rng, ("crack", "rot"))
     px = xs[2]
-    q, tex = defect_quad(rng, kind, WOOD, (px, s * (W / 2 + 0.031), 0.95), (0, s, 0), (0, 0, 1), 0.28, 0.8)
+    q, tex, detail = defect_quad(rng, kind, WOOD, (px, s * (W / 2 + 0.031), 0.95), (0, s, 0), (0, 0, 1), 0.28, 0.8)
     a.add("post_defect", q, (1, 1, 1), tex)
     sign_text = pick(rng, PIER_SIGNS)
     a.add("sign_post", M.box((0.1, 0.1, 1.4), (L / 2 - 0.2, -W / 2 + 0.3, deck + 0.7)), WOOD)
@@ -567,11 +565,11 @@ def wooden_pier(rng, target_id, body_id, position, yaw, colour=None, setting=Non
                   fb.position, fb.yaw)
         fa.parts = fb.parts
     ev = [
-        a.evidence("crates", "Object Counting", "crate_count", str(n), "crates", (0, 0, 1), read_distance=8.0,
+        a.evidence("crates", "Object Counting", "crate_count", str(n), "crates", (0, 0, 1), feature=0.3,
                    max_angle=45, object="pier", items="crates", where="on the pier"),
-        a.evidence("sign", "Text Recognition", "sign_text", sign_text, "sign", (1, 0, 0), read_distance=5.0,
+        a.evidence("sign", "Text Recognition", "sign_text", sign_text, "sign", (1, 0, 0), feature=0.08,
                    max_angle=60, min_unoccluded=0.9, object="pier", part="sign at the end of the pier"),
-        a.evidence("post_defect", "Defect Detection", "defect_type", kind, "post_defect", (0, s, 0), read_distance=5.5,
+        a.evidence("post_defect", "Defect Detection", "defect_type", kind, "post_defect", (0, s, 0), feature=detail,
                    max_angle=60, object="pier", part="post", face=side),
         activity_evidence(fa, "person", activity, "pier", "the person at the end of the pier"),
     ]
@@ -605,16 +603,16 @@ def shipping_container(rng, target_id, body_id, position, yaw, colour=None, sett
     face = pick(rng, ("left side", "right side"))
     kind = pick(rng, ("rust", "crack"))
     s = 1 if face == "left side" else -1
-    q, tex = defect_quad(rng, kind, col, (-0.8, s * (W / 2 + 0.01), 1.1), (0, s, 0), (0, 0, 1), 1.0, 0.8)
+    q, tex, detail = defect_quad(rng, kind, col, (-0.8, s * (W / 2 + 0.01), 1.1), (0, s, 0), (0, 0, 1), 1.0, 0.8)
     a.add("defect", q, (1, 1, 1), tex)
     ev = [
         a.evidence("doors", "State Recognition", "door_state", "open" if opened else "closed", "doors", (-1, 0, 0),
-                   read_distance=6.0, max_angle=70, area=W * (H - 0.05), object="shipping container", part="doors",
+                   feature=W / 2, max_angle=70, object="shipping container", part="doors",
                    centre=(-L / 2, 0, H / 2)),
         a.evidence("id_panel", "Text Recognition", "container_id", ident.lower(), "id_panel", (0, 1, 0),
-                   read_distance=5.5, max_angle=60, min_unoccluded=0.9, object="shipping container",
+                   feature=0.12, max_angle=60, min_unoccluded=0.9, object="shipping container",
                    part="container number"),
-        a.evidence("defect", "Defect Detection", "defect_type", kind, "defect", (0, s, 0), read_distance=5.5,
+        a.evidence("defect", "Defect Detection", "defect_type", kind, "defect", (0, s, 0), feature=detail,
                    max_angle=60, object="shipping container", part="side wall", face=face),
     ]
     return [a.body()], _target(a, target_id, "shipping_container", ev, cname)
@@ -651,7 +649,7 @@ def bench(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     ev = [
         activity_evidence(fa, "person", activity, "bench", "the person at the bench"),
         spatial,
-        a.evidence("bag", "Attribute Recognition", "part_colour", bag_c, "bag", (0, 0, 1), read_distance=3.5,
+        a.evidence("bag", "Attribute Recognition", "part_colour", bag_c, "bag", (0, 0, 1), feature=0.22,
                    max_angle=75, object="bench", part="bag on the bench" if activity != "lying down" else "bag in front of the bench",
                    asks="colour"),
     ]
@@ -686,10 +684,10 @@ def tent(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     fb, fa = figure(rng, body_id + "_camper", fpos, yaw + math.pi + float(rng.uniform(-0.5, 0.5)), activity, seat_height=0.0)
     ev = [
         a.evidence("flap", "State Recognition", "flap_state", "open" if opened else "closed", "entrance", (1, 0, 0),
-                   read_distance=5.0, max_angle=65, area=0.6 * 1.18, object="tent", part="entrance flap"),
+                   feature=0.6, max_angle=65, object="tent", part="entrance flap"),
         activity_evidence(fa, "camper", activity, "tent", "the person by the tent"),
         a.evidence("backpack", "Attribute Recognition", "part_colour", pack_c, "backpack", (0, 0, 1),
-                   read_distance=3.5, max_angle=75, object="tent", part="backpack by the entrance", asks="colour"),
+                   feature=0.25, max_angle=75, object="tent", part="backpack by the entrance", asks="colour"),
     ]
     return [a.body(), fb], _target(a, target_id, "tent", ev, cname, exclude=("ropes", "backpack"))
 
@@ -741,10 +739,10 @@ def shack(rng, target_id, body_id, position, yaw, colour=None, setting=None):
                     seat_height=0.0)
     ev = [
         a.evidence("door", "State Recognition", "door_state", "open" if opened else "closed", "door", (1, 0, 0),
-                   read_distance=5.0, max_angle=70, area=0.8 * 1.8, object="shack", part="door"),
-        a.evidence("tyres", "Object Counting", "tyre_count", str(n), "tyres", (0, 0, 1), read_distance=8.0,
+                   feature=0.8, max_angle=70, object="shack", part="door"),
+        a.evidence("tyres", "Object Counting", "tyre_count", str(n), "tyres", (0, 0, 1), feature=0.4,
                    max_angle=45, object="shack", items="tyres", where="on the roof"),
-        a.evidence("sign", "Text Recognition", "sign_text", sign_text, "sign", (1, 0, 0), read_distance=5.0,
+        a.evidence("sign", "Text Recognition", "sign_text", sign_text, "sign", (1, 0, 0), feature=0.084,
                    max_angle=60, min_unoccluded=0.9, object="shack", part="painted sign"),
         activity_evidence(fa, "resident", activity, "shack", "the person in front of the shack"),
     ]
@@ -780,19 +778,19 @@ def cabin(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     face = pick(rng, ("left side", "right side", "back"))
     kind = pick(rng, ("crack", "rot"))
     if face == "back":
-        q, tex, nrm = *defect_quad(rng, kind, WOOD, (-L / 2 - 0.01, 0.5, 1.2), (-1, 0, 0), (0, 0, 1), 0.8, 0.7), (-1, 0, 0)
+        q, tex, detail, nrm = *defect_quad(rng, kind, WOOD, (-L / 2 - 0.01, 0.5, 1.2), (-1, 0, 0), (0, 0, 1), 0.8, 0.7), (-1, 0, 0)
     else:
         s = 1 if face == "left side" else -1
-        q, tex, nrm = *defect_quad(rng, kind, WOOD, (-1.2, s * (W / 2 + 0.012), 1.0), (0, s, 0), (0, 0, 1), 0.8, 0.7), (0, s, 0)
+        q, tex, detail, nrm = *defect_quad(rng, kind, WOOD, (-1.2, s * (W / 2 + 0.012), 1.0), (0, s, 0), (0, 0, 1), 0.8, 0.7), (0, s, 0)
     a.add("defect", q, (1, 1, 1), tex)
     activity = pick(rng, ("waving", "crouching", "standing", "lying down"))
     fb, fa = figure(rng, body_id + "_person", a.to_world((L / 2 + 1.6, 1.8, 0)), yaw + math.pi + 0.4, activity)
     ev = [
-        a.evidence("number", "Text Recognition", "house_number", number, "number", (1, 0, 0), read_distance=5.0,
+        a.evidence("number", "Text Recognition", "house_number", number, "number", (1, 0, 0), feature=0.18,
                    max_angle=60, min_unoccluded=0.9, object="cabin", part="number board by the door"),
-        a.evidence("skis", "Object Counting", "ski_count", str(n), "skis", (1, 0, 0), read_distance=5.0,
+        a.evidence("skis", "Object Counting", "ski_count", str(n), "skis", (1, 0, 0), feature=0.09,
                    max_angle=55, object="cabin", items="skis", where="leaning on the front wall"),
-        a.evidence("defect", "Defect Detection", "defect_type", kind, "defect", nrm, read_distance=5.0, max_angle=60,
+        a.evidence("defect", "Defect Detection", "defect_type", kind, "defect", nrm, feature=detail, max_angle=60,
                    object="cabin", part="log wall", face=face),
         activity_evidence(fa, "person", activity, "cabin", "the person in front of the cabin"),
     ]

@@ -116,7 +116,11 @@ def weathered_sheet(colour: tuple, variant: int, rust: float = 0.6, period: int 
     return out
 
 
-def defect_patch(kind: str, base, rng: np.random.Generator, size: int = 128) -> np.ndarray:
+DEFECT_TEXELS = 128
+DEFECT_DETAIL = max(2, DEFECT_TEXELS // 40) / DEFECT_TEXELS   # a crack's stroke, as a share of the patch
+
+
+def defect_patch(kind: str, base, rng: np.random.Generator, size: int = DEFECT_TEXELS) -> np.ndarray:
     """A surface of colour ``base`` with one defect: ``crack`` (dark branching fissure),
     ``rust`` (orange-brown blotches) or ``rot`` (dark, soft stains on wood)."""
     b = np.asarray(rgb8(base), np.float32)

@@ -51,7 +51,10 @@ Example ``scene.yaml``::
             link: plate                      # a part of the body (node name or parts[].name)
             normal: [0, -1, 0]               # out of the readable face
             centre: [0, -3.0, 0.8]           # optional; default: the part's centroid
-            min_pixels: 150                  # optional
+            feature_m: 0.07                  # optional: the answering feature's size (here the glyphs'
+                                             # cap height), judged by the pixel rule of
+                                             # pipeline.world.evidence; without it ...
+            min_pixels: 150                  # ... the part needs this many visible pixels
             max_angle_deg: 60                # optional
             min_unoccluded: 0.8              # optional
           - name: next_to
@@ -89,7 +92,7 @@ _BODY = {"id", "mesh", "parts", "kind", "position", "yaw", "scale", "up", "color
 _PART = {"name", "mesh", "color", "texture"}
 _TARGET = {"id", "category", "body", "colour", "centre", "size", "evidence"}
 _EVIDENCE = {"name", "category", "attribute", "answer", "link", "body", "normal", "centre",
-             "min_pixels", "max_angle_deg", "min_unoccluded", "facts"}
+             "min_pixels", "feature_m", "max_angle_deg", "min_unoccluded", "facts"}
 
 
 class SceneFileError(ValueError):
@@ -352,6 +355,8 @@ def _target(r: _Reader, entry, i: int, bodies: dict[str, Body], max_answer_chars
         kw = {}
         if "min_pixels" in e:
             kw["min_pixels"] = int(r.number(e["min_pixels"], f"{ef}.min_pixels", 0))
+        if "feature_m" in e:
+            kw["feature_m"] = r.number(e["feature_m"], f"{ef}.feature_m", 0.0)
         if "max_angle_deg" in e:
             kw["max_angle_deg"] = r.number(e["max_angle_deg"], f"{ef}.max_angle_deg", 0.0, 90.0)
         if "min_unoccluded" in e:

@@ -180,6 +180,8 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
     records: dict[str, list[dict]] = {p.name: [] for p in policies}
     # Table 3: for each view source, answers of each answerer on the same frozen terminal views
     t3: dict[str, dict[str, list[tuple]]] = {p.name: defaultdict(list) for p in policies if not p.blind}
+    # the same, per question category: {view source: {category: {answerer: [triples]}}}
+    t3_cat: dict[str, dict] = {p.name: defaultdict(lambda: defaultdict(list)) for p in policies if not p.blind}
     plots, gifs = [], []
     by_scene: dict[str, list[int]] = defaultdict(list)
     for i, (ep, _qa) in enumerate(items):
@@ -263,13 +265,13 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
                         records[p.name].append(rec)
                         if p.blind:
                             continue
-                        row = t3[p.name]
-                        row["shared"].append((qa["question"], qa["answer"], ans_shared))
-                        row["blind"].append((qa["question"], qa["answer"], blind_answer))
+                        answers = {"shared": ans_shared, "blind": blind_answer}
                         for h in own_heads:
-                            a = own if h is p else h.answer(rgb_seen, qa["question"])
-                            row[h.name].append((qa["question"], qa["answer"], a))
-                            row[f"{h.name}:blind"].append((qa["question"], qa["answer"], own_blind[h.name]))
+                            answers[h.name] = own if h is p else h.answer(rgb_seen, qa["question"])
+                            answers[f"{h.name}:blind"] = own_blind[h.name]
+                        for col, a in answers.items():
+                            t3[p.name][col].append((qa["question"], qa["answer"], a))
+                            t3_cat[p.name][qa["category"]][col].append((qa["question"], qa["answer"], a))
                     if i in plot_ids:
                         plots.append({"episode": ep["id"], "question": qa["question"],
                                       "target": [float(c) for c in target.centre],
@@ -335,12 +337,17 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
                                   **{h.name: f"{h.name} (own head)" for h in own_heads},
                                   **{f"{h.name}:blind": f"{h.name} (own head), no image" for h in own_heads}},
               "rows": {}}
-    for src, row in t3.items():
+    def t3_cols(row):
         cols = {a: metrics.answer_summary([scored[t] for t in lst]) for a, lst in row.items()}
         seeing = [c for a, c in cols.items() if a != "blind" and not a.endswith(":blind") and c["qas"] is not None]
         cols["mean"] = {"qas": sum(c["qas"] for c in seeing) / len(seeing) if seeing else None,
                         "qac": sum(c["qac"] for c in seeing) / len(seeing) if seeing else None}
-        t3_out["rows"][src] = _round_tree(cols)
+        return _round_tree(cols)
+
+    for src, row in t3.items():
+        t3_out["rows"][src] = t3_cols(row)
+    t3_out["by_category"] = {src: {cat: t3_cols(row) for cat, row in sorted(cats.items())}
+                             for src, cats in t3_cat.items()}
 
     result = {
         "format": FORMAT, "run": m.get("name", ""), "spec_hash": m.get("spec_hash", ""),

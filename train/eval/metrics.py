@@ -8,6 +8,11 @@ target centroid (m) and l_i the path length flown (m):
     TDR = 100/N sum d_i      DT = 1/N sum delta_i      ATL = 1/N sum l_i
     QAS = 1/N sum s_i        QAC = 100/N sum c_i       SSR = 100/N sum d_i c_i
 
+and, next to the paper's SSR, the *evidence-grounded* SSR, ``ssr_evidence = 100/N sum d_i e_i c_i``
+with e_i = 1 when the question's evidence part is legible in the terminal view by the pixel rule
+(``pipeline.world.evidence``): a success that the terminal view's pixels support, not one that
+the question alone, or a guess, made right.
+
 Each is computed per seed; tables report mean +- std over seeds (sample std, ddof=1; 0 with one
 seed). Beside them: the collision rate (% of items whose flight ended in a collision; a collided
 flight's terminal view is its last free pose and is scored like any other, as the paper's
@@ -26,7 +31,7 @@ import math
 
 NAV = ("tdr", "dt", "atl")
 QA = ("qas", "qac")
-ALL = ("ssr", "tdr", "dt", "atl", "qas", "qac", "collision_rate", "ssr_no_collision")
+ALL = ("ssr", "ssr_evidence", "tdr", "dt", "atl", "qas", "qac", "collision_rate", "ssr_no_collision")
 COUNTS = ("unscored", "panel_incomplete")   # item counts, summed over seeds
 
 
@@ -45,11 +50,13 @@ def summarize(records: list[dict], navigates: bool = True) -> dict:
         out["dt"] = sum(r["distance_m"] for r in records) / n
         out["atl"] = sum(r["path_length_m"] for r in records) / n
         out["ssr"] = 100.0 * sum(r["detected"] and r["correct"] for r in records) / n
+        out["ssr_evidence"] = 100.0 * sum(r["detected"] and r["evidence_legible"] and r["correct"]
+                                          for r in records) / n
         out["collision_rate"] = 100.0 * sum(r["collided"] for r in records) / n
         out["ssr_no_collision"] = 100.0 * sum(r["detected"] and r["correct"] and not r["collided"]
                                               for r in records) / n
     else:
-        for k in ("tdr", "dt", "atl", "ssr", "collision_rate", "ssr_no_collision"):
+        for k in ("tdr", "dt", "atl", "ssr", "ssr_evidence", "collision_rate", "ssr_no_collision"):
             out[k] = None
     return out
 
@@ -82,6 +89,9 @@ def per_category(records: list[dict]) -> dict:
                     "qac": 100.0 * sum(r["correct"] for r in rs) / len(rs),
                     "qas": sum(r["score"] for r in rs) / len(rs),
                     "ssr": 100.0 * sum(r["detected"] and r["correct"] for r in rs) / len(rs),
+                    "ssr_evidence": 100.0 * sum(r["detected"] and r["evidence_legible"] and r["correct"]
+                                                for r in rs) / len(rs),
+                    "evidence_legible": 100.0 * sum(r["evidence_legible"] for r in rs) / len(rs),
                     "unscored": sum(not r["scored"] for r in rs)}
     return out
 

@@ -23,8 +23,8 @@ import numpy as np
 
 from .evaluate import EvalResult
 
-T1_COLS = [("ssr", "SSR (%) ↑"), ("tdr", "TDR (%) ↑"), ("dt", "DT (m) ↓"), ("atl", "ATL (m)"),
-           ("qas", "QAS ↑"), ("qac", "QAC (%) ↑")]
+T1_COLS = [("ssr", "SSR (%) ↑"), ("ssr_evidence", "evidence SSR (%) ↑"), ("tdr", "TDR (%) ↑"),
+           ("dt", "DT (m) ↓"), ("atl", "ATL (m)"), ("qas", "QAS ↑"), ("qac", "QAC (%) ↑")]
 
 
 def _ms(v) -> str:
@@ -47,7 +47,8 @@ def table1(metrics: dict) -> str:
     lines.append(f"{metrics['run']} run, split `{metrics['split']}`: {n} items ({metrics['episodes']} episodes, "
                  f"QA per episode: {metrics['qa']}), seeds {len(metrics['seeds'])}; answers of policies without "
                  f"a language head by the {metrics['answerer']}; judges: {', '.join(metrics['judges'])}. "
-                 "\"--\": not applicable (no navigation).")
+                 "Evidence SSR: detected, the question's evidence legible in the terminal view by the pixel "
+                 "rule, and correct. \"--\": not applicable (no navigation).")
     return "\n".join(lines) + "\n"
 
 
@@ -84,6 +85,16 @@ def table3(metrics: dict) -> str:
     lines.append("")
     lines.append("Terminal views held fixed (every seed's); each answerer answers the original question "
                  "from them; the same judge panel scores. The mean leaves out the answerers given no image.")
+    by_cat = t.get("by_category", {})
+    if by_cat:
+        lines += ["", "QAC (%) by question category (items in brackets):", "",
+                  "| View source | Category | " + " | ".join(labels[c] for c in cols[:-1]) + " |",
+                  "| --- | --- |" + " ---: |" * (len(cols) - 1)]
+        for src, cats in by_cat.items():
+            for cat, row in cats.items():
+                cells = [f"{_f(row[c]['qac'], '{:.1f}')} ({row[c].get('items', 0)})" if c in row else "--"
+                         for c in cols[:-1]]
+                lines.append(f"| {src} | {cat} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
