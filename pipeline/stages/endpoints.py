@@ -28,7 +28,7 @@ from ..run_folder import ENDPOINTS
 from ..stage import WORLD_CODE, Stage, source_digest
 from ..views import save_view, view_record
 from ..world import WORLD_READS
-from ..world.evidence import PIXEL_RULES
+from ..world.evidence import PIXEL_RULES, foreshortening
 
 ENDPOINT_CLEARANCE_M = 0.3    # free space around an endpoint beyond the UAV's radius
 
@@ -91,8 +91,7 @@ def evidence_ring(target, spec, camera) -> list[Candidate]:
         for el in ring.elevations_deg:
             for az in ring.azimuths_deg:
                 d_hat = _direction(e.normal, az, el)
-                cos_off = float(np.clip(np.dot(d_hat, np.asarray(e.normal) / np.linalg.norm(e.normal)), 0.0, 1.0))
-                d = camera.focal_px * e.feature_m * cos_off / (rule.legible_px * ring.margin)
+                d = camera.focal_px * e.feature_m * foreshortening(e, d_hat) / (rule.legible_px * ring.margin)
                 d = float(np.clip(max(d, fit), nearest, farthest))
                 out.append(Candidate("evidence", e.name, float(el), float(az), look + d * d_hat, look))
     return out

@@ -7,12 +7,15 @@ declared geometry.
 **The pixel rule.** Every evidence part declares the size of the feature that answers it
 (``EvidencePart.feature_m``): the glyph cap height of a text, the smallest of the items and the
 gaps between them for counting, the width of a crack for a defect, the coloured patch for an
-attribute, the moving part for a state, the person's height for an activity, the neighbour object
-for a spatial question. Seen through the view's camera its size in pixels is
+attribute, the moving part for a state, the person for an activity, the neighbour object for a
+spatial question. Seen through the view's camera its size in pixels is
 
-    feature_px = focal_px * feature_m * cos(angle off the part's normal) / distance
+    feature_px = focal_px * feature_m * shrink / distance
 
-(the foreshortened extent at the part's distance). A view makes a part
+where ``shrink`` is its foreshortening: for a feature along a direction (``feature_axis``: a
+glyph's height is vertical) the sine of the angle between that direction and the line of sight,
+for a feature lying on the part's face the cosine of the angle off the normal; and for a whole
+object (``solid``: a person, a bin) feature_px is the extent of its projection in the view. A view makes a part
 
 - *legible* (a reader of the image would make out the answer: what the terminal view must show)
   when ``feature_px >= PIXEL_RULES[category].legible_px``, the part is at least
@@ -33,8 +36,9 @@ falls back to counting its visible pixels.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+
+import numpy as np
 
 
 @dataclass(frozen=True)
@@ -59,13 +63,22 @@ ANSWERABLE_EXTRA_ANGLE_DEG = 10.0
 FALLBACK_ANSWERABLE_SHARE = 0.25
 
 
-def feature_pixels(feature_m: float, distance: float, focal_px: float, angle_deg: float | None = None) -> float:
-    """The feature's size in pixels, foreshortened by ``angle_deg`` off the normal when given (0
-    when seen edge-on or from behind)."""
-    if distance <= 0 or (angle_deg is not None and not math.isfinite(angle_deg)):
-        return 0.0
-    shrink = 1.0 if angle_deg is None else math.cos(math.radians(min(angle_deg, 90.0)))
-    return max(0.0, focal_px * feature_m * shrink / distance)
+def foreshortening(part, to_camera) -> float:
+    """How much of the part's feature a view along ``to_camera`` (unit vector from the part to
+    the camera) sees: 1 for a solid object, the sine of the angle between its ``feature_axis``
+    and the line of sight, or the cosine of the angle off its normal (0 from behind)."""
+    v = np.asarray(to_camera, dtype=np.float64)
+    if part.solid:
+        return 1.0
+    if part.feature_axis is not None:
+        return float(np.linalg.norm(np.cross(np.asarray(part.feature_axis, dtype=np.float64), v)))
+    n = np.asarray(part.normal, dtype=np.float64)
+    return max(0.0, float(np.dot(n / np.linalg.norm(n), v)))
+
+
+def feature_pixels(feature_m: float, distance: float, focal_px: float) -> float:
+    """A feature's size in pixels at ``distance``, before foreshortening."""
+    return focal_px * feature_m / distance if distance > 0 else 0.0
 
 
 @dataclass
@@ -83,17 +96,23 @@ class PartEvidence:
 
 
 def part_evidence(part, camera, pixels: int, unoccluded: float, angle_deg: float, distance: float,
-                  in_frame: float) -> PartEvidence:
-    """The pixel rule (module docstring) for one evidence part seen in one view."""
+                  in_frame: float, shrink: float = 1.0, extent_px: float | None = None) -> PartEvidence:
+    """The pixel rule (module docstring) for one evidence part seen in one view: ``shrink`` its
+    feature's foreshortening, ``extent_px`` a solid part's projected extent."""
     a_ok = angle_deg <= part.max_angle_deg
-    a_near = angle_deg <= min(89.0, part.max_angle_deg + ANSWERABLE_EXTRA_ANGLE_DEG)
+    a_near = angle_deg <= min(180.0 if part.max_angle_deg >= 90 else 89.0,
+                              part.max_angle_deg + ANSWERABLE_EXTRA_ANGLE_DEG)
     if part.feature_m > 0:
         rule = PIXEL_RULES[part.category]
-        fpx = feature_pixels(part.feature_m, distance, camera.focal_px, angle_deg)
+        if extent_px is not None:
+            fpx = full = extent_px
+        else:
+            full = feature_pixels(part.feature_m, distance, camera.focal_px)
+            fpx = full * max(0.0, shrink)
         legible = (fpx >= rule.legible_px and in_frame >= rule.in_frame_legible and a_ok
                    and unoccluded >= part.min_unoccluded)
-        answerable = (feature_pixels(part.feature_m, distance, camera.focal_px) >= rule.answerable_px
-                      and in_frame >= rule.in_frame_answerable and a_near and unoccluded >= 0.5 * part.min_unoccluded)
+        answerable = (full >= rule.answerable_px and in_frame >= rule.in_frame_answerable and a_near
+                      and unoccluded >= 0.5 * part.min_unoccluded)
     else:
         need = part.min_pixels
         fpx = 0.0

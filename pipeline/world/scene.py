@@ -117,6 +117,10 @@ class EvidencePart:
     feature_m: float = 0.0       # size of the answering feature (m); 0: count pixels instead
     frame_links: tuple[str, ...] = ()   # other links of its body that must be in frame with it
     with_target: bool = False    # the target must be in frame with it too (spatial: both objects)
+    feature_axis: tuple[float, float, float] | None = None   # the feature's direction (world); None: it
+                                 # lies on the face, foreshortened by the angle off the normal
+    solid: bool = False          # the feature is the whole object (a person, a bin): its size in a
+                                 # view is its projected extent, from any side
 
 
 @dataclass

@@ -32,7 +32,7 @@ from PIL import Image
 
 from ..geometry import Camera, Pose
 from .collision import CollisionWorld
-from .evidence import PartEvidence, TargetEvidence, part_evidence
+from .evidence import PartEvidence, TargetEvidence, foreshortening, part_evidence
 from .scene import Body, Part, Scene
 
 # createVisualShape's in-memory mesh limits (pybullet 3.2.7); larger meshes go through an OBJ file.
@@ -421,7 +421,13 @@ class World:
                 angle = math.degrees(math.acos(cosang))
             else:
                 angle = 0.0
-            parts[e.name] = part_evidence(e, camera, vis, unocc, angle, dist, in_frame)
+            extent = None
+            if e.solid:      # the whole object's size in this view: the extent of its projection
+                uv, z = camera.project(pose, inside)
+                uv = uv[z > camera.near]
+                extent = float(np.max(np.ptp(uv, axis=0))) if len(uv) > 1 else 0.0
+            shrink = foreshortening(e, to_cam / dist) if dist > 0 else 0.0
+            parts[e.name] = part_evidence(e, camera, vis, unocc, angle, dist, in_frame, shrink, extent)
         return TargetEvidence(
             target_id=target.id,
             in_frustum=bool(camera.in_frustum(pose, centre[None])[0]),

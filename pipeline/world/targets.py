@@ -101,11 +101,13 @@ class Assembly:
 
     def evidence(self, name: str, category: str, attribute: str, answer: str, link: str, normal,
                  feature: float, max_angle: float = 60.0, min_unoccluded: float = 0.8,
-                 centre=None, frame_links=(), with_target: bool = False, **facts) -> EvidencePart:
+                 centre=None, frame_links=(), with_target: bool = False, axis=None, solid: bool = False,
+                 **facts) -> EvidencePart:
         """An evidence part on link ``link`` whose answering feature is ``feature`` metres (see
-        ``pipeline.world.evidence``: a glyph's cap height, the gap between counted items, ...).
-        It never depends on the answer (an open and a closed door have the same feature), so
-        legibility cannot leak the answer."""
+        ``pipeline.world.evidence``: a glyph's cap height, the gap between counted items, ...),
+        along ``axis`` (body frame; None: on the face) or, ``solid``, the whole object. It never
+        depends on the answer (an open and a closed door have the same feature), so legibility
+        cannot leak the answer."""
         mesh = self.part(link).mesh
         c = mesh.bounds.mean(axis=0) if centre is None else centre
         if len(answer) > MAX_ANSWER_CHARS:
@@ -114,7 +116,9 @@ class Assembly:
                             body_id=self.body_id, link=link, centre=self.to_world(c),
                             normal=self.dir_to_world(normal), feature_m=float(feature),
                             max_angle_deg=float(max_angle), min_unoccluded=float(min_unoccluded),
-                            frame_links=tuple(frame_links), with_target=bool(with_target), facts=dict(facts))
+                            frame_links=tuple(frame_links), with_target=bool(with_target),
+                            feature_axis=None if axis is None else self.dir_to_world(axis), solid=bool(solid),
+                            facts=dict(facts))
 
 
 # ------------------------------------------------------------------------------------------------
@@ -228,17 +232,17 @@ def neighbour_object(rng: np.random.Generator, body_id: str, position, yaw: floa
 
 
 def activity_evidence(fa: Assembly, name: str, activity: str, obj: str, who: str) -> EvidencePart:
-    """A figure's activity: read on its torso and arms; the feature is the person's height, and
-    the whole person (legs and head too) must be in frame."""
-    return fa.evidence(name, "Activity Recognition", "person_activity", activity, "shirt", (0, 0, 1),
-                       feature=PERSON_HEIGHT_M, max_angle=80, min_unoccluded=0.6, frame_links=("legs", "head"),
-                       object=obj, who=who)
+    """A figure's activity: read on its torso and arms; the feature is the whole person, seen
+    from any side (its projected extent), and the whole person (legs and head too) must be in frame."""
+    return fa.evidence(name, "Activity Recognition", "person_activity", activity, "shirt", (1, 0, 0),
+                       feature=PERSON_HEIGHT_M, max_angle=180, min_unoccluded=0.6, frame_links=("legs", "head"),
+                       solid=True, object=obj, who=who)
 
 
 def spatial_evidence(host: Assembly, neigh: Assembly, kind: str, relation: str, obj: str) -> EvidencePart:
     size = float(np.max(np.ptp(neigh.part("object").mesh.vertices, axis=0)))   # how big the object is
     ev = neigh.evidence("neighbour", "Spatial Reasoning", "object_" + relation.replace(" ", "_"), kind, "object",
-                        (0, 0, 1), feature=size, max_angle=80.0, min_unoccluded=0.6, with_target=True,
+                        (0, 0, 1), feature=size, max_angle=180.0, min_unoccluded=0.6, with_target=True, solid=True,
                         object=obj, relation=relation, frame=f"facing the {obj}'s front", neighbour=kind[2:])
     return ev
 
@@ -316,9 +320,9 @@ def car(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     a.add("roof_box", M.box((1.3, 0.75, 0.3), (-0.6, 0, 1.6)), COLOURS[box_c])
     ev = [
         a.evidence("rear_plate", "Text Recognition", "plate_text", plate.lower(), "rear_plate", (-1, 0, 0),
-                   feature=0.07, max_angle=60, min_unoccluded=0.9, object="car", part="rear licence plate"),
+                   feature=0.07, axis=(0, 0, 1), max_angle=60, min_unoccluded=0.9, object="car", part="rear licence plate"),
         a.evidence("hood", "State Recognition", "hood_state", "open" if hood_open else "closed", "hood", (0, 0, 1),
-                   feature=1.35 * math.sin(math.radians(40)), max_angle=70, object="car", part="hood"),
+                   feature=1.35 * math.sin(math.radians(40)), axis=(0, 0, 1), max_angle=70, object="car", part="hood"),
         a.evidence("roof_box", "Attribute Recognition", "part_colour", box_c, "roof_box", (0, 0, 1),
                    feature=0.5, max_angle=70, object="car", part="roof box", asks="colour"),
     ]
@@ -362,7 +366,7 @@ def truck(rng, target_id, body_id, position, yaw, colour=None, setting=None):
         a.evidence("crates", "Object Counting", "crate_count", str(n), "crates", (0, 0, 1), feature=0.36,
                    max_angle=45, min_unoccluded=0.8, object="truck", items="crates", where="in the truck bed"),
         a.evidence("rear_plate", "Text Recognition", "plate_text", plate.lower(), "rear_plate", (-1, 0, 0),
-                   feature=0.07, max_angle=60, min_unoccluded=0.9, object="truck", part="rear licence plate"),
+                   feature=0.07, axis=(0, 0, 1), max_angle=60, min_unoccluded=0.9, object="truck", part="rear licence plate"),
         a.evidence("defect", "Defect Detection", "defect_type", kind, "defect", (0, s, 0), feature=detail,
                    max_angle=60, object="truck", part="cargo bed wall", face=face),
     ]
@@ -469,11 +473,11 @@ def road_sign(rng, target_id, body_id, position, yaw, colour=None, setting=None)
     band_c = pick(rng, ("red", "yellow", "blue", "green", "white", "orange"))
     a.add("band", M.cylinder(0.048, 0.3, (0, 0, 1.1), sections=10), COLOURS[band_c])
     ev = [
-        a.evidence("plate_text", "Text Recognition", "sign_text", plate_text, "plate", (1, 0, 0), feature=0.045,
+        a.evidence("plate_text", "Text Recognition", "sign_text", plate_text, "plate", (1, 0, 0), feature=0.045, axis=(0, 0, 1),
                    max_angle=60, min_unoccluded=0.9, object="road sign", part="plate under the sign"),
         a.evidence("back_defect", "Defect Detection", "defect_type", back_kind, "back_defect", (-1, 0, 0),
                    feature=detail, max_angle=60, object="road sign", part="back of the sign", face="back"),
-        a.evidence("band", "Attribute Recognition", "part_colour", band_c, "band", (1, 0, 0), feature=0.096,
+        a.evidence("band", "Attribute Recognition", "part_colour", band_c, "band", (1, 0, 0), feature=0.096, axis=(0, 0, 1),
                    max_angle=85, object="road sign", part="reflective band on the pole", asks="colour"),
     ]
     return [a.body()], _target(a, target_id, "road_sign", ev, "grey")
@@ -516,8 +520,8 @@ def excavator(rng, target_id, body_id, position, yaw, colour=None, setting=None)
     fb, fa = figure(rng, body_id + "_worker", a.to_world((0.4, 2.6, 0.0)), yaw - math.pi / 2, activity)
     ev = [
         a.evidence("bucket", "State Recognition", "bucket_state", "raised" if raised else "lowered", "bucket", (0, 0, 1),
-                   feature=1.0, max_angle=80, object="excavator", part="bucket"),
-        a.evidence("id_plate", "Text Recognition", "machine_id", ident.lower(), "id_plate", (0, 1, 0), feature=0.15,
+                   feature=1.0, axis=(0, 0, 1), max_angle=80, object="excavator", part="bucket"),
+        a.evidence("id_plate", "Text Recognition", "machine_id", ident.lower(), "id_plate", (0, 1, 0), feature=0.15, axis=(0, 0, 1),
                    max_angle=60, min_unoccluded=0.9, object="excavator", part="machine number on the left side"),
         a.evidence("defect", "Defect Detection", "defect_type", kind, "defect", n, feature=detail, max_angle=60,
                    object="excavator", part="counterweight" if face == "rear" else "engine housing", face=face),
@@ -567,7 +571,7 @@ def wooden_pier(rng, target_id, body_id, position, yaw, colour=None, setting=Non
     ev = [
         a.evidence("crates", "Object Counting", "crate_count", str(n), "crates", (0, 0, 1), feature=0.3,
                    max_angle=45, object="pier", items="crates", where="on the pier"),
-        a.evidence("sign", "Text Recognition", "sign_text", sign_text, "sign", (1, 0, 0), feature=0.08,
+        a.evidence("sign", "Text Recognition", "sign_text", sign_text, "sign", (1, 0, 0), feature=0.08, axis=(0, 0, 1),
                    max_angle=60, min_unoccluded=0.9, object="pier", part="sign at the end of the pier"),
         a.evidence("post_defect", "Defect Detection", "defect_type", kind, "post_defect", (0, s, 0), feature=detail,
                    max_angle=60, object="pier", part="post", face=side),
@@ -607,10 +611,10 @@ def shipping_container(rng, target_id, body_id, position, yaw, colour=None, sett
     a.add("defect", q, (1, 1, 1), tex)
     ev = [
         a.evidence("doors", "State Recognition", "door_state", "open" if opened else "closed", "doors", (-1, 0, 0),
-                   feature=W / 2, max_angle=70, object="shipping container", part="doors",
+                   feature=W / 2, axis=(0, 1, 0), max_angle=70, object="shipping container", part="doors",
                    centre=(-L / 2, 0, H / 2)),
         a.evidence("id_panel", "Text Recognition", "container_id", ident.lower(), "id_panel", (0, 1, 0),
-                   feature=0.12, max_angle=60, min_unoccluded=0.9, object="shipping container",
+                   feature=0.12, axis=(0, 0, 1), max_angle=60, min_unoccluded=0.9, object="shipping container",
                    part="container number"),
         a.evidence("defect", "Defect Detection", "defect_type", kind, "defect", (0, s, 0), feature=detail,
                    max_angle=60, object="shipping container", part="side wall", face=face),
@@ -684,7 +688,7 @@ def tent(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     fb, fa = figure(rng, body_id + "_camper", fpos, yaw + math.pi + float(rng.uniform(-0.5, 0.5)), activity, seat_height=0.0)
     ev = [
         a.evidence("flap", "State Recognition", "flap_state", "open" if opened else "closed", "entrance", (1, 0, 0),
-                   feature=0.6, max_angle=65, object="tent", part="entrance flap"),
+                   feature=1.2, axis=(0, 0, 1), max_angle=65, object="tent", part="entrance flap"),
         activity_evidence(fa, "camper", activity, "tent", "the person by the tent"),
         a.evidence("backpack", "Attribute Recognition", "part_colour", pack_c, "backpack", (0, 0, 1),
                    feature=0.25, max_angle=75, object="tent", part="backpack by the entrance", asks="colour"),
@@ -739,10 +743,10 @@ def shack(rng, target_id, body_id, position, yaw, colour=None, setting=None):
                     seat_height=0.0)
     ev = [
         a.evidence("door", "State Recognition", "door_state", "open" if opened else "closed", "door", (1, 0, 0),
-                   feature=0.8, max_angle=70, object="shack", part="door"),
+                   feature=0.8, axis=(0, 1, 0), max_angle=70, object="shack", part="door"),
         a.evidence("tyres", "Object Counting", "tyre_count", str(n), "tyres", (0, 0, 1), feature=0.4,
                    max_angle=45, object="shack", items="tyres", where="on the roof"),
-        a.evidence("sign", "Text Recognition", "sign_text", sign_text, "sign", (1, 0, 0), feature=0.084,
+        a.evidence("sign", "Text Recognition", "sign_text", sign_text, "sign", (1, 0, 0), feature=0.084, axis=(0, 0, 1),
                    max_angle=60, min_unoccluded=0.9, object="shack", part="painted sign"),
         activity_evidence(fa, "resident", activity, "shack", "the person in front of the shack"),
     ]
@@ -786,9 +790,9 @@ def cabin(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     activity = pick(rng, ("waving", "crouching", "standing", "lying down"))
     fb, fa = figure(rng, body_id + "_person", a.to_world((L / 2 + 1.6, 1.8, 0)), yaw + math.pi + 0.4, activity)
     ev = [
-        a.evidence("number", "Text Recognition", "house_number", number, "number", (1, 0, 0), feature=0.18,
+        a.evidence("number", "Text Recognition", "house_number", number, "number", (1, 0, 0), feature=0.18, axis=(0, 0, 1),
                    max_angle=60, min_unoccluded=0.9, object="cabin", part="number board by the door"),
-        a.evidence("skis", "Object Counting", "ski_count", str(n), "skis", (1, 0, 0), feature=0.09,
+        a.evidence("skis", "Object Counting", "ski_count", str(n), "skis", (1, 0, 0), feature=0.09, axis=(0, 1, 0),
                    max_angle=55, object="cabin", items="skis", where="leaning on the front wall"),
         a.evidence("defect", "Defect Detection", "defect_type", kind, "defect", nrm, feature=detail, max_angle=60,
                    object="cabin", part="log wall", face=face),
