@@ -3,8 +3,10 @@
 ``build(question, cfg, cache_path)`` gives the annotator for one question of
 ``AnnotatorsConfig`` (``visibility``, ``qa_generation``, ``qa_verification``,
 ``counterfactual``, ``answerer``); ``build_panel(cfg, cache_path)`` the answer-judge panel.
-Backends: ``oracle`` (the scene's ground truth, offline; ``annotators.oracle``) and ``vlm`` (an
-OpenAI-compatible chat-completions server; ``annotators.vlm``). ``cache_path`` is the SQLite
+Backends: ``oracle`` (the scene's ground truth, offline; ``annotators.oracle``), ``vlm`` (an
+OpenAI-compatible chat-completions server; ``annotators.vlm``) and ``ocr`` (an OCR reader on the
+view's pixels deciding Text Recognition together with the oracle's geometry; ``annotators.ocr``;
+``qa_verification``, ``counterfactual`` and ``answerer`` only). ``cache_path`` is the SQLite
 response cache of the VLM backend (ignored by the oracle); ``None`` disables caching.
 """
 from __future__ import annotations
@@ -13,7 +15,7 @@ from pathlib import Path
 
 from .base import (QA, Answerer, CounterfactualChecker, Judge, PanelScore, QAGenerator,
                    QAVerifier, Verdict, View, VisibilityAnnotator)
-from .config import QUESTIONS, AnnotatorConfig, AnnotatorsConfig, JudgePanelConfig, preflight
+from .config import OCR_QUESTIONS, QUESTIONS, AnnotatorConfig, AnnotatorsConfig, JudgePanelConfig, preflight
 
 __all__ = ["QA", "View", "Verdict", "PanelScore", "VisibilityAnnotator", "QAGenerator",
            "QAVerifier", "CounterfactualChecker", "Answerer", "Judge", "AnnotatorConfig",
@@ -25,6 +27,11 @@ _ORACLES = {
     "qa_verification": "OracleQAVerifier",
     "counterfactual": "OracleCounterfactual",
     "answerer": "OracleAnswerer",
+}
+_OCRS = {
+    "qa_verification": "OCRQAVerifier",
+    "counterfactual": "OCRCounterfactual",
+    "answerer": "OCRAnswerer",
 }
 _VLMS = {
     "visibility": "VLMVisibility",
@@ -42,11 +49,20 @@ def build(question: str, cfg: AnnotatorConfig, cache_path: Path | None = None):
     if cfg.backend == "oracle":
         from . import oracle
         return getattr(oracle, _ORACLES[question])()
+    if cfg.backend == "ocr":
+        if question not in _OCRS:
+            raise ValueError(f"annotators.{question}.backend: 'ocr' answers only {', '.join(OCR_QUESTIONS)} "
+                             f"(it reads text in a view); use oracle or vlm for {question}")
+        from . import ocr
+        return getattr(ocr, _OCRS[question])()
     from . import vlm
     return getattr(vlm, _VLMS[question])(cfg, cache_path)
 
 
 def build_judge(cfg: AnnotatorConfig, cache_path: Path | None = None, semantic: bool = False) -> Judge:
+    if cfg.backend == "ocr":
+        raise ValueError("annotators.judges: backend 'ocr' reads text in views and cannot score answers; "
+                         "use oracle or vlm judges")
     if cfg.backend == "oracle":
         from .judges import OfflineJudge
         if semantic:

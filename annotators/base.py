@@ -52,8 +52,11 @@ class Verdict:
     label: str = ""                  # e.g. "fully" | "partially" | "invisible"; an answer text
     score: float = 0.0
     reason: str = ""
-    source: str = ""                 # "oracle" | "vlm:<model>" | ...
+    source: str = ""                 # "oracle" | "vlm:<model>" | "ocr" | ...
     failed: bool = False             # could not answer: recorded by the unit, never accepted
+    # the separate verdicts behind a combined one, e.g. the OCR backend's
+    # {"geometry": bool, "reader": bool, "read": "<text it read>"}; empty for single-judge backends
+    checks: dict = field(default_factory=dict)
 
     @staticmethod
     def failure(reason: str, source: str) -> "Verdict":

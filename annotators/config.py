@@ -17,14 +17,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-BACKENDS = ("oracle", "vlm")
+BACKENDS = ("oracle", "vlm", "ocr")
+# the questions the OCR backend answers (it reads text; everything else is the oracle's or a VLM's)
+OCR_QUESTIONS = ("qa_verification", "counterfactual", "answerer")
 
 
 @dataclass(frozen=True)
 class AnnotatorConfig:
     """One question's annotator."""
 
-    backend: str = "oracle"          # "oracle" (scene ground truth, offline) | "vlm" (chat API)
+    backend: str = "oracle"          # "oracle" (scene ground truth, offline) | "vlm" (chat API) |
+                                     # "ocr" (an OCR reader on the pixels with the oracle's geometry;
+                                     # qa_verification, counterfactual and answerer only)
     model: str = ""                  # model name the server knows, e.g. "Qwen/Qwen3-VL-8B-Instruct"
     endpoint: str = ""               # base URL of an OpenAI-compatible API, e.g. http://127.0.0.1:8000/v1
     api_key_env: str = ""            # name of the environment variable holding the key ("" = none)
@@ -65,13 +69,16 @@ class AnnotatorConfig:
 
     @property
     def source(self) -> str:
-        return "oracle" if self.backend == "oracle" else f"vlm:{self.model}"
+        return self.backend if self.backend in ("oracle", "ocr") else f"vlm:{self.model}"
 
     def identity(self) -> dict:
         """The fields that can change an answer (for provenance keys). Where and how fast the
         model is reached (endpoint, key, concurrency, timeouts, retries) cannot."""
         if self.backend == "oracle":
             return {"backend": "oracle"}
+        if self.backend == "ocr":
+            from .ocr import identity
+            return identity()
         return {"backend": self.backend, "model": self.model, "temperature": self.temperature,
                 "json_schema": self.json_schema, "max_tokens": self.max_tokens,
                 "jpeg_quality": self.jpeg_quality}
@@ -110,7 +117,8 @@ QUESTIONS = ("visibility", "qa_generation", "qa_verification", "counterfactual",
 
 
 def preflight(cfg: AnnotatorsConfig, questions: tuple[str, ...] = QUESTIONS + ("judges",)) -> None:
-    """Fail before any work starts: every VLM annotator's key variable must be set.
+    """Fail before any work starts: every VLM annotator's key variable must be set, and every OCR
+    annotator must answer a question it can and find its package installed.
 
     Raises ValueError("annotators.<question>.api_key_env: ...") naming the field.
     """
@@ -121,3 +129,10 @@ def preflight(cfg: AnnotatorsConfig, questions: tuple[str, ...] = QUESTIONS + ("
     for where, c in named:
         if c.backend == "vlm" and c.api_key_env and c.api_key_env not in os.environ:
             raise ValueError(f"annotators.{where}.api_key_env: environment variable {c.api_key_env} is not set")
+        if c.backend == "ocr":
+            if where not in OCR_QUESTIONS:
+                raise ValueError(f"annotators.{where}.backend: 'ocr' answers only {', '.join(OCR_QUESTIONS)}")
+            from .ocr import available
+            why = available()
+            if why:
+                raise ValueError(f"annotators.{where}.backend: {why}")

@@ -57,7 +57,7 @@ def test_textures_are_deterministic_and_carry_their_content():
         img = T.material(name)
         assert img.shape == (128, 128, 3) and img.dtype == np.uint8 and img.std() > 1.0
     a, b = T.licence_plate("AB1 23C"), T.licence_plate("AB1 23D")
-    assert a.shape == (64, 256, 3) and not np.array_equal(a, b)
+    assert a.shape == (66, 312, 3) and not np.array_equal(a, b)
     assert np.array_equal(T.defect_patch("rust", (0.5, 0.5, 0.5), np.random.default_rng(3)),
                           T.defect_patch("rust", (0.5, 0.5, 0.5), np.random.default_rng(3)))
     rust = T.defect_patch("rust", (0.5, 0.5, 0.5), np.random.default_rng(3)).astype(int)

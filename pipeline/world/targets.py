@@ -314,7 +314,7 @@ def car(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     a.add("lights", [M.box((0.04, 0.3, 0.12), (L / 2, s * 0.6, 0.75)) for s in (-1, 1)]
           + [M.box((0.04, 0.25, 0.12), (-L / 2, s * 0.65, 0.78)) for s in (-1, 1)], (0.95, 0.9, 0.6))
     plate = _code(rng, "LLD DDL")
-    a.add("rear_plate", M.quad((-L / 2 - 0.01, 0, 0.55), (-1, 0, 0), (0, 0, 1), 0.52, 0.13), (1, 1, 1),
+    a.add("rear_plate", M.quad((-L / 2 - 0.01, 0, 0.55), (-1, 0, 0), (0, 0, 1), 0.52, 0.11), (1, 1, 1),
           T.licence_plate(plate))
     # hood: hinged at its rear edge (x = 0.7), open means raised 40 degrees
     hood_open = bool(rng.random() < 0.5)
@@ -361,7 +361,7 @@ def truck(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     crates = [M.box((0.62, 0.62, 0.5), (slots[i][0], slots[i][1], 1.4), textured=True) for i in chosen]
     a.add("crates", crates, (1, 1, 1), T.material("wood", 1))
     plate = _code(rng, "LL DDDD")
-    a.add("rear_plate", M.quad((x0 - 0.01, 0, 1.45), (-1, 0, 0), (0, 0, 1), 0.6, 0.15), (1, 1, 1),
+    a.add("rear_plate", M.quad((x0 - 0.01, 0, 1.45), (-1, 0, 0), (0, 0, 1), 0.52, 0.11), (1, 1, 1),
           T.licence_plate(plate))
     face = pick(rng, ("left side", "right side"))
     kind = pick(rng, ("rust", "crack"))
@@ -473,9 +473,9 @@ def road_sign(rng, target_id, body_id, position, yaw, colour=None, setting=None)
     q, tex = defect_quad(rng, back_kind, (0.6, 0.6, 0.62), (-0.027, 0, 2.35), (-1, 0, 0), (0, 0, 1), 0.6, 0.6)
     a.add("back_defect", q, (1, 1, 1), tex)
     plate_text = pick(rng, SIGN_PLATES)
-    a.add("plate", M.quad((0.035, 0, 1.83), (1, 0, 0), (0, 0, 1), 0.6, 0.2), (1, 1, 1),
-          T.text_panel(plate_text, (192, 64)))
-    a.add("plate_back", M.box((0.04, 0.6, 0.2), (0.0, 0, 1.83)), (0.6, 0.6, 0.62))
+    a.add("plate", M.quad((0.062, 0, 1.83), (1, 0, 0), (0, 0, 1), 0.6, 0.2), (1, 1, 1),
+          T.text_texture("sign_plate", plate_text))
+    a.add("plate_back", M.box((0.02, 0.6, 0.2), (0.05, 0, 1.83)), (0.6, 0.6, 0.62))
     band_c = pick(rng, ("red", "yellow", "blue", "green", "white", "orange"))
     a.add("band", M.cylinder(0.048, 0.3, (0, 0, 1.1), sections=10), COLOURS[band_c])
     ev = [
@@ -512,7 +512,7 @@ def excavator(rng, target_id, body_id, position, yaw, colour=None, setting=None)
           (0.3, 0.3, 0.3))
     ident = _code(rng, "ex DDD")
     a.add("id_plate", M.quad((-1.3, 1.155, 1.35), (0, 1, 0), (0, 0, 1), 0.9, 0.28), (1, 1, 1),
-          T.text_panel(ident, (256, 80), bg=(0.95, 0.95, 0.9)))
+          T.text_texture("machine_id", ident))
     face = pick(rng, ("rear", "right side"))
     kind = pick(rng, ("rust", "crack"))
     if face == "rear":
@@ -560,7 +560,7 @@ def wooden_pier(rng, target_id, body_id, position, yaw, colour=None, setting=Non
     sign_text = pick(rng, PIER_SIGNS)
     a.add("sign_post", M.box((0.1, 0.1, 1.4), (L / 2 - 0.2, -W / 2 + 0.3, deck + 0.7)), WOOD)
     a.add("sign", M.quad((L / 2 - 0.2 + 0.055, -W / 2 + 0.3, deck + 1.2), (1, 0, 0), (0, 0, 1), 0.8, 0.35), (1, 1, 1),
-          T.text_panel(sign_text, (192, 80), bg=(0.96, 0.94, 0.85), fg=(0.1, 0.2, 0.5)))
+          T.text_texture("pier_sign", sign_text))
     n = int(rng.integers(1, 6))
     spots = [(x, y) for x in (-1.5, -0.7, 0.1, 0.9, 1.7) for y in (0.6,)]
     order = rng.permutation(len(spots))[:n]
@@ -609,7 +609,8 @@ def shipping_container(rng, target_id, body_id, position, yaw, colour=None, sett
         leaves.append(leaf)
     a.add("doors", leaves, (1, 1, 1), T.corrugated(tuple(0.9 * v for v in col), (64, 64), 8))
     a.add("id_panel", M.quad((L / 2 - 1.2, W / 2 + 0.01, H - 0.35), (0, 1, 0), (0, 0, 1), 1.5, 0.3), (1, 1, 1),
-          T.text_panel(ident, (320, 64), fg=(0.95, 0.95, 0.95), bg=tuple(0.7 * v for v in col), border=None))
+          T.text_texture("container_id", ident, bg=tuple(0.7 * v for v in col),
+                         fg=DARK if cname == "white" else (0.95, 0.95, 0.95)))
     face = pick(rng, ("left side", "right side"))
     kind = pick(rng, ("rust", "crack"))
     s = 1 if face == "left side" else -1
@@ -734,7 +735,7 @@ def shack(rng, target_id, body_id, position, yaw, colour=None, setting=None):
         a.add("door", leaf, (0.45, 0.3, 0.18))
     sign_text = pick(rng, SHOP_SIGNS)
     a.add("sign", M.quad((L / 2 + 0.02, -0.7, 1.75), (1, 0, 0), (0, 0, 1), 1.0, 0.35), (1, 1, 1),
-          T.text_panel(sign_text, (224, 80), fg=(0.7, 0.05, 0.05), bg=(0.95, 0.92, 0.8)))
+          T.text_texture("shop_sign", sign_text))
     n = int(rng.integers(1, 6))
     spots = [(x, y) for x in (-0.9, 0.1, 1.0) for y in (-0.7, 0.7)]
     order = sorted(rng.permutation(len(spots))[:n].tolist())
@@ -778,7 +779,7 @@ def cabin(rng, target_id, body_id, position, yaw, colour=None, setting=None):
                       M.quad((0, -W / 2 - 0.01, 1.5), (0, -1, 0), (0, 0, 1), 1.0, 0.8)], GLASS)
     number = str(int(rng.integers(2, 60)))
     a.add("number", M.quad((L / 2 + 0.012, 1.6, 2.05), (1, 0, 0), (0, 0, 1), 0.45, 0.3), (1, 1, 1),
-          T.text_panel(number, (96, 64), bg=(0.1, 0.25, 0.55), fg=(0.95, 0.95, 0.95)))
+          T.text_texture("house_number", number))
     n = int(rng.integers(1, 5))
     skis = []
     for i in range(n):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import zlib
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -40,7 +41,8 @@ def _put_centred(img: np.ndarray, text: str, box, colour, font=FONT_BOLD, thickn
 
 def text_panel(text: str, size=(256, 64), fg=(0.05, 0.05, 0.05), bg=(0.95, 0.95, 0.95),
                border=(0.1, 0.1, 0.1), margin: float = 0.12) -> np.ndarray:
-    """A rectangular panel with ``text`` filling it: licence plates, ID plates, shop signs."""
+    """A rectangular panel with ``text`` as large as fits (a generic label; the evidence text
+    of the target library uses ``text_texture`` and its fixed ``TEXT_STYLES`` instead)."""
     w, h = size
     img = np.empty((h, w, 3), np.uint8)
     img[:] = rgb8(bg)
@@ -52,12 +54,161 @@ def text_panel(text: str, size=(256, 64), fg=(0.05, 0.05, 0.05), bg=(0.95, 0.95,
     return img
 
 
-def licence_plate(text: str) -> np.ndarray:
-    """A white plate with a blue band on the left and black characters."""
-    img = text_panel(text, (256, 64), margin=0.14)
-    img[6:58, 6:30] = rgb8((0.1, 0.2, 0.65))
-    _put_centred(img, text.upper(), (36, 8, 250, 56), (0.05, 0.05, 0.05))
+# ------------------------------------------------------------------------------------------------
+# evidence text: fixed glyph sizes, as on real plates and signs
+
+@dataclass(frozen=True)
+class TextStyle:
+    """The design of a text texture carrying a Text Recognition answer.
+
+    Real plates and signs have one glyph size whatever they say, so a style fixes the glyph cap
+    height (``cap_share`` of the texture's height) rather than fitting each text to the panel:
+    how large the answer's glyphs are, and so from how far it can be read, never depends on the
+    answer. A text too wide for the style is an error (the target vocabularies are checked by
+    the tests). ``size`` is (width, height) in texels and must have its quad's aspect ratio, so
+    glyphs are never stretched. ``text_box`` is where the text may go, as shares
+    (x0, y0, x1, y1) of the texture; ``band`` a coloured strip over ``band_box`` (the EU band
+    of a licence plate). Strokes are ``stroke`` x the cap height thick (bold, so that thin
+    strokes do not vanish when the renderer samples the texture from afar).
+    """
+
+    size: tuple[int, int]
+    cap_share: float
+    fg: tuple = (0.05, 0.05, 0.05)
+    bg: tuple = (0.95, 0.95, 0.95)
+    border: tuple | None = (0.1, 0.1, 0.1)
+    text_box: tuple[float, float, float, float] = (0.04, 0.0, 0.96, 1.0)
+    band: tuple | None = None
+    band_box: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    stroke: float = 1.0 / 7.0
+
+    @property
+    def cap_px(self) -> int:
+        """Glyph cap height in texels (the height of an "H")."""
+        return int(round(self.cap_share * self.size[1]))
+
+    @property
+    def glyph_share(self) -> float:
+        """The drawn glyph cap height as a share of the texture's height. A part's cap height in
+        metres is ``glyph_share`` x its quad's height (``glyph_cap_height``)."""
+        return self.cap_px / self.size[1]
+
+    def glyph_cap_height(self, quad_height_m: float) -> float:
+        """Glyph cap height in metres on a quad ``quad_height_m`` tall."""
+        return self.glyph_share * float(quad_height_m)
+
+
+# (width, height) of each style has its quad's aspect ratio (the quads are in targets.py); the
+# cap heights are what fits the widest text of each vocabulary in the text box
+TEXT_STYLES: dict[str, TextStyle] = {
+    # EU plate 0.52 x 0.11 m: 70 mm glyphs right of a 33 mm blue band ("WW8 88W" fits)
+    "licence_plate": TextStyle((312, 66), 42 / 66, text_box=(0.08, 0.0, 0.988, 1.0),
+                               band=(0.1, 0.2, 0.65), band_box=(0.012, 0.06, 0.075, 0.94)),
+    # supplementary plate under a road sign, 0.6 x 0.2 m: 45 mm glyphs ("residents only" fits)
+    "sign_plate": TextStyle((360, 120), 27 / 120, text_box=(0.03, 0.0, 0.97, 1.0)),
+    # an excavator's machine number, 0.9 x 0.28 m, 150 mm glyphs
+    "machine_id": TextStyle((270, 84), 45 / 84, bg=(0.95, 0.95, 0.9)),
+    # the sign at a pier's end, 0.8 x 0.35 m, 80 mm glyphs ("boats only" fits)
+    "pier_sign": TextStyle((320, 140), 32 / 140, fg=(0.1, 0.2, 0.5), bg=(0.96, 0.94, 0.85)),
+    # a container number painted on a darker panel, 1.5 x 0.3 m, 120 mm glyphs, no frame
+    "container_id": TextStyle((400, 80), 32 / 80, fg=(0.95, 0.95, 0.95), bg=(0.5, 0.1, 0.1), border=None,
+                              text_box=(0.03, 0.0, 0.97, 1.0)),
+    # a shack's painted shop sign, 1.0 x 0.35 m, 84 mm glyphs ("phone repair" fits)
+    "shop_sign": TextStyle((320, 112), 27 / 112, fg=(0.7, 0.05, 0.05), bg=(0.95, 0.92, 0.8)),
+    # a cabin's house number board, 0.45 x 0.3 m, 180 mm glyphs
+    "house_number": TextStyle((135, 90), 54 / 90, fg=(0.95, 0.95, 0.95), bg=(0.1, 0.25, 0.55)),
+}
+
+
+@dataclass(frozen=True)
+class TextLayout:
+    """Where ``text_texture`` draws a text: OpenCV font scale and stroke thickness, baseline
+    origin, and the cap height and ink width of the text in texels."""
+
+    text: str
+    scale: float
+    thickness: int
+    org: tuple[int, int]
+    cap_px: int
+    width_px: int
+
+
+def _ink_columns(text: str, font: int, scale: float, thickness: int) -> tuple[int, int]:
+    """First ink column (from the drawing origin) and ink width of ``text`` at ``scale``."""
+    (w, h), base = cv2.getTextSize(text, font, scale, thickness)
+    pad = 2 * thickness + 4
+    img = np.zeros((h + base + 2 * pad, w + 2 * pad), np.uint8)
+    cv2.putText(img, text, (pad, h + pad), font, scale, 255, thickness, cv2.LINE_AA)
+    cols = np.nonzero((img >= 128).any(axis=0))[0]
+    return (int(cols.min()) - pad, int(cols.max() - cols.min() + 1)) if cols.size else (0, 0)
+
+
+def _ink_height(text: str, font: int, scale: float, thickness: int) -> int:
+    """Rows of ``text``'s ink (coverage of at least half a texel) drawn at ``scale``."""
+    (w, h), base = cv2.getTextSize(text, font, scale, thickness)
+    img = np.zeros((h + base + 4 * thickness + 8, w + 4 * thickness + 8), np.uint8)
+    cv2.putText(img, text, (2 * thickness + 4, h + 2 * thickness + 4), font, scale, 255, thickness, cv2.LINE_AA)
+    rows = np.nonzero((img >= 128).any(axis=1))[0]
+    return int(rows.max() - rows.min() + 1) if rows.size else 0
+
+
+@functools.lru_cache(maxsize=64)
+def _scale_for_cap(font: int, cap_px: int, thickness: int) -> float:
+    """The font scale at which an "H" is ``cap_px`` texels tall, measured by drawing it (the cap
+    height is linear in the scale; how the stroke adds to it depends on the OpenCV version)."""
+    h1, h2 = _ink_height("H", font, 10.0, thickness), _ink_height("H", font, 20.0, thickness)
+    a = (h2 - h1) / 10.0
+    scale = (cap_px - (h1 - 10.0 * a)) / a
+    for _ in range(8):     # settle the rounding of the rasteriser to the exact texel count
+        got = _ink_height("H", font, scale, thickness)
+        if got == cap_px:
+            break
+        scale *= cap_px / got if got else 1.1
+    return float(scale)
+
+
+def text_layout(style: TextStyle, text: str, font: int = FONT_BOLD) -> TextLayout:
+    """The one home of evidence-text geometry: glyphs ``style.cap_px`` texels tall (an "H",
+    measured on the drawn ink), the text's ink centred in the style's ``text_box``. Raises
+    ValueError when ``text`` is too wide for the style."""
+    w, h = style.size
+    cap = style.cap_px
+    th = max(1, int(round(cap * style.stroke)))
+    scale = _scale_for_cap(font, cap, th)
+    text = text.upper()
+    left, ink_w = _ink_columns(text, font, scale, th)
+    x0, y0, x1, y1 = (v * s for v, s in zip(style.text_box, (w, h, w, h)))
+    if ink_w > x1 - x0:
+        raise ValueError(f"text {text!r} is {ink_w} texels wide at a {cap}-texel cap height; the style's text box "
+                         f"is {int(x1 - x0)} texels ({w} x {h} texture)")
+    # the ink of an "H" spans the rows org_y - cap .. org_y - 1: centre it on the box
+    org = (int(round(x0 + (x1 - x0 - ink_w) / 2 - left)), int(round((y0 + y1 + cap) / 2)))
+    return TextLayout(text=text, scale=scale, thickness=th, org=org, cap_px=cap, width_px=ink_w)
+
+
+def text_texture(style: TextStyle | str, text: str, **colours) -> np.ndarray:
+    """The texture of an evidence text in ``style`` (a ``TextStyle`` or a ``TEXT_STYLES`` name);
+    ``colours`` (fg, bg, border, band) override the style's."""
+    st = TEXT_STYLES[style] if isinstance(style, str) else style
+    if colours:
+        st = replace(st, **colours)
+    w, h = st.size
+    img = np.empty((h, w, 3), np.uint8)
+    img[:] = rgb8(st.bg)
+    if st.border is not None:
+        t = max(2, h // 33)
+        cv2.rectangle(img, (t // 2, t // 2), (w - 1 - t // 2, h - 1 - t // 2), rgb8(st.border), t)
+    if st.band is not None:
+        bx0, by0, bx1, by1 = (int(round(v * s)) for v, s in zip(st.band_box, (w, h, w, h)))
+        img[by0:by1, bx0:bx1] = rgb8(st.band)
+    lay = text_layout(st, text)
+    cv2.putText(img, lay.text, lay.org, FONT_BOLD, lay.scale, rgb8(st.fg), lay.thickness, cv2.LINE_AA)
     return img
+
+
+def licence_plate(text: str) -> np.ndarray:
+    """An EU-style plate: white, a blue band at the left, black characters drawn once."""
+    return text_texture("licence_plate", text)
 
 
 def sign_face(shape: str, text: str, size: int = 128) -> np.ndarray:
