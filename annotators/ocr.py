@@ -207,14 +207,14 @@ def tokens(text: str) -> list[str]:
 def reads_answer(readings, answer: str) -> bool:
     """Whether a reading says ``answer``: the one matching rule of the OCR backend.
 
-    ``readings`` is a list of ``Reading`` (joined in reading order) or a string. Case, spaces
+    ``readings`` is a list of ``Reading`` (put in reading order and joined) or a string. Case, spaces
     and punctuation are ignored; the answer's characters must appear in order, contiguously,
     and as a run of whole words of the reading: "HN476U" and "HN4 76U" both say "hn4 76u",
     "RMGU 4222" does not say "rmgu 422238" and "50" does not say "5". No wrong character is
     accepted (no edit distance, no look-alike substitution: the plates' alphabet has no I, O or
     Q to confuse with digits).
     """
-    text = readings if isinstance(readings, str) else " ".join(r.text for r in readings)
+    text = readings if isinstance(readings, str) else " ".join(r.text for r in reading_order(list(readings)))
     want = "".join(tokens(answer))
     if not want:
         return False
