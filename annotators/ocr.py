@@ -123,12 +123,13 @@ def identity(cfg: ReaderConfig | None = None) -> dict:
     return {"backend": "ocr", "engine": f"{PACKAGE} {version}", "reader": asdict(cfg or ReaderConfig())}
 
 
-_ENGINES: dict[tuple, object] = {}
+_ENGINES: dict[tuple, tuple[object, threading.Lock]] = {}
 _LOCK = threading.Lock()
 
 
 def _engine(cfg: ReaderConfig):
-    """The process's RapidOCR engine for ``cfg``'s engine settings, built on first use."""
+    """The process's RapidOCR engine for ``cfg``'s engine settings, built on first use, with the
+    lock its calls take (a call sets the engine's thresholds before it runs)."""
     key = (cfg.det_side, cfg.threads)
     eng = _ENGINES.get(key)
     if eng is not None:
@@ -141,9 +142,9 @@ def _engine(cfg: ReaderConfig):
                 raise OCRUnavailable(
                     f"annotators.ocr: the OCR reader needs the package {PACKAGE} "
                     f"(pip install {PACKAGE}=={PACKAGE_VERSION}); importing it failed: {e}") from e
-            _ENGINES[key] = RapidOCR(intra_op_num_threads=cfg.threads, inter_op_num_threads=cfg.threads,
-                                     det_limit_side_len=cfg.det_side, det_limit_type="min",
-                                     print_verbose=False)
+            engine = RapidOCR(intra_op_num_threads=cfg.threads, inter_op_num_threads=cfg.threads,
+                              det_limit_side_len=cfg.det_side, det_limit_type="min", print_verbose=False)
+            _ENGINES[key] = (engine, threading.Lock())
     return _ENGINES[key]
 
 
@@ -166,8 +167,10 @@ def read_text(rgb: np.ndarray, cfg: ReaderConfig | None = None) -> list[Reading]
     if rgb.ndim != 3 or rgb.shape[2] < 3 or rgb.dtype != np.uint8:
         raise ValueError(f"read_text: expected an (H, W, 3) uint8 RGB image, got {rgb.shape} {rgb.dtype}")
     img, scale, pad = prepare(rgb, cfg)
-    result, _ = _engine(cfg)(img, use_cls=cfg.use_angle_cls, text_score=cfg.min_confidence,
-                             box_thresh=cfg.box_thresh, unclip_ratio=cfg.unclip_ratio)
+    engine, lock = _engine(cfg)
+    with lock:
+        result, _ = engine(img, use_cls=cfg.use_angle_cls, text_score=cfg.min_confidence,
+                           box_thresh=cfg.box_thresh, unclip_ratio=cfg.unclip_ratio)
     out = []
     for box, text, conf in result or ():
         b = np.asarray(box, dtype=np.float64) / scale - pad
@@ -204,21 +207,28 @@ def tokens(text: str) -> list[str]:
     return re.findall(r"[0-9A-Z]+", text.upper())
 
 
+SHORT_ANSWER = 4   # answers with fewer characters must be whole words of the reading
+
+
 def reads_answer(readings, answer: str) -> bool:
     """Whether a reading says ``answer``: the one matching rule of the OCR backend.
 
-    ``readings`` is a list of ``Reading`` (put in reading order and joined) or a string. Case, spaces
-    and punctuation are ignored; the answer's characters must appear in order, contiguously,
-    and as a run of whole words of the reading: "HN476U" and "HN4 76U" both say "hn4 76u",
-    "RMGU 4222" does not say "rmgu 422238" and "50" does not say "5". No wrong character is
-    accepted (no edit distance, no look-alike substitution: the plates' alphabet has no I, O or
-    Q to confuse with digits).
+    ``readings`` is a list of ``Reading`` (put in reading order and joined) or a string. Case,
+    spaces and punctuation are ignored, and the answer's characters must appear in the reading in
+    order and contiguously: "HN476U" and "HN4 76U" both say "hn4 76u", "RMGU 4222" does not say
+    "rmgu 422238". A long answer may be glued to marks the reader took for characters ("ICH6879"
+    says "ch 6879": the plate's blue band read as an I), but an answer shorter than
+    ``SHORT_ANSWER`` characters must be a run of whole words ("50" does not say "5", which every
+    other number would). No wrong character is accepted: no edit distance, no look-alike
+    substitution (the plates' alphabet has no I, O or Q to confuse with digits).
     """
     text = readings if isinstance(readings, str) else " ".join(r.text for r in reading_order(list(readings)))
     want = "".join(tokens(answer))
     if not want:
         return False
     toks = tokens(text)
+    if len(want) >= SHORT_ANSWER:
+        return want in "".join(toks)
     for i in range(len(toks)):
         run = ""
         for t in toks[i:]:
@@ -323,7 +333,7 @@ class OCRQAVerifier(_ReaderBacked, QAVerifier):
             elif g.ok:
                 label, reason = "not read", (f"the geometry verifies it but the reader reads {text!r}, "
                                              f"not {qa.answer!r}" if text else
-                                             f"the geometry verifies it but the reader reads no text")
+                                             "the geometry verifies it but the reader reads no text")
             else:
                 label, reason = g.label, f"{g.reason}; the reader reads {text!r}"
             out.append(_with_reader(g, ok, label, read, text, reason))

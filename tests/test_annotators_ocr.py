@@ -11,7 +11,7 @@ import pytest
 import trimesh
 
 import annotators
-from annotators import QA, AnnotatorConfig, View
+from annotators import AnnotatorConfig, View
 from annotators import ocr
 from annotators.ocr import Reading, central_line, read_text, reads_answer, text_lines
 from annotators.oracle import OracleQAGenerator
@@ -33,9 +33,11 @@ OCR = AnnotatorConfig(backend="ocr")
 @pytest.mark.parametrize("reading,answer,says", [
     ("HN4 76U", "hn4 76u", True), ("HN476U", "hn4 76u", True), ("hn4-76u.", "HN4 76U", True),
     ("EX: 355", "ex 355", True), ("NO PARKING ZONE", "no parking", True), ("7-19 H", "7-19 h", True),
-    ("HNN4 776", "hn4 76u", False), ("RMGU 4222", "rmgu 422238", False), ("50", "5", False),
-    ("HN4 76V", "hn4 76u", False), ("XHN4 76U", "hn4 76u", False), ("SH0E REPAIR", "shoe repair", False),
-    ("", "hn4 76u", False), ("HN4 76U", "", False), ("PIER 3 DOCK", "dock", True)])
+    ("ICH6879", "ch 6879", True),                   # the plate's band read as an I, glued on
+    ("HNN4 776", "hn4 76u", False), ("RMGU 4222", "rmgu 422238", False), ("HN4 76V", "hn4 76u", False),
+    ("HN4 7 6U", "hn4 76u", True), ("H N4 76", "hn4 76u", False), ("SH0E REPAIR", "shoe repair", False),
+    ("50", "5", False), ("5", "5", True), ("NO 5", "5", True), ("35 7", "57", False), ("EX 355", "ex3", False),
+    ("", "hn4 76u", False), ("HN4 76U", "", False), ("PIER 3 DOCK", "dock", True), ("DOCKS", "dock", True)])
 def test_reads_answer(reading, answer, says):
     assert reads_answer(reading, answer) is says
 
