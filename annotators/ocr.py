@@ -7,13 +7,17 @@ real OCR engine (RapidOCR: PP-OCRv4 detection and recognition as ONNX models shi
 ``reads_answer`` decides whether what it read contains a Text Recognition answer.
 
 Frames are small (224 x 224, JPEG-decoded as the shards store them) and the evidence is small
-in them, so the reader upscales the frame before it detects and recognises (``ReaderConfig``;
-the choice was measured by ``bench/legibility.py``, see BENCHMARKS.md). Nothing here sees ground
-truth: the reader is given only the frame.
+in them. The engine's detector already resizes every frame to a 736 px shorter side; resizing
+the frame before that (``ReaderConfig.upscale``, so the recogniser crops from a larger image)
+was measured by ``bench/legibility.py`` on the same renders and reads no more (see
+BENCHMARKS.md), so the default passes the frame as it is; the angle classifier is off (the
+camera never rolls, so text is never upside down). Nothing here sees ground truth: the reader is
+given only the frame.
 
 One engine per process, built on first use with single-threaded onnxruntime sessions (the
 results do not depend on thread scheduling and the cores stay free for other workers). Objects
-holding a ``Reader`` pickle without the engine and rebuild it lazily in the worker.
+holding a ``ReaderConfig`` (the annotators below) pickle without the engine, which a worker
+process builds on its first read.
 """
 from __future__ import annotations
 
@@ -41,12 +45,14 @@ class ReaderConfig:
     """How a frame is prepared for the engine and which readings are kept.
 
     ``upscale``: the frame is resized by this factor (``interpolation``) before detection, so
-    the recogniser crops text from a larger image; glyphs of 6-10 px in a 224 frame are below
-    what PP-OCR's recogniser was trained on. ``pad``: a border (share of the longer side, edge
-    colour) so that text touching the image edge is still detected. ``det_side``: the detector
-    input's shorter side (RapidOCR's default 736). ``min_confidence``: readings the recogniser
-    scores lower are dropped. ``use_angle_cls``: off, the camera has no roll, so text is never
-    upside down and the 180-degree classifier can only flip correct readings.
+    the recogniser crops text from a larger image (x2 and x3 read no more on 224 renders than
+    x1; ``bench/legibility.py`` measures it). ``pad``: a border (share of the longer side, edge
+    colour) so that text filling the image, as on a bare texture, is still detected.
+    ``det_side``: the detector input's shorter side (RapidOCR's default 736; a bare texture needs
+    far less). ``min_confidence``, ``box_thresh``, ``unclip_ratio``: RapidOCR's recognition
+    score cut, detection box score cut and box growth. ``use_angle_cls``: off, the camera has no
+    roll, so text is never upside down and the 180-degree classifier can only flip correct
+    readings. ``threads``: onnxruntime intra- and inter-op threads.
     """
 
     upscale: float = 1.0
@@ -142,8 +148,12 @@ def _engine(cfg: ReaderConfig):
                 raise OCRUnavailable(
                     f"annotators.ocr: the OCR reader needs the package {PACKAGE} "
                     f"(pip install {PACKAGE}=={PACKAGE_VERSION}); importing it failed: {e}") from e
-            engine = RapidOCR(intra_op_num_threads=cfg.threads, inter_op_num_threads=cfg.threads,
-                              det_limit_side_len=cfg.det_side, det_limit_type="min", print_verbose=False)
+            try:
+                engine = RapidOCR(intra_op_num_threads=cfg.threads, inter_op_num_threads=cfg.threads,
+                                  det_limit_side_len=cfg.det_side, det_limit_type="min", print_verbose=False)
+            except Exception as e:   # a damaged install: its ONNX models cannot be loaded
+                raise OCRUnavailable(f"annotators.ocr: the {PACKAGE} engine could not be built "
+                                     f"(reinstall {PACKAGE}=={PACKAGE_VERSION}): {e}") from e
             _ENGINES[key] = (engine, threading.Lock())
     return _ENGINES[key]
 

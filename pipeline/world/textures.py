@@ -1,5 +1,10 @@
-"""Textures drawn with OpenCV and numpy: text panels, sign faces, container markings, defect
-patches and tiled ground materials.
+"""Textures drawn with OpenCV and numpy: evidence text (plates, signs, ID panels), sign faces,
+container markings, defect patches and tiled ground materials.
+
+Evidence text is drawn by ``text_texture`` in one of ``TEXT_STYLES``: fixed glyph sizes as on
+real plates and signs, the glyph cap height a declared share of the texture's height
+(``TextStyle.glyph_share``; ``text_layout`` is the one place that lays text out), and each
+texture with its quad's aspect ratio.
 
 All textures are (H, W, 3) uint8 RGB with row 0 at the top of the image. They are deterministic:
 ground materials depend only on their name (and an optional variant), everything else on the
@@ -39,21 +44,6 @@ def _put_centred(img: np.ndarray, text: str, box, colour, font=FONT_BOLD, thickn
     cv2.putText(img, text, org, font, scale, rgb8(colour), th, cv2.LINE_AA)
 
 
-def text_panel(text: str, size=(256, 64), fg=(0.05, 0.05, 0.05), bg=(0.95, 0.95, 0.95),
-               border=(0.1, 0.1, 0.1), margin: float = 0.12) -> np.ndarray:
-    """A rectangular panel with ``text`` as large as fits (a generic label; the evidence text
-    of the target library uses ``text_texture`` and its fixed ``TEXT_STYLES`` instead)."""
-    w, h = size
-    img = np.empty((h, w, 3), np.uint8)
-    img[:] = rgb8(bg)
-    if border is not None:
-        t = max(2, h // 16)
-        cv2.rectangle(img, (t // 2, t // 2), (w - 1 - t // 2, h - 1 - t // 2), rgb8(border), t)
-    m = int(margin * h)
-    _put_centred(img, text.upper(), (m, m, w - m, h - m), fg)
-    return img
-
-
 # ------------------------------------------------------------------------------------------------
 # evidence text: fixed glyph sizes, as on real plates and signs
 
@@ -68,8 +58,9 @@ class TextStyle:
     the tests). ``size`` is (width, height) in texels and must have its quad's aspect ratio, so
     glyphs are never stretched. ``text_box`` is where the text may go, as shares
     (x0, y0, x1, y1) of the texture; ``band`` a coloured strip over ``band_box`` (the EU band
-    of a licence plate). Strokes are ``stroke`` x the cap height thick (bold, so that thin
-    strokes do not vanish when the renderer samples the texture from afar).
+    of a licence plate). The face is OpenCV's ``FONT_HERSHEY_DUPLEX``, which OpenCV 5 draws as a
+    bold sans-serif (its weight is the font's; ``stroke`` x the cap height is the line thickness
+    OpenCV 4's stroked Hershey font takes, so strokes stay bold there too).
     """
 
     size: tuple[int, int]
