@@ -26,9 +26,7 @@ OCR_QUESTIONS = ("qa_verification", "counterfactual", "answerer")
 class AnnotatorConfig:
     """One question's annotator."""
 
-    backend: str = "oracle"          # "oracle" (scene ground truth, offline) | "vlm" (chat API) |
-                                     # "ocr" (an OCR reader on the pixels with the oracle's geometry;
-                                     # qa_verification, counterfactual and answerer only)
+    backend: str = "oracle"          # "oracle" (scene ground truth, offline) | "vlm" (chat API) | "ocr" (reads text, annotators.ocr)
     model: str = ""                  # model name the server knows, e.g. "Qwen/Qwen3-VL-8B-Instruct"
     endpoint: str = ""               # base URL of an OpenAI-compatible API, e.g. http://127.0.0.1:8000/v1
     api_key_env: str = ""            # name of the environment variable holding the key ("" = none)

@@ -28,7 +28,7 @@ SEEDS = range(6)
 
 def _library_text(category: str, seed: int):
     """(evidence part, its texture) of each Text Recognition part of a library target."""
-    bodies, target = build_target(category, np.random.default_rng(seed), f"tex/t{seed}", (0.0, 0.0, 0.0), 0.0)
+    bodies, target = build_target(category, np.random.default_rng(seed), f"tex/t{seed}", (1.0, -2.0, 0.0), 0.9)
     by_id = {b.id: b for b in bodies}
     for ev in target.evidence:
         if ev.category == "Text Recognition":
@@ -37,7 +37,7 @@ def _library_text(category: str, seed: int):
 
 def _text_textures(category: str, seed: int):
     """(text part with its glyph geometry, its texture) of each text part of a library target."""
-    bodies, target = build_target(category, np.random.default_rng(seed), f"tex/t{seed}", (0.0, 0.0, 0.0), 0.0)
+    bodies, target = build_target(category, np.random.default_rng(seed), f"tex/t{seed}", (1.0, -2.0, 0.0), 0.9)
     textures = dict((ev.name, tex) for ev, tex in _library_text(category, seed))
     for tp in text_parts(target, bodies):
         yield tp, textures[tp.evidence.name]
