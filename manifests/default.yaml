@@ -30,3 +30,9 @@ output:
 generic_vqa:
   json: ../annotators/fixtures/llava_mini/llava_instruct_mini.json
   images: ../annotators/fixtures/llava_mini/images
+# Text Recognition is checked in the pixels: a reader (RapidOCR) must read the answer in the
+# terminal view, must not read it in the initial view, and answers for the evaluation.
+annotators:
+  qa_verification: {backend: ocr}
+  counterfactual: {backend: ocr}
+  answerer: {backend: ocr}

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry import Pose
-from ..run_folder import ENDPOINTS
+from ..run_folder import ENDPOINTS, INITIAL_VIEWS
 from ..stage import WORLD_CODE, Stage, source_digest
 from ..views import save_view, view_record
 from ..world import WORLD_READS
@@ -111,17 +111,39 @@ def auto_accept(c: dict, spec) -> bool:
     return c.get("ring", "hemisphere") != "hemisphere" or ev["completeness"] >= ep.min_completeness
 
 
-def select(candidates: list[dict], k: int) -> list[int]:
-    """Greedy: the accepted candidate adding the most new legible parts, then the clearest view."""
-    chosen, covered = [], set()
+def select(candidates: list[dict], k: int, hidden: dict[str, float] | None = None) -> list[int]:
+    """Greedy: the accepted candidate whose new legible parts are worth the most, then the
+    clearest view. A part is worth the share of the target's start views that cannot already
+    answer it (``hidden``: a QA on a part the start shows is dropped by the counterfactual), and
+    a part legible in few candidates counts before a common one (a licence plate is legible only
+    from a metre away; a roof box from almost anywhere)."""
     pool = [c for c in candidates if c["accepted"]]
+    seen_in = {}
+    for c in pool:
+        for p in c["legible"]:
+            seen_in[p] = seen_in.get(p, 0) + 1
+    worth = {p: (1.0 if hidden is None else hidden.get(p, 1.0)) for p in seen_in}
+    chosen, covered = [], set()
     while pool and len(chosen) < k:
-        best = max(pool, key=lambda c: (len(set(c["legible"]) - covered), len(c["legible"]),
-                                        c["evidence"]["visible_fraction"], -c["index"]))
+        def value(c):
+            new = set(c["legible"]) - covered
+            return (round(sum(worth[p] for p in new), 6), -min((seen_in[p] for p in new), default=0),
+                    len(c["legible"]), c["evidence"]["visible_fraction"], -c["index"])
+        best = max(pool, key=value)
         chosen.append(best["index"])
         covered |= set(best["legible"])
         pool.remove(best)
     return chosen
+
+
+def hidden_from_starts(initial_views: list[dict]) -> dict[str, float]:
+    """Per evidence part, the share of the target's start views in which it is not answerable
+    (the generous pixel rule), from the stage-1 records."""
+    if not initial_views:
+        return {}
+    parts = {p for v in initial_views for p in v["evidence"]["parts"]}
+    return {p: sum(not v["evidence"]["parts"][p].get("answerable", v["evidence"]["parts"][p]["legible"])
+                   for v in initial_views if p in v["evidence"]["parts"]) / len(initial_views) for p in parts}
 
 
 class Endpoints(Stage):
@@ -131,6 +153,7 @@ class Endpoints(Stage):
     render_reads = WORLD_READS + ("camera", "hemisphere", "evidence_ring", "uav.radius_m")
     reads = render_reads + ("endpoints",)
     code = WORLD_CODE
+    inputs = (INITIAL_VIEWS,)     # the start views: what they already show is not worth flying to
 
     def extra_key(self, ctx, unit):
         return ctx.decisions("endpoints").digest(unit.id)
@@ -176,7 +199,8 @@ class Endpoints(Stage):
             else:
                 c["accepted"] = bool(c["auto"]) and not c["blocked"]
                 c["reviewer"] = "auto"
-        chosen = select(cands, ctx.spec.endpoints.max_per_target)
+        starts = inputs[INITIAL_VIEWS]["views"] if inputs.get(INITIAL_VIEWS) else []
+        chosen = select(cands, ctx.spec.endpoints.max_per_target, hidden_from_starts(starts))
         dropped = {}
         for c in cands:
             if not c["accepted"]:

@@ -50,13 +50,16 @@ class PixelRule:
 
 
 PIXEL_RULES: dict[str, PixelRule] = {
+    # calibrated against RapidOCR on renders of every text part (bench/legibility.py): from 8 px of
+    # cap height every bin reads >= 90% at 224 px (9 px at 448 px); from 4 px it is read now and then
     "Text Recognition": PixelRule(legible_px=9.0, answerable_px=4.0, in_frame_legible=0.99),
-    "Object Counting": PixelRule(legible_px=5.0, answerable_px=2.5),
-    "Defect Detection": PixelRule(legible_px=1.6, answerable_px=0.8),
-    "Attribute Recognition": PixelRule(legible_px=8.0, answerable_px=3.0),
-    "State Recognition": PixelRule(legible_px=24.0, answerable_px=10.0),
-    "Activity Recognition": PixelRule(legible_px=64.0, answerable_px=24.0),
-    "Spatial Reasoning": PixelRule(legible_px=16.0, answerable_px=8.0),
+    # the others by looking at graded renders (bench/legibility.py draws them, docs/pixel_rule_*.png)
+    "Object Counting": PixelRule(legible_px=5.0, answerable_px=2.5),      # the smallest item or gap
+    "Defect Detection": PixelRule(legible_px=1.0, answerable_px=0.4),     # a crack's stroke
+    "Attribute Recognition": PixelRule(legible_px=8.0, answerable_px=3.0),  # the coloured patch
+    "State Recognition": PixelRule(legible_px=24.0, answerable_px=10.0),  # the moving part
+    "Activity Recognition": PixelRule(legible_px=40.0, answerable_px=20.0),  # the person
+    "Spatial Reasoning": PixelRule(legible_px=20.0, answerable_px=10.0),  # the neighbour object
 }
 ANSWERABLE_EXTRA_ANGLE_DEG = 10.0
 # A part with no declared feature size is answerable from a quarter of the pixels it needs to be legible.

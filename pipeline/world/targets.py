@@ -80,6 +80,14 @@ class Assembly:
         self.parts.append(p)
         return p
 
+    def add_text(self, name: str, style: str, text: str, centre, normal, width: float, height: float,
+                 **colours) -> float:
+        """An upright quad carrying ``text`` in the texture style ``style`` (``textures.TEXT_STYLES``);
+        returns its glyph cap height in metres, the part's answering feature."""
+        self.add(name, M.quad(centre, normal, (0, 0, 1), width, height), (1, 1, 1),
+                 T.text_texture(style, text, **colours))
+        return T.TEXT_STYLES[style].glyph_cap_height(height)
+
     def part(self, name: str) -> Part:
         return next(p for p in self.parts if p.name == name)
 
@@ -308,8 +316,7 @@ def car(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     a.add("lights", [M.box((0.04, 0.3, 0.12), (L / 2, s * 0.6, 0.75)) for s in (-1, 1)]
           + [M.box((0.04, 0.25, 0.12), (-L / 2, s * 0.65, 0.78)) for s in (-1, 1)], (0.95, 0.9, 0.6))
     plate = _code(rng, "LLD DDL")
-    a.add("rear_plate", M.quad((-L / 2 - 0.01, 0, 0.55), (-1, 0, 0), (0, 0, 1), 0.52, 0.13), (1, 1, 1),
-          T.licence_plate(plate))
+    cap = a.add_text("rear_plate", "licence_plate", plate, (-L / 2 - 0.01, 0, 0.55), (-1, 0, 0), 0.52, 0.11)
     # hood: hinged at its rear edge (x = 0.7), open means raised 40 degrees
     hood_open = bool(rng.random() < 0.5)
     hood = M.box((1.35, W - 0.1, 0.05), (0.7 + 0.675, 0, 0.935))
@@ -320,7 +327,7 @@ def car(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     a.add("roof_box", M.box((1.3, 0.75, 0.3), (-0.6, 0, 1.6)), COLOURS[box_c])
     ev = [
         a.evidence("rear_plate", "Text Recognition", "plate_text", plate.lower(), "rear_plate", (-1, 0, 0),
-                   feature=0.07, axis=(0, 0, 1), max_angle=60, min_unoccluded=0.9, object="car", part="rear licence plate"),
+                   feature=cap, axis=(0, 0, 1), max_angle=60, min_unoccluded=0.9, object="car", part="rear licence plate"),
         a.evidence("hood", "State Recognition", "hood_state", "open" if hood_open else "closed", "hood", (0, 0, 1),
                    feature=1.35 * math.sin(math.radians(40)), axis=(0, 0, 1), max_angle=70, object="car", part="hood"),
         a.evidence("roof_box", "Attribute Recognition", "part_colour", box_c, "roof_box", (0, 0, 1),
@@ -355,8 +362,7 @@ def truck(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     crates = [M.box((0.62, 0.62, 0.5), (slots[i][0], slots[i][1], 1.4), textured=True) for i in chosen]
     a.add("crates", crates, (1, 1, 1), T.material("wood", 1))
     plate = _code(rng, "LL DDDD")
-    a.add("rear_plate", M.quad((x0 - 0.01, 0, 1.45), (-1, 0, 0), (0, 0, 1), 0.6, 0.15), (1, 1, 1),
-          T.licence_plate(plate))
+    cap = a.add_text("rear_plate", "licence_plate", plate, (x0 - 0.01, 0, 1.45), (-1, 0, 0), 0.52, 0.11)
     face = pick(rng, ("left side", "right side"))
     kind = pick(rng, ("rust", "crack"))
     s = 1 if face == "left side" else -1
@@ -366,7 +372,7 @@ def truck(rng, target_id, body_id, position, yaw, colour=None, setting=None):
         a.evidence("crates", "Object Counting", "crate_count", str(n), "crates", (0, 0, 1), feature=0.36,
                    max_angle=45, min_unoccluded=0.8, object="truck", items="crates", where="in the truck bed"),
         a.evidence("rear_plate", "Text Recognition", "plate_text", plate.lower(), "rear_plate", (-1, 0, 0),
-                   feature=0.07, axis=(0, 0, 1), max_angle=60, min_unoccluded=0.9, object="truck", part="rear licence plate"),
+                   feature=cap, axis=(0, 0, 1), max_angle=60, min_unoccluded=0.9, object="truck", part="rear licence plate"),
         a.evidence("defect", "Defect Detection", "defect_type", kind, "defect", (0, s, 0), feature=detail,
                    max_angle=60, object="truck", part="cargo bed wall", face=face),
     ]
@@ -467,13 +473,12 @@ def road_sign(rng, target_id, body_id, position, yaw, colour=None, setting=None)
     q, tex, detail = defect_quad(rng, back_kind, (0.6, 0.6, 0.62), (-0.027, 0, 2.35), (-1, 0, 0), (0, 0, 1), 0.6, 0.6)
     a.add("back_defect", q, (1, 1, 1), tex)
     plate_text = pick(rng, SIGN_PLATES)
-    a.add("plate", M.quad((0.035, 0, 1.83), (1, 0, 0), (0, 0, 1), 0.6, 0.2), (1, 1, 1),
-          T.text_panel(plate_text, (192, 64)))
-    a.add("plate_back", M.box((0.04, 0.6, 0.2), (0.0, 0, 1.83)), (0.6, 0.6, 0.62))
+    cap = a.add_text("plate", "sign_plate", plate_text, (0.062, 0, 1.83), (1, 0, 0), 0.6, 0.2)
+    a.add("plate_back", M.box((0.02, 0.6, 0.2), (0.05, 0, 1.83)), (0.6, 0.6, 0.62))
     band_c = pick(rng, ("red", "yellow", "blue", "green", "white", "orange"))
     a.add("band", M.cylinder(0.048, 0.3, (0, 0, 1.1), sections=10), COLOURS[band_c])
     ev = [
-        a.evidence("plate_text", "Text Recognition", "sign_text", plate_text, "plate", (1, 0, 0), feature=0.045, axis=(0, 0, 1),
+        a.evidence("plate_text", "Text Recognition", "sign_text", plate_text, "plate", (1, 0, 0), feature=cap, axis=(0, 0, 1),
                    max_angle=60, min_unoccluded=0.9, object="road sign", part="plate under the sign"),
         a.evidence("back_defect", "Defect Detection", "defect_type", back_kind, "back_defect", (-1, 0, 0),
                    feature=detail, max_angle=60, object="road sign", part="back of the sign", face="back"),
@@ -505,8 +510,7 @@ def excavator(rng, target_id, body_id, position, yaw, colour=None, setting=None)
     a.add("bucket", M.moved(bucket, p2 + (0.25, 0, -0.05 if raised else 0.0) + (0, 0, 0.28 if not raised else 0.0)),
           (0.3, 0.3, 0.3))
     ident = _code(rng, "ex DDD")
-    a.add("id_plate", M.quad((-1.3, 1.155, 1.35), (0, 1, 0), (0, 0, 1), 0.9, 0.28), (1, 1, 1),
-          T.text_panel(ident, (256, 80), bg=(0.95, 0.95, 0.9)))
+    cap = a.add_text("id_plate", "machine_id", ident, (-1.3, 1.155, 1.35), (0, 1, 0), 0.9, 0.28)
     face = pick(rng, ("rear", "right side"))
     kind = pick(rng, ("rust", "crack"))
     if face == "rear":
@@ -521,7 +525,7 @@ def excavator(rng, target_id, body_id, position, yaw, colour=None, setting=None)
     ev = [
         a.evidence("bucket", "State Recognition", "bucket_state", "raised" if raised else "lowered", "bucket", (0, 0, 1),
                    feature=1.0, axis=(0, 0, 1), max_angle=80, object="excavator", part="bucket"),
-        a.evidence("id_plate", "Text Recognition", "machine_id", ident.lower(), "id_plate", (0, 1, 0), feature=0.15, axis=(0, 0, 1),
+        a.evidence("id_plate", "Text Recognition", "machine_id", ident.lower(), "id_plate", (0, 1, 0), feature=cap, axis=(0, 0, 1),
                    max_angle=60, min_unoccluded=0.9, object="excavator", part="machine number on the left side"),
         a.evidence("defect", "Defect Detection", "defect_type", kind, "defect", n, feature=detail, max_angle=60,
                    object="excavator", part="counterweight" if face == "rear" else "engine housing", face=face),
@@ -553,13 +557,13 @@ def wooden_pier(rng, target_id, body_id, position, yaw, colour=None, setting=Non
     a.add("post_defect", q, (1, 1, 1), tex)
     sign_text = pick(rng, PIER_SIGNS)
     a.add("sign_post", M.box((0.1, 0.1, 1.4), (L / 2 - 0.2, -W / 2 + 0.3, deck + 0.7)), WOOD)
-    a.add("sign", M.quad((L / 2 - 0.2 + 0.055, -W / 2 + 0.3, deck + 1.2), (1, 0, 0), (0, 0, 1), 0.8, 0.35), (1, 1, 1),
-          T.text_panel(sign_text, (192, 80), bg=(0.96, 0.94, 0.85), fg=(0.1, 0.2, 0.5)))
+    cap = a.add_text("sign", "pier_sign", sign_text, (L / 2 - 0.2 + 0.055, -W / 2 + 0.3, deck + 1.2), (1, 0, 0), 0.8, 0.35)
     n = int(rng.integers(1, 6))
     spots = [(x, y) for x in (-1.5, -0.7, 0.1, 0.9, 1.7) for y in (0.6,)]
     order = rng.permutation(len(spots))[:n]
-    a.add("crates", [M.box((0.5, 0.5, 0.4), (spots[i][0], spots[i][1], deck + 0.2), textured=True) for i in sorted(order)],
-          (1, 1, 1), T.material("wood", 2))
+    # plastic crates: wooden ones would vanish against the deck
+    a.add("crates", [M.box((0.5, 0.5, 0.4), (spots[i][0], spots[i][1], deck + 0.2)) for i in sorted(order)],
+          (0.15, 0.35, 0.75))
     activity = pick(rng, ("sitting", "waving", "lying down", "crouching"))
     fpos = (L / 2 - 0.5, 0.3, deck) if activity != "lying down" else (L / 2 - 1.2, 0.0, deck)
     fb, fa = figure(rng, body_id + "_person", a.to_world(fpos), yaw + (0.0 if activity == "sitting" else math.pi),
@@ -571,7 +575,7 @@ def wooden_pier(rng, target_id, body_id, position, yaw, colour=None, setting=Non
     ev = [
         a.evidence("crates", "Object Counting", "crate_count", str(n), "crates", (0, 0, 1), feature=0.3,
                    max_angle=45, object="pier", items="crates", where="on the pier"),
-        a.evidence("sign", "Text Recognition", "sign_text", sign_text, "sign", (1, 0, 0), feature=0.08, axis=(0, 0, 1),
+        a.evidence("sign", "Text Recognition", "sign_text", sign_text, "sign", (1, 0, 0), feature=cap, axis=(0, 0, 1),
                    max_angle=60, min_unoccluded=0.9, object="pier", part="sign at the end of the pier"),
         a.evidence("post_defect", "Defect Detection", "defect_type", kind, "post_defect", (0, s, 0), feature=detail,
                    max_angle=60, object="pier", part="post", face=side),
@@ -602,8 +606,8 @@ def shipping_container(rng, target_id, body_id, position, yaw, colour=None, sett
             leaf = M.turned(leaf, rz=sgn * math.radians(-100), about=(-L / 2, sgn * W / 2, 0))
         leaves.append(leaf)
     a.add("doors", leaves, (1, 1, 1), T.corrugated(tuple(0.9 * v for v in col), (64, 64), 8))
-    a.add("id_panel", M.quad((L / 2 - 1.2, W / 2 + 0.01, H - 0.35), (0, 1, 0), (0, 0, 1), 1.5, 0.3), (1, 1, 1),
-          T.text_panel(ident, (320, 64), fg=(0.95, 0.95, 0.95), bg=tuple(0.7 * v for v in col), border=None))
+    cap = a.add_text("id_panel", "container_id", ident, (L / 2 - 1.2, W / 2 + 0.01, H - 0.35), (0, 1, 0), 1.5, 0.3,
+                     bg=tuple(0.7 * v for v in col), fg=DARK if cname == "white" else (0.95, 0.95, 0.95))
     face = pick(rng, ("left side", "right side"))
     kind = pick(rng, ("rust", "crack"))
     s = 1 if face == "left side" else -1
@@ -614,7 +618,7 @@ def shipping_container(rng, target_id, body_id, position, yaw, colour=None, sett
                    feature=W / 2, axis=(0, 1, 0), max_angle=70, object="shipping container", part="doors",
                    centre=(-L / 2, 0, H / 2)),
         a.evidence("id_panel", "Text Recognition", "container_id", ident.lower(), "id_panel", (0, 1, 0),
-                   feature=0.12, axis=(0, 0, 1), max_angle=60, min_unoccluded=0.9, object="shipping container",
+                   feature=cap, axis=(0, 0, 1), max_angle=60, min_unoccluded=0.9, object="shipping container",
                    part="container number"),
         a.evidence("defect", "Defect Detection", "defect_type", kind, "defect", (0, s, 0), feature=detail,
                    max_angle=60, object="shipping container", part="side wall", face=face),
@@ -727,8 +731,7 @@ def shack(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     else:
         a.add("door", leaf, (0.45, 0.3, 0.18))
     sign_text = pick(rng, SHOP_SIGNS)
-    a.add("sign", M.quad((L / 2 + 0.02, -0.7, 1.75), (1, 0, 0), (0, 0, 1), 1.0, 0.35), (1, 1, 1),
-          T.text_panel(sign_text, (224, 80), fg=(0.7, 0.05, 0.05), bg=(0.95, 0.92, 0.8)))
+    cap = a.add_text("sign", "shop_sign", sign_text, (L / 2 + 0.02, -0.7, 1.75), (1, 0, 0), 1.0, 0.35)
     n = int(rng.integers(1, 6))
     spots = [(x, y) for x in (-0.9, 0.1, 1.0) for y in (-0.7, 0.7)]
     order = sorted(rng.permutation(len(spots))[:n].tolist())
@@ -746,7 +749,7 @@ def shack(rng, target_id, body_id, position, yaw, colour=None, setting=None):
                    feature=0.8, axis=(0, 1, 0), max_angle=70, object="shack", part="door"),
         a.evidence("tyres", "Object Counting", "tyre_count", str(n), "tyres", (0, 0, 1), feature=0.4,
                    max_angle=45, object="shack", items="tyres", where="on the roof"),
-        a.evidence("sign", "Text Recognition", "sign_text", sign_text, "sign", (1, 0, 0), feature=0.084, axis=(0, 0, 1),
+        a.evidence("sign", "Text Recognition", "sign_text", sign_text, "sign", (1, 0, 0), feature=cap, axis=(0, 0, 1),
                    max_angle=60, min_unoccluded=0.9, object="shack", part="painted sign"),
         activity_evidence(fa, "resident", activity, "shack", "the person in front of the shack"),
     ]
@@ -771,8 +774,7 @@ def cabin(rng, target_id, body_id, position, yaw, colour=None, setting=None):
                       M.quad((0, W / 2 + 0.01, 1.5), (0, 1, 0), (0, 0, 1), 1.0, 0.8),
                       M.quad((0, -W / 2 - 0.01, 1.5), (0, -1, 0), (0, 0, 1), 1.0, 0.8)], GLASS)
     number = str(int(rng.integers(2, 60)))
-    a.add("number", M.quad((L / 2 + 0.012, 1.6, 2.05), (1, 0, 0), (0, 0, 1), 0.45, 0.3), (1, 1, 1),
-          T.text_panel(number, (96, 64), bg=(0.1, 0.25, 0.55), fg=(0.95, 0.95, 0.95)))
+    cap = a.add_text("number", "house_number", number, (L / 2 + 0.012, 1.6, 2.05), (1, 0, 0), 0.45, 0.3)
     n = int(rng.integers(1, 5))
     skis = []
     for i in range(n):
@@ -790,7 +792,7 @@ def cabin(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     activity = pick(rng, ("waving", "crouching", "standing", "lying down"))
     fb, fa = figure(rng, body_id + "_person", a.to_world((L / 2 + 1.6, 1.8, 0)), yaw + math.pi + 0.4, activity)
     ev = [
-        a.evidence("number", "Text Recognition", "house_number", number, "number", (1, 0, 0), feature=0.18, axis=(0, 0, 1),
+        a.evidence("number", "Text Recognition", "house_number", number, "number", (1, 0, 0), feature=cap, axis=(0, 0, 1),
                    max_angle=60, min_unoccluded=0.9, object="cabin", part="number board by the door"),
         a.evidence("skis", "Object Counting", "ski_count", str(n), "skis", (1, 0, 0), feature=0.09, axis=(0, 1, 0),
                    max_angle=55, object="cabin", items="skis", where="leaning on the front wall"),
