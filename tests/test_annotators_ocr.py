@@ -69,15 +69,16 @@ def _scene():
 
 @pytest.fixture(scope="module")
 def car():
-    """Views of the rear plate: close (glyphs ~12 px), at the geometry's reading distance
-    (legible by pixel count, glyphs ~4 px) and from a start position 11 m away."""
+    """Views of the rear plate: close (glyphs ~12 px), from 3 m (glyphs ~4 px: not legible by the
+    pixel rule, and a geometry that called it legible would be wrong), from a start position 11 m
+    away, and of the whole car from above."""
     scene, bodies, target = _scene()
     (plate,) = text_parts(target, bodies)
     ev = plate.evidence
     poses = {"close": viewing_pose(ev.centre, ev.normal, 0.9, azimuth_deg=10, elevation_deg=12),
              "counted": viewing_pose(ev.centre, ev.normal, 3.0),
              "start": viewing_pose(ev.centre, ev.normal, 11.0, azimuth_deg=25, elevation_deg=25),
-             "above": viewing_pose(target.centre, ev.normal, 5.0, azimuth_deg=60, elevation_deg=55)}
+             "above": viewing_pose(target.centre, ev.normal, 3.5, azimuth_deg=60, elevation_deg=55)}
     views = {}
     with World(scene) as w:
         for name, pose in poses.items():
@@ -112,11 +113,19 @@ def _qas(view):
     return {q.category: q for q in qas}
 
 
+def _geometry_says(view, legible: bool):
+    """The same frame with the geometry's verdict on every part replaced (a disagreement)."""
+    return dataclasses.replace(view, evidence=dataclasses.replace(view.evidence, parts={
+        n: dataclasses.replace(p, legible=legible, answerable=legible) for n, p in view.evidence.parts.items()}))
+
+
 def test_verify_needs_the_geometry_and_the_reader(car):
     plate, views = car
-    close, counted, start = views["close"], views["counted"], views["start"]
-    # the geometry finds the plate legible from 3 m (pixel count), the reader does not read it
-    assert close.evidence.parts["rear_plate"].legible and counted.evidence.parts["rear_plate"].legible
+    close, start = views["close"], views["start"]
+    assert close.evidence.parts["rear_plate"].legible
+    assert not views["counted"].evidence.parts["rear_plate"].legible      # the pixel rule agrees with the reader
+    # a geometry that calls the 4 px glyphs legible: the reader does not read them
+    counted = _geometry_says(views["counted"], True)
     assert not start.evidence.parts["rear_plate"].legible
     text = _qas(close)["Text Recognition"]
     ver = annotators.build("qa_verification", OCR)
@@ -155,9 +164,7 @@ def test_counterfactual_is_answerable_if_either_says_so(car):
     assert not far.ok and far.checks["geometry"] is False and far.checks["reader"] is False
     assert near.ok and near.checks["geometry"] and near.checks["reader"]
     # the pixels alone: the same frame with the geometry saying the plate is not legible
-    blind_geo = dataclasses.replace(close, evidence=dataclasses.replace(close.evidence, parts={
-        n: dataclasses.replace(p, legible=False) for n, p in close.evidence.parts.items()}))
-    (v,) = cf.answerable([(blind_geo, text)])
+    (v,) = cf.answerable([(_geometry_says(close, False), text)])
     assert v.ok and v.checks["geometry"] is False and v.checks["reader"] is True
 
 

@@ -12,6 +12,7 @@ from pipeline.world import meshes as M
 from pipeline.world import textures as T
 from pipeline.spec import HemisphereSpec
 from pipeline.world.environments import ENV_TARGETS, generate, ground_body
+from pipeline.world.evidence import PIXEL_RULES
 from pipeline.world.scene import CATEGORIES, ENVIRONMENTS, Scene
 from pipeline.world.targets import TARGET_LIBRARY, build_target
 
@@ -103,7 +104,8 @@ def test_evidence_parts_are_well_formed():
             part = next(p for p in body.parts if p.name == e.link)       # the part exists
             assert 0 < len(e.answer) <= 32 and e.answer == e.answer.lower() and e.answer.strip() == e.answer
             assert abs(np.linalg.norm(e.normal) - 1.0) < 1e-9
-            assert e.pixels_needed(Camera()) >= 30 and 0 < e.max_angle_deg <= 90 and 0 < e.min_unoccluded <= 1
+            assert 0.005 <= e.feature_m <= 2.5 and e.category in PIXEL_RULES, (cat, e.name)
+            assert 0 < e.max_angle_deg <= 180 and 0 < e.min_unoccluded <= 1
             assert e.facts.get("object")
             # the declared centre lies on (or in the box of) the part, in the world frame
             lo, hi = body.world_mesh(part).bounds
@@ -207,10 +209,23 @@ def test_targets_have_open_sky_and_free_endpoints(env):
 
 # -- legibility on real renders ------------------------------------------------------------------
 
+def _glyph_px_in_render(w, frame, e) -> float:
+    """A text part's glyph cap height as the render shows it: the height of the part's visible
+    mask (its quad) times the share of the quad the glyphs take."""
+    rows = np.nonzero(w.part_mask(frame, e.body_id, e.link).any(axis=1))[0]
+    body = w.scene.body(e.body_id)
+    quad_h = float(np.ptp(next(p for p in body.parts if p.name == e.link).mesh.vertices[:, 2]))
+    return (rows.max() - rows.min() + 1) * e.feature_m / quad_h if len(rows) else 0.0
+
+
 @pytest.mark.parametrize("category", sorted(TARGET_LIBRARY))
 def test_evidence_needs_the_right_viewpoint(category):
-    """On real renders: no evidence part is legible from start views 15 m away (4 and 10 m up),
-    and each is legible from some endpoint of the target's hemisphere."""
+    """On real renders: no evidence part is legible from start views 15 m away (4 and 10 m up);
+    each is legible from some candidate endpoint (the hemisphere or its part's ring); and no part
+    called legible has its feature below its category's pixel minimum (a text's glyphs measured
+    in the render itself)."""
+    from pipeline.spec import Spec
+    from pipeline.stages.endpoints import candidates
     from pipeline.world.simulator import World
     bodies, t = build_target(category, np.random.default_rng(11), "s/t0", (0, 0, 0), 0.6)
     scene = Scene("s", "urban_block", 11, [ground_body("asphalt")] + bodies, [t])
@@ -224,6 +239,18 @@ def test_evidence_needs_the_right_viewpoint(category):
             assert ev.in_frustum and ev.pixels > 0
             assert not ev.legible_parts(), (k, {n: p for n, p in ev.parts.items() if p.legible})
         legible = set()
-        for p in _endpoints(t):
-            legible |= set(w.evidence(p, cam, t.id).legible_parts())
+        for cand in candidates(t, Spec(), cam):
+            pose = Pose.looking_at(cand.position, cand.look_at)
+            frame = w.render(pose, cam)
+            ev = w.evidence(pose, cam, t.id, frame=frame)
+            for e in t.evidence:
+                pe = ev.parts[e.name]
+                if not pe.legible:
+                    continue
+                rule = PIXEL_RULES[e.category]
+                assert pe.feature_px >= rule.legible_px and pe.in_frame >= rule.in_frame_legible
+                assert pe.unoccluded >= e.min_unoccluded and pe.pixels > 0
+                if e.category == "Text Recognition":
+                    assert _glyph_px_in_render(w, frame, e) >= 0.8 * rule.legible_px, (e.name, cand)
+                legible.add(e.name)
     assert legible == {e.name for e in t.evidence}

@@ -18,35 +18,25 @@ from pipeline.world.targets import build_target
 from pipeline.world.user_scene import SceneFileError
 
 
-def test_pixels_needed_follow_the_camera():
-    _, car = build_target("car", np.random.default_rng(0), "x/t0", (0, 0, 0), 0.0)
-    plate = next(e for e in car.evidence if e.name == "rear_plate")
-    small, big = Camera(224, 224), Camera(448, 448)
-    assert plate.pixels_needed(big) == pytest.approx(4 * plate.pixels_needed(small), rel=0.02)
-
-
-def test_legibility_at_a_higher_resolution_asks_for_more_pixels():
-    """At 448 px a part covers four times the pixels it covers at 224 px; so does its need, so
-    legibility is a property of the viewpoint, not of the image size."""
+def test_the_pixel_rule_follows_the_camera():
+    """The same viewpoint through the spec's camera at 448 px shows the plate's glyphs twice as
+    tall as at 224 px: legible there, not at 224 px."""
     rng = np.random.default_rng(1)
     bodies, car = build_target("car", rng, "x/t0", (0, 0, 0), 0.0)
+    from pipeline.world.evidence import PIXEL_RULES
     from pipeline.world.scene import Scene
     scene = Scene("x", "urban_block", 0, bodies, [car])
     plate = next(e for e in car.evidence if e.name == "rear_plate")
     c, n = np.asarray(plate.centre), np.asarray(plate.normal)
-    small, big = Camera(224, 224), Camera(448, 448)
-    found = False
+    need = PIXEL_RULES[plate.category].legible_px
+    d = Camera(224, 224).focal_px * plate.feature_m / (0.7 * need)     # 0.7 of the need at 224 px
+    pose = Pose.looking_at(c + d * n, c)
     with World(scene) as world:
-        for d in np.arange(1.5, 8.0, 0.25):
-            pose = Pose.looking_at(c + d * n + [0, 0, 0.3], c)
-            e_small = world.evidence(pose, small, car.id).parts["rear_plate"]
-            e_big = world.evidence(pose, big, car.id).parts["rear_plate"]
-            assert e_big.legible == e_small.legible or abs(e_big.pixels / 4 - plate.pixels_needed(small)) < 0.15 * plate.pixels_needed(small)
-            # a view that covers more pixels than the 224 px need at 448 px, yet is not legible there
-            if not e_small.legible and e_big.pixels >= plate.pixels_needed(small) and e_big.angle_deg < 30:
-                assert not e_big.legible
-                found = True
-    assert found, "no distance tested the rule"
+        small = world.evidence(pose, Camera(224, 224), car.id).parts["rear_plate"]
+        big = world.evidence(pose, Camera(448, 448), car.id).parts["rear_plate"]
+    assert big.feature_px == pytest.approx(2 * small.feature_px, rel=1e-6)
+    assert small.feature_px == pytest.approx(0.7 * need, rel=0.02)
+    assert not small.legible and big.legible
 
 
 def _clear_radius(scene, target) -> float:

@@ -12,11 +12,13 @@ a run folder without them (a copied dataset) gets the frames and QA only.
 """
 from __future__ import annotations
 
+import io
 import os
 from pathlib import Path
 
 import cv2
 import numpy as np
+from PIL import Image
 
 from ..files import write_atomic
 from ..run_folder import ENDPOINTS, INITIAL_VIEWS, RunFolder
@@ -127,9 +129,10 @@ def draw_sheets(run: str | os.PathLike, out_dir: str | os.PathLike, per_category
             head = _text_block([(f"{cat}: {len(by_cat[cat])} QA in the run; initial view (left) and terminal "
                                  f"view (right) of {len(rows)} episodes", (0, 0, 0))], rows[0].shape[1], 28)
             sheet = np.vstack([head] + rows)
-            ok, buf = cv2.imencode(".png", cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
             path = out_dir / f"evidence_{_slug(cat)}.png"
-            write_atomic(path, buf.tobytes())
+            buf = io.BytesIO()    # a 256-colour PNG: a fifth of the bytes, and still plain to look at
+            Image.fromarray(sheet).quantize(256, method=Image.Quantize.MEDIANCUT).save(buf, "PNG", optimize=True)
+            write_atomic(path, buf.getvalue())
             written.append(path)
     finally:
         for r in readers.values():

@@ -53,7 +53,7 @@ PIXEL_RULES: dict[str, PixelRule] = {
     # calibrated against RapidOCR on renders of every text part (bench/legibility.py): from 8 px of
     # cap height every bin reads >= 90% at 224 px (9 px at 448 px); from 4 px it is read now and then
     "Text Recognition": PixelRule(legible_px=9.0, answerable_px=4.0, in_frame_legible=0.99),
-    # the others by looking at graded renders (bench/legibility.py draws them, docs/pixel_rule_*.png)
+    # the others by looking at graded renders (bench/pixel_rule.py draws them: docs/pixel_rule_*.jpg)
     "Object Counting": PixelRule(legible_px=5.0, answerable_px=2.5),      # the smallest item or gap
     "Defect Detection": PixelRule(legible_px=1.0, answerable_px=0.4),     # a crack's stroke
     "Attribute Recognition": PixelRule(legible_px=8.0, answerable_px=3.0),  # the coloured patch
@@ -97,6 +97,9 @@ class PartEvidence:
     in_frame: float = 0.0      # share of the part (and the links it carries) inside the frame
     answerable: bool = False   # the generous pixel rule
 
+    def __post_init__(self):
+        self.answerable = bool(self.answerable or self.legible)   # what a reader makes out, it can make out
+
 
 def part_evidence(part, camera, pixels: int, unoccluded: float, angle_deg: float, distance: float,
                   in_frame: float, shrink: float = 1.0, extent_px: float | None = None) -> PartEvidence:
@@ -123,7 +126,7 @@ def part_evidence(part, camera, pixels: int, unoccluded: float, angle_deg: float
         answerable = pixels >= FALLBACK_ANSWERABLE_SHARE * need and a_near and unoccluded >= 0.5 * part.min_unoccluded
     return PartEvidence(name=part.name, category=part.category, pixels=int(pixels), unoccluded=float(unoccluded),
                         angle_deg=float(angle_deg), distance=float(distance), legible=bool(legible),
-                        feature_px=float(fpx), in_frame=float(in_frame), answerable=bool(legible or answerable))
+                        feature_px=float(fpx), in_frame=float(in_frame), answerable=bool(answerable))
 
 
 @dataclass

@@ -145,11 +145,9 @@ def _probe_egl() -> tuple[bool, str]:
 
 
 class BulletScene:
-    """One pybullet DIRECT client holding some of a scene's bodies, with its own temp dir.
-    ``only_part`` ({body index: part index}) keeps just that part of a body (the reference
-    render of an evidence part alone)."""
+    """One pybullet DIRECT client holding some of a scene's bodies, with its own temp dir."""
 
-    def __init__(self, scene: Scene, body_indices=None, renderer: str = "tiny", only_part: dict | None = None):
+    def __init__(self, scene: Scene, body_indices=None, renderer: str = "tiny"):
         self.scene = scene
         self.renderer = renderer
         self.client = pybullet.connect(pybullet.DIRECT)
@@ -166,13 +164,9 @@ class BulletScene:
             indices = range(len(scene.bodies)) if body_indices is None else body_indices
             uid_to_body, uid_offset = {}, {}
             for bi in indices:
-                body, offset = scene.bodies[bi], 0
-                if only_part and bi in only_part:
-                    offset = only_part[bi]
-                    body = dataclasses.replace(body, parts=[body.parts[offset]])
-                for uid, first in self._add_body(body):
+                for uid, first in self._add_body(scene.bodies[bi]):
                     uid_to_body[uid] = bi
-                    uid_offset[uid] = first + offset
+                    uid_offset[uid] = first
             n = max(uid_to_body, default=-1) + 1
             self._uid_map = np.full(n + 1, -1, dtype=np.int32)    # last entry: the sky sentinel
             self._part_offset = np.zeros(n + 1, dtype=np.int32)
@@ -327,7 +321,7 @@ class World:
         self.uav_radius = float(uav_radius)
         self._body_index = {b.id: i for i, b in enumerate(scene.bodies)}
         self._part_index = [{p.name: j for j, p in enumerate(b.parts)} for b in scene.bodies]
-        self._isolated: dict[tuple[int, ...], BulletScene] = {}
+        self._isolated: dict = {}          # body index -> its scene alone; ("parts", target) -> parts alone
         self._samples: dict[str, np.ndarray] = {}
         self._collision: CollisionWorld | None = None
         self._bullet = BulletScene(scene, None, renderer)
@@ -354,14 +348,27 @@ class World:
         return (frame.seg_body == bi) & (frame.seg_link == pi)
 
     # -- evidence --------------------------------------------------------------------------
-    def _isolated_render(self, bi: int, pose: Pose, camera: Camera, part: int | None = None) -> Frame:
-        """Body ``bi`` (or only its part ``part``) rendered with nothing else in the scene."""
-        key = (bi, part)
-        bs = self._isolated.get(key)
+    def _isolated_render(self, bi: int, pose: Pose, camera: Camera) -> Frame:
+        """Body ``bi`` rendered with nothing else in the scene."""
+        bs = self._isolated.get(bi)
         if bs is None:
-            bs = BulletScene(self.scene, (bi,), self.renderer, only_part=None if part is None else {bi: part})
-            self._isolated[key] = bs
+            bs = self._isolated[bi] = BulletScene(self.scene, (bi,), self.renderer)
         return bs.render(pose, camera)
+
+    def _parts_alone(self, target) -> tuple[BulletScene, list[tuple[str, str]]]:
+        """A scene holding only the target's evidence parts, each as its own body: one render
+        shows every part with nothing else in front (neither occluders nor the target's other
+        parts); its body index k is the k-th (body id, link) returned."""
+        key = ("parts", target.id)
+        if key not in self._isolated:
+            links = list(dict.fromkeys((e.body_id, e.link) for e in target.evidence))
+            bodies = []
+            for body_id, link in links:
+                b = self.scene.body(body_id)
+                bodies.append(dataclasses.replace(b, id=f"{body_id}:{link}", parts=[p for p in b.parts if p.name == link]))
+            alone = dataclasses.replace(self.scene, bodies=bodies, targets=[])
+            self._isolated[key] = (BulletScene(alone, None, self.renderer), links)
+        return self._isolated[key]
 
     def surface_samples(self, target_id: str) -> np.ndarray:
         """Area-weighted surface points of the target's body (world frame), fixed seed, cached."""
@@ -402,10 +409,12 @@ class World:
         completeness = float(np.mean(camera.in_frustum(pose, samples))) if len(samples) else 0.0
         centre = np.asarray(target.centre, dtype=np.float64)
         parts: dict[str, PartEvidence] = {}
+        parts_scene, links = self._parts_alone(target)
+        parts_alone = parts_scene.render(pose, camera)
         for e in target.evidence:
             bi, pi = self.part_index(e.body_id, e.link)
             vis = int(np.count_nonzero((frame.seg_body == bi) & (frame.seg_link == pi)))
-            iso = int(np.count_nonzero(self._isolated_render(bi, pose, camera, pi).seg_body == bi))
+            iso = int(np.count_nonzero(parts_alone.seg_body == links.index((e.body_id, e.link))))
             unocc = min(1.0, vis / iso) if iso else 0.0
             inside = self._samples_of(e.body_id, (e.link, *e.frame_links))
             in_frame = float(np.mean(camera.in_frustum(pose, inside)))
@@ -453,7 +462,7 @@ class World:
     # -- lifetime --------------------------------------------------------------------------
     def close(self) -> None:
         for bs in self._isolated.values():
-            bs.close()
+            (bs[0] if isinstance(bs, tuple) else bs).close()
         self._isolated.clear()
         if self._bullet is not None:
             self._bullet.close()

@@ -62,9 +62,6 @@ def _code(rng: np.random.Generator, pattern: str) -> str:
     return "".join(pick(rng, LETTERS) if ch == "L" else pick(rng, DIGITS) if ch == "D" else ch for ch in pattern)
 
 
-PERSON_HEIGHT_M = 1.7   # the feature of an activity: the person, whatever they are doing
-
-
 class Assembly:
     """Collects the parts of one body in its own frame and maps points to the world."""
 
@@ -242,8 +239,9 @@ def neighbour_object(rng: np.random.Generator, body_id: str, position, yaw: floa
 def activity_evidence(fa: Assembly, name: str, activity: str, obj: str, who: str) -> EvidencePart:
     """A figure's activity: read on its torso and arms; the feature is the whole person, seen
     from any side (its projected extent), and the whole person (legs and head too) must be in frame."""
+    size = float(np.max(np.ptp(np.vstack([p.mesh.vertices for p in fa.parts]), axis=0)))   # the whole person
     return fa.evidence(name, "Activity Recognition", "person_activity", activity, "shirt", (1, 0, 0),
-                       feature=PERSON_HEIGHT_M, max_angle=180, min_unoccluded=0.6, frame_links=("legs", "head"),
+                       feature=size, max_angle=180, min_unoccluded=0.6, frame_links=("legs", "head"),
                        solid=True, object=obj, who=who)
 
 
@@ -457,8 +455,7 @@ def basketball(rng, target_id, body_id, position, yaw, colour=None, setting=None
     return bodies + [nb, c.body()], _target(a, target_id, "basketball", ev, "orange", exclude=("towel",))
 
 
-SIGN_PLATES = ("except buses", "no parking", "school zone", "7-19 h", "2 h max", "residents only",
-               "slow down", "no entry", "bus stop", "one way")
+SIGN_PLATES = ("no parking", "school zone", "7-19 h", "2 h max", "slow down", "no entry", "bus stop", "one way")
 
 
 def road_sign(rng, target_id, body_id, position, yaw, colour=None, setting=None):
@@ -795,6 +792,7 @@ def cabin(rng, target_id, body_id, position, yaw, colour=None, setting=None):
         a.evidence("number", "Text Recognition", "house_number", number, "number", (1, 0, 0), feature=cap, axis=(0, 0, 1),
                    max_angle=60, min_unoccluded=0.9, object="cabin", part="number board by the door"),
         a.evidence("skis", "Object Counting", "ski_count", str(n), "skis", (1, 0, 0), feature=0.09, axis=(0, 1, 0),
+                   min_unoccluded=0.6,   # their tops lean under the roof's overhang
                    max_angle=55, object="cabin", items="skis", where="leaning on the front wall"),
         a.evidence("defect", "Defect Detection", "defect_type", kind, "defect", nrm, feature=detail, max_angle=60,
                    object="cabin", part="log wall", face=face),

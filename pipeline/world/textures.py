@@ -95,8 +95,8 @@ TEXT_STYLES: dict[str, TextStyle] = {
     # EU plate 0.52 x 0.11 m: 70 mm glyphs right of a 33 mm blue band ("WW8 88W" fits)
     "licence_plate": TextStyle((312, 66), 42 / 66, text_box=(0.08, 0.0, 0.988, 1.0),
                                band=(0.1, 0.2, 0.65), band_box=(0.012, 0.06, 0.075, 0.94)),
-    # supplementary plate under a road sign, 0.6 x 0.2 m: 45 mm glyphs ("residents only" fits)
-    "sign_plate": TextStyle((360, 120), 27 / 120, text_box=(0.03, 0.0, 0.97, 1.0)),
+    # supplementary plate under a road sign, 0.6 x 0.2 m: 55 mm glyphs ("school zone" fits)
+    "sign_plate": TextStyle((360, 120), 33 / 120, text_box=(0.03, 0.0, 0.97, 1.0)),
     # an excavator's machine number, 0.9 x 0.28 m, 150 mm glyphs
     "machine_id": TextStyle((270, 84), 45 / 84, bg=(0.95, 0.95, 0.9)),
     # the sign at a pier's end, 0.8 x 0.35 m, 80 mm glyphs ("boats only" fits)
