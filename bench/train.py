@@ -65,16 +65,21 @@ def train_rates(manifest: Path, out: Path, cfg, device: str, steps: int) -> dict
     return rates
 
 
+EVIDENCE_CONFIG = ROOT / "train" / "configs" / "evidence_224.yaml"
+
+
 def measure(device: str = "cpu", steps: int = 26, batch_size: int | None = None) -> str:
     import torch
-    from train.config import Config
+    from train.config import Config, load_config_file
     cfg = Config()
     if batch_size:
         cfg = cfg.replace(train={"batch_size": batch_size})
+    big = Config.from_dict(load_config_file(EVIDENCE_CONFIG), str(EVIDENCE_CONFIG)).replace(train={"batch_size": cfg.train.batch_size})
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         manifest, source = pick_run(tmp)
         rates = train_rates(manifest, tmp, cfg, device, steps)
+        big_rates = train_rates(manifest, tmp / "evidence_224", big, device, steps)
         loader = {w: loader_rate(manifest, cfg, w) for w in (1, 2)}
     tc = cfg.train
     B = tc.batch_size
@@ -103,6 +108,12 @@ def measure(device: str = "cpu", steps: int = 26, batch_size: int | None = None)
         f"batch {B}; stage 1 ~{tc.stage1_steps * B / frames:.1f} epochs of a {frames}-frame run): "
         f"stage 1 {est_s1 / 60:.1f} min, "
         f"stage 2 {est_s2 / 60:.1f} min, total {(est_s1 + est_s2) / 60:.1f} min (target < 30 min on 2 CPU cores).",
+        "",
+        f"`{EVIDENCE_CONFIG.relative_to(ROOT)}` (views at {big.model.image_size}px in {big.model.patch_size}px "
+        f"patches, {big.model.patches_per_image} per view, so the answer head sees the evidence at the size the "
+        f"pixel rule calls legible): stage 1 {big_rates['all']:.1f} samples/s "
+        f"({big_rates['all'] / rates['all']:.2f}x the default), stage 2 action {big_rates['action']:.1f}, "
+        f"language {big_rates['language']:.1f} samples/s.",
         "",
     ]
     return "\n".join(lines)
