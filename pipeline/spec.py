@@ -90,8 +90,8 @@ class EvidenceRingSpec:
     its answering feature is ``margin`` times the pixel rule's legibility minimum (never nearer
     than the UAV can fly, never beyond the hemisphere), the camera aimed at the part."""
     azimuths_deg: tuple[float, ...] = (-25.0, 0.0, 25.0)   # about the vertical, from the part's normal
-    elevations_deg: tuple[float, ...] = (15.0, 35.0)       # above the normal (parts facing up: tilt from vertical)
-    margin: float = 1.3
+    elevations_deg: tuple[float, ...] = (15.0,)            # above the normal (parts facing up: tilt from vertical)
+    margin: float = 1.6             # a licence plate's glyphs then span ~13 px, as near as the UAV may fly
 
     @property
     def enabled(self) -> bool:

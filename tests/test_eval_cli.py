@@ -86,6 +86,8 @@ def test_baselines_behave(baselines):
     ep = m["policies"]["expert"]["episodes"][0]
     assert ep["path_length_m"] == pytest.approx(ep["expert_path_length_m"], rel=1e-3)
     assert ep["answer_source"] == "shared" and ep["evidence_legible"]
+    # evidence-grounded SSR: the expert's right answers rest on legible evidence; a parrot's do not
+    assert _summary(m, "expert", "ssr_evidence") == _summary(m, "expert", "ssr") == 100.0
 
 
 def test_plugin_policies(baselines):
@@ -98,8 +100,9 @@ def test_plugin_policies(baselines):
     assert all(e["answer"] == "kx4 27b" for e in parrot["episodes"])
     assert parrot["summary"]["qac"]["mean"] == 100.0                  # its own (fixed) answers
     assert parrot["shared_answerer"]["summary"]["qac"]["mean"] == 0.0  # the initial view shows no plate
-    # it stayed: its SSR is bounded by detection in the initial view
+    # it stayed: its SSR is bounded by detection in the initial view, and none of it rests on evidence
     assert parrot["summary"]["ssr"]["mean"] == parrot["summary"]["tdr"]["mean"]
+    assert parrot["summary"]["ssr_evidence"]["mean"] == 0.0
     t3 = m["terminal_view_answerability"]
     assert t3["answerers"] == ["shared", "blind", "parrot", "parrot:blind"]
     assert t3["rows"]["expert"]["shared"]["qac"] == 100.0 and t3["rows"]["expert"]["blind"]["qac"] == 0.0
@@ -116,13 +119,15 @@ def test_same_seeds_same_numbers(baselines):
 def test_reports(baselines):
     out = baselines[0]
     t1 = (out / "table1.md").read_text().splitlines()
-    assert t1[0] == "| Type | Method | SSR (%) ↑ | TDR (%) ↑ | DT (m) ↓ | ATL (m) | QAS ↑ | QAC (%) ↑ |"
+    assert t1[0] == ("| Type | Method | SSR (%) ↑ | evidence SSR (%) ↑ | TDR (%) ↑ | DT (m) ↓ | ATL (m) | QAS ↑ "
+                     "| QAC (%) ↑ |")
     rows = {line.split("|")[2].strip(): line for line in t1[2:] if line.startswith("|")}
     assert set(rows) == {"expert", "stay", "blind", "random", "Dive", "parrot (own answers)",
                          "parrot (shared answerer)"}
-    assert "100.00 ± 0.00" in rows["expert"] and rows["blind"].count("--") == 4
+    assert "100.00 ± 0.00" in rows["expert"] and rows["blind"].count("--") == 5
     t3 = (out / "table3.md").read_text()
     assert "| View source | Metric | oracle answerer |" in t3 and "parrot (own head)" in t3 and "parrot (own head), no image" in t3
+    assert "QAC (%) by question category" in t3 and "| expert | Text Recognition | 100.0" in t3
     assert "QAC (%) per question category" in (out / "report.md").read_text()
     with Image.open(out / "trajectories.png") as im:
         assert im.size[0] > 300
@@ -236,4 +241,4 @@ def test_checkpoint_policy(depot, tmp_path):
     assert m["terminal_view_answerability"]["answerers"] == ["shared", "blind", "s2", "s2:blind"]
     t2 = (outs[0] / "table2.md").read_text().splitlines()
     row1 = next(r for r in t2 if r.startswith("| s1 "))
-    assert row1.count("--") == 3 and "--" not in next(r for r in t2 if r.startswith("| s2 "))
+    assert row1.count("--") == 4 and "--" not in next(r for r in t2 if r.startswith("| s2 "))

@@ -137,12 +137,13 @@ class Plain(EvalPolicy):
         return {"commands": np.zeros((0, 5)), "stop": np.zeros(0)}
 
 
-def _rec(detected, score, collided=False, dist=2.0, path=10.0, cat="Text Recognition", incomplete=False):
+def _rec(detected, score, collided=False, dist=2.0, path=10.0, cat="Text Recognition", incomplete=False,
+         legible=True):
     """An item as ``evaluate`` records it; ``score=None``: its panel could not score it."""
     ps = PanelScore(mean=0.0 if score is None else score, failed=["j: no score"] if incomplete else [])
     return {"detected": detected, "score": ps.value, "correct": ps.correct, "scored": ps.scored,
             "panel_incomplete": ps.incomplete, "collided": collided, "distance_m": dist,
-            "path_length_m": path, "category": cat}
+            "path_length_m": path, "category": cat, "evidence_legible": legible}
 
 
 def test_metrics_as_the_paper_defines_them():
@@ -152,6 +153,9 @@ def test_metrics_as_the_paper_defines_them():
     assert s["qas"] == pytest.approx(3.75)
     assert s["qac"] == 50.0                  # 4.0 is not > 4
     assert s["ssr"] == 25.0                  # detected AND correct
+    assert s["ssr_evidence"] == 25.0
+    grounded = summarize([_rec(True, 5.0), _rec(True, 5.0, legible=False), _rec(True, 1.0)])
+    assert grounded["ssr"] == pytest.approx(200 / 3) and grounded["ssr_evidence"] == pytest.approx(100 / 3)
     assert s["collision_rate"] == 25.0
     blind = summarize(recs, navigates=False)
     assert blind["tdr"] is None and blind["ssr"] is None and blind["qac"] == 50.0

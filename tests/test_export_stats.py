@@ -74,3 +74,32 @@ def test_bad_input(tmp_path, capsys):
     assert main(["stats", str(tmp_path), "--out", str(tmp_path / "f.png")]) == 2
     assert "format" in capsys.readouterr().err
     assert not (tmp_path / "f.png").exists()
+
+
+def test_contact_sheets_show_both_views_and_the_verdicts(smoke_run, tmp_path, capsys):
+    out = tmp_path / "sheets"
+    assert main(["stats", str(smoke_run), "--sheets", str(out), "--per-category", "3"]) == 0
+    m = load_manifest(smoke_run)
+    cats = {q["category"] for e in m["episodes"] for q in e["qa"]}
+    written = sorted(p.name for p in out.glob("*.png"))
+    assert written == sorted(f"evidence_{c.lower().replace(' ', '_')}.png" for c in cats)
+    for p in out.glob("*.png"):
+        with Image.open(p) as im:
+            w, h = im.size
+        assert w == 2 * 224 + 470 and h >= 224 + 28          # initial | terminal | text, a row per episode
+    from pipeline.export.sheets import _verdict, _view_evidence
+    from pipeline.run_folder import ENDPOINTS, INITIAL_VIEWS, RunFolder
+    ep = m["episodes"][0]
+    qa = ep["qa"][0]
+    folder = RunFolder(smoke_run)
+    ter = _verdict(_view_evidence(folder, ENDPOINTS, ep["target"], ep["endpoint"], "candidates"),
+                   qa["evidence"], qa["category"], "terminal")
+    ini = _verdict(_view_evidence(folder, INITIAL_VIEWS, ep["target"], ep["start"], "views"),
+                   qa["evidence"], qa["category"], "initial")
+    assert ter[1] is True and ter[0].startswith("terminal: legible")         # every published QA
+    assert ini[1] is False and ini[0].startswith("initial: not answerable")
+
+
+def test_stats_needs_an_output(smoke_run, capsys):
+    assert main(["stats", str(smoke_run)]) == 2
+    assert "--out FIGURE.png, --sheets DIR" in capsys.readouterr().err

@@ -120,7 +120,8 @@ def _done(stdout: str) -> dict[str, int]:
 # (field, new value, steps that must rerun, steps that must not)
 READS = [
     ("output.episodes_per_shard", 3, ["publish shards + manifest"], STAGE_ROWS[:5]),
-    ("starts.min_clearance_m", 1.3, ["initial views", "visibility filter"], ["endpoints + review"]),
+    # the endpoints' selection weighs what the start views show; their renders are reused
+    ("starts.min_clearance_m", 1.3, ["initial views", "visibility filter", "endpoints + review"], []),
     ("visibility.keep", ["fully"], ["visibility filter"], ["initial views", "endpoints + review"]),
     ("endpoints.min_completeness", 0.9, ["endpoints + review"], ["initial views", "visibility filter"]),
     ("perturbation.share", 0.6, ["trajectories", "QA + filters"], STAGE_ROWS[:3]),
@@ -136,9 +137,11 @@ def test_a_field_reruns_the_steps_that_read_it(depot, reference, tmp_path, field
     spec.setdefault(section, {})[name] = value
     changed = depot.parent / f"spec_{section}_{name}.yaml"
     changed.write_text(yaml.safe_dump(spec))
+    renders = {p: p.stat().st_mtime_ns for p in (out / "stages" / "3_endpoints").rglob("*.jpg")}
     done = _done(fgeqa("run", changed, "--out", out, "--workers", "1", "--quiet").stdout)
     assert all(done[s] > 0 for s in rerun), done
     assert all(done[s] == 0 for s in kept), done
+    assert all(p.stat().st_mtime_ns == t for p, t in renders.items()), "no field here changes a candidate's render"
     if field == "endpoints.min_completeness":     # the automated review follows the new threshold
         for rec in records(out, "3_endpoints").values():
             for c in rec["candidates"]:
