@@ -305,6 +305,19 @@ class _ReaderBacked:
     def __init__(self, cfg: ReaderConfig | None = None):
         self.reader = cfg or ReaderConfig()
 
+    def _with_text(self, items, geometry: list[Verdict], combine) -> list[Verdict]:
+        """The geometry's verdicts, with each Text Recognition one combined with the reader's
+        (``combine(geometry verdict, qa, read, text)``); each distinct view is read once."""
+        cache: dict = {}
+        out = []
+        for (v, qa), g in zip(items, geometry):
+            if qa.category != TEXT or g.failed:
+                out.append(g)
+                continue
+            (readings,) = self._read([v], cache)
+            out.append(combine(g, qa, reads_answer(readings, qa.answer), " ".join(r.text for r in readings)))
+        return out
+
     def _read(self, views, cache: dict) -> list[Reading]:
         """Readings of each distinct view once per call (several QAs share a terminal view)."""
         out = []
@@ -327,16 +340,7 @@ class OCRQAVerifier(_ReaderBacked, QAVerifier):
     the oracle's verdict."""
 
     def verify(self, items: list[tuple[View, QA]]) -> list[Verdict]:
-        geo = OracleQAVerifier().verify(items)
-        cache: dict = {}
-        out = []
-        for (v, qa), g in zip(items, geo):
-            if qa.category != TEXT or g.failed:
-                out.append(g)
-                continue
-            (readings,) = self._read([v], cache)
-            text = " ".join(r.text for r in readings)
-            read = reads_answer(readings, qa.answer)
+        def combine(g: Verdict, qa: QA, read: bool, text: str) -> Verdict:
             ok = g.ok and read
             if ok:
                 label, reason = "verified", f"{g.reason}; the reader reads {text!r}"
@@ -346,8 +350,8 @@ class OCRQAVerifier(_ReaderBacked, QAVerifier):
                                              "the geometry verifies it but the reader reads no text")
             else:
                 label, reason = g.label, f"{g.reason}; the reader reads {text!r}"
-            out.append(_with_reader(g, ok, label, read, text, reason))
-        return out
+            return _with_reader(g, ok, label, read, text, reason)
+        return self._with_text(items, OracleQAVerifier().verify(items), combine)
 
 
 class OCRCounterfactual(_ReaderBacked, CounterfactualChecker):
@@ -356,22 +360,13 @@ class OCRCounterfactual(_ReaderBacked, CounterfactualChecker):
     answer in the view. Other categories: the oracle's verdict."""
 
     def answerable(self, items: list[tuple[View, QA]]) -> list[Verdict]:
-        geo = OracleCounterfactual().answerable(items)
-        cache: dict = {}
-        out = []
-        for (v, qa), g in zip(items, geo):
-            if qa.category != TEXT or g.failed:
-                out.append(g)
-                continue
-            (readings,) = self._read([v], cache)
-            text = " ".join(r.text for r in readings)
-            read = reads_answer(readings, qa.answer)
+        def combine(g: Verdict, qa: QA, read: bool, text: str) -> Verdict:
             ok = g.ok or read
             who = " and ".join(w for w, yes in (("the geometry", g.ok), ("the reader", read)) if yes)
             reason = (f"{who} find(s) it answerable in the initial view" if ok else
                       f"{g.reason}; the reader reads {text!r}" if text else f"{g.reason}; the reader reads no text")
-            out.append(_with_reader(g, ok, "answerable" if ok else "not answerable", read, text, reason))
-        return out
+            return _with_reader(g, ok, "answerable" if ok else "not answerable", read, text, reason)
+        return self._with_text(items, OracleCounterfactual().answerable(items), combine)
 
 
 class OCRAnswerer(_ReaderBacked, Answerer):

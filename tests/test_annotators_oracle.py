@@ -124,16 +124,19 @@ def test_offline_judge_counted_nouns_text_order_and_synonyms(question, ref, cand
     assert offline_score(ref, cand, question) == score
 
 
+class Fixed(annotators.Judge):
+    """A judge giving fixed scores (0: it failed)."""
+
+    def __init__(self, name, scores):
+        self.name, self.scores = name, scores
+
+    def score(self, items):
+        return self.scores[:len(items)]
+
+
 def test_panel_quorum_unscored_and_incomplete_items():
     """A single surviving judge of a larger panel does not decide an item: without a majority of
     the panel scoring it the item is unscored, and counts as 1 and incorrect in QAS and QAC."""
-    class Fixed(annotators.Judge):
-        def __init__(self, name, scores):
-            self.name, self.scores = name, scores
-
-        def score(self, items):
-            return self.scores[:len(items)]
-
     items = [("q", "a", "b")] * 4
     panel = JudgePanel([Fixed("a", [5, 5, 5, 0]), Fixed("b", [5, 5, 0, 0]), Fixed("c", [5, 0, 0, 0])])
     scores = panel.score(items)
@@ -161,13 +164,6 @@ def test_normalisation():
 
 
 def test_panel_qas_qac_and_agreement():
-    class Fixed(annotators.Judge):
-        def __init__(self, name, scores):
-            self.name, self.scores = name, scores
-
-        def score(self, items):
-            return self.scores[:len(items)]
-
     items = [("q", "a", "b")] * 4
     panel = JudgePanel([Fixed("a", [5, 4, 1, 2]), Fixed("b", [5, 5, 1, 0]), Fixed("c", [4, 5, 2, 3])])
     scores = panel.score(items)
