@@ -27,7 +27,7 @@ def evidence_to_dict(e: TargetEvidence) -> dict:
     for k in ("completeness", "unoccluded", "visible_fraction", "distance"):
         d[k] = round(float(d[k]), 6)
     for p in d["parts"].values():
-        for k in ("unoccluded", "angle_deg", "distance", "feature_px", "in_frame"):
+        for k in ("unoccluded", "angle_deg", "distance", "feature_px", "feature_px_plain", "in_frame"):
             p[k] = round(float(p[k]), 6) if math.isfinite(p[k]) else 180.0
     return d
 

@@ -48,10 +48,11 @@ def _verdict(ev: dict | None, part: str, category: str, where: str) -> tuple[str
     p = ev["parts"][part]
     rule = PIXEL_RULES.get(category)
     if where == "terminal":
-        ok, need, word = p["legible"], rule.legible_px if rule else 0, "legible"
-    else:
+        ok, need, word, px = p["legible"], rule.legible_px if rule else 0, "legible", p.get("feature_px", 0)
+    else:       # the generous rule: the feature's size not foreshortened
         ok, need, word = p.get("answerable", p["legible"]), rule.answerable_px if rule else 0, "answerable"
-    size = f"{p.get('feature_px', 0):.1f} px (need {need:g})" if rule else f"{p['pixels']} px"
+        px = p.get("feature_px_plain", p.get("feature_px", 0))
+    size = f"{px:.1f} px (need {need:g})" if rule else f"{p['pixels']} px"
     return (f"{where}: {word if ok else 'not ' + word}; feature {size}, {p['unoccluded']:.0%} unoccluded, "
             f"{p.get('in_frame', 1):.0%} in frame, {p['angle_deg']:.0f} deg"), ok
 

@@ -93,7 +93,8 @@ class PartEvidence:
     angle_deg: float       # angle between the part's normal and the direction to the camera
     distance: float        # metres from the camera to the part's centre
     legible: bool          # the strict pixel rule (module docstring)
-    feature_px: float = 0.0    # the answering feature's size in pixels
+    feature_px: float = 0.0    # the answering feature's size in pixels, foreshortened (the strict rule)
+    feature_px_plain: float = 0.0   # ... not foreshortened (the generous rule)
     in_frame: float = 0.0      # share of the part (and the links it carries) inside the frame
     answerable: bool = False   # the generous pixel rule
 
@@ -121,12 +122,13 @@ def part_evidence(part, camera, pixels: int, unoccluded: float, angle_deg: float
                       and unoccluded >= 0.5 * part.min_unoccluded)
     else:
         need = part.min_pixels
-        fpx = 0.0
+        fpx = full = 0.0
         legible = pixels >= need and a_ok and unoccluded >= part.min_unoccluded
         answerable = pixels >= FALLBACK_ANSWERABLE_SHARE * need and a_near and unoccluded >= 0.5 * part.min_unoccluded
     return PartEvidence(name=part.name, category=part.category, pixels=int(pixels), unoccluded=float(unoccluded),
                         angle_deg=float(angle_deg), distance=float(distance), legible=bool(legible),
-                        feature_px=float(fpx), in_frame=float(in_frame), answerable=bool(answerable))
+                        feature_px=float(fpx), feature_px_plain=float(full), in_frame=float(in_frame),
+                        answerable=bool(answerable))
 
 
 @dataclass
