@@ -343,7 +343,11 @@ def test_a_changed_request_field_is_not_served_from_the_cache(srv, tmp_path):
 
 
 def _fds() -> int:
+    """Open file descriptors, after collecting garbage (sockets left by earlier tests close then,
+    not in the middle of this test's count)."""
+    import gc
     import os
+    gc.collect()
     return len(os.listdir("/proc/self/fd"))
 
 
@@ -381,11 +385,11 @@ def test_one_pool_for_the_run_and_close_releases_every_connection(srv, tmp_path)
     panel.close()
     assert _until(lambda: srv.open_connections == 0), srv.open_connections
     assert pool_threads() == 0
-    assert _until(lambda: _fds() == fds), (_fds(), fds)
+    assert _until(lambda: _fds() <= fds), (_fds(), fds)
     # a closed annotator still works (it opens what it needs again), and closes again
     assert vis.classify(views[:2])[0].label == "fully"
     vis.close()
-    assert _until(lambda: srv.open_connections == 0 and _fds() == fds)
+    assert _until(lambda: srv.open_connections == 0 and _fds() <= fds)
 
 
 def test_close_is_a_no_op_on_the_oracle_and_offline_judges():
