@@ -75,6 +75,23 @@ class ResponseCache:
         self._con().execute("INSERT OR REPLACE INTO responses (key, model, reply, created) VALUES (?, ?, ?, ?)",
                             (key, model, reply, time.time()))
 
+    # -- moving replies between caches (a worker without the run folder, ``pipeline.executors``) --
+    def mark(self) -> int:
+        """A position in the cache: ``rows_since(mark)`` gives what was stored after it."""
+        return self._con().execute("SELECT COALESCE(MAX(rowid), 0) FROM responses").fetchone()[0]
+
+    def rows_since(self, mark: int = 0) -> list[tuple[str, str, str, float]]:
+        return self._con().execute("SELECT key, model, reply, created FROM responses WHERE rowid > ? ORDER BY rowid",
+                                   (mark,)).fetchall()
+
+    def add_rows(self, rows) -> None:
+        """Store replies taken from another cache (one transaction)."""
+        con = self._con()
+        with con:
+            con.execute("BEGIN")
+            con.executemany("INSERT OR REPLACE INTO responses (key, model, reply, created) VALUES (?, ?, ?, ?)",
+                            [tuple(r) for r in rows])
+
     def __len__(self) -> int:
         return self._con().execute("SELECT COUNT(*) FROM responses").fetchone()[0]
 

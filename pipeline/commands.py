@@ -20,8 +20,12 @@ def register(sub) -> None:
     p.add_argument("--out", help="run folder (default: runs/<spec name>)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="worker processes")
     p.add_argument("--executor", choices=["local", "ray"], default="local",
-                   help="local process pool, or Ray tasks (the run folder must be on shared storage)")
-    p.add_argument("--ray-address", default=None, help="address of a running Ray cluster (default: start one locally)")
+                   help="local process pool, or Ray tasks (workers need no shared disk: the driver writes the run folder)")
+    p.add_argument("--ray-address", default=None, metavar="HOST:PORT",
+                   help="the head of a running Ray cluster (default: start a local Ray)")
+    p.add_argument("--shared-storage", action="store_true",
+                   help="with --executor ray: every node mounts the run folder at the same path, and tasks "
+                        "read and write it directly instead of through the object store")
     p.add_argument("--stage", type=int, choices=range(1, 6), default=None,
                    help="stop after this stage (no publish)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -50,7 +54,10 @@ def cmd_run(args) -> int:
     except ValueError as e:
         raise UserError(f"{args.spec}: {e}") from None
     out = Path(args.out or Path("runs") / spec.name)
-    executor = make_executor(args.executor, args.workers, args.ray_address)
+    if args.executor != "ray" and (args.ray_address or args.shared_storage):
+        raise UserError(f"{'--ray-address' if args.ray_address else '--shared-storage'}: needs --executor ray")
+    executor = make_executor(args.executor, args.workers, args.ray_address, shared_storage=args.shared_storage)
+    executor.connect()      # an unreachable cluster fails here, before the run folder is made
     t0 = time.perf_counter()
     try:
         reports = Runner(spec, out, default_steps(), executor, progress=not args.quiet).run(only_stage=args.stage)

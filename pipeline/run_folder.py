@@ -97,6 +97,14 @@ class RunFolder:
         """A path a record of ``stage`` stores (``unit_file``), made absolute."""
         return self.stage_dir(stage) / rel
 
+    def unit_files(self, stage: str, unit_id: str) -> list[str]:
+        """Every finished file of the unit in ``stage`` (as ``unit_file`` names them, sorted):
+        those in its folder and those beside its record, not the record itself nor a temporary."""
+        d, stem = self.stage_dir(stage), unit_filename(unit_id)
+        inside = [p for p in (d / stem).rglob("*") if p.is_file()] if (d / stem).is_dir() else []
+        beside = [p for p in d.glob(f"{stem}.*") if p.is_file() and p.name != f"{stem}.json"] if d.is_dir() else []
+        return sorted(p.relative_to(d).as_posix() for p in inside + beside if not p.name.startswith("."))
+
     def record(self, stage: str, unit_id: str) -> dict | None:
         """The unit's record, or None when the unit has not finished that stage."""
         p = self.record_path(stage, unit_id)

@@ -67,6 +67,7 @@ class Runner:
             write_json_atomic(self.folder.report_path,
                               {"workers": getattr(self.executor, "workers", None),
                                "executor": type(self.executor).__name__,
+                               "transfer": getattr(self.executor, "transfer", None),
                                "stages": [r.__dict__ for r in self.reports]})
         finally:
             if ctx is not None:
@@ -95,6 +96,7 @@ class Runner:
             report.merge(summary)
             report.new_frames += summary.get("frames", 0)
             report.render_s += summary.get("render_s", 0.0)
+            report.unit_s[summary.get("_unit", "")] = round(summary.get("_wall_s", 0.0), 4)
             bar.update(1)
         bar.close()
         report.wall_s = time.perf_counter() - t0

@@ -74,6 +74,9 @@ class RunContext:
         self._world_id = None
         self._scene = None
         self._annotators: dict = {}
+        # a worker that cannot see the run folder is handed the unit's decisions with its job
+        # (``pipeline.executors.transfer``); None: read them from the run folder's review logs
+        self.given_decisions: dict[str, dict] | None = None
 
     @property
     def run_dir(self) -> Path:
@@ -84,10 +87,17 @@ class RunContext:
 
     def decisions(self, kind: str) -> dict[str, dict]:
         """The review decisions in force for ``kind`` (``pipeline.decisions.aggregate``)."""
+        if self.given_decisions is not None:
+            return dict(self.given_decisions.get(kind, {}))
         from .decisions import aggregate
         return aggregate(self.run_dir, kind)
 
     # -- the world ------------------------------------------------------------------------
+    def use_scene(self, scene) -> None:
+        """Take an already built scene for its plan (a worker without the spec's scene files)."""
+        if self._scene is None or self._scene.id != scene.id:
+            self._scene = scene
+
     def scene(self, plan: ScenePlan):
         """The scene's data (meshes, targets), cached for the process."""
         if self._scene is None or self._scene.id != plan.id:
@@ -142,6 +152,7 @@ class StageReport:
     new_frames: int = 0          # frames rendered by this run (frames/s counts these)
     render_s: float = 0.0        # time inside the renderer, summed over the units this run did
     wall_s: float = 0.0
+    unit_s: dict = field(default_factory=dict)   # unit id -> its wall seconds (the units this run did)
     dropped: dict = field(default_factory=dict)
     kept: int = 0
 
@@ -167,6 +178,8 @@ class Stage(Step):
     ``run_unit``; it returns the record (``summary`` holds kept/dropped/failed/frames counts)."""
 
     inputs: tuple[str, ...] = ()    # the stages whose records of the same unit it reads
+    reads_files: tuple[str, ...] = ()   # of those, the stages whose unit files (views) it opens
+    reuses_record: bool = False     # reads its own previous record of the unit (to reuse work)
     code: tuple[str, ...] = ()      # modules whose source decides its output (besides its own)
 
     def extra_key(self, ctx: RunContext, unit: Unit) -> str:
@@ -191,7 +204,9 @@ class Stage(Step):
         raise NotImplementedError
 
     def execute(self, ctx: RunContext, unit: Unit, key: str) -> dict:
-        """Run one unit and write its record; returns the record's summary (with ``_wall_s``)."""
+        """Run one unit and write its files, then its record; returns the record's summary (with
+        ``_wall_s`` and ``_unit``). A worker without the run folder runs it against a private one
+        and ships what it wrote (``pipeline.executors.transfer``)."""
         inputs = {s: ctx.record(s, unit.id) for s in self.inputs}
         t0 = time.perf_counter()
         out = self.run_unit(ctx, unit, inputs)
@@ -199,4 +214,5 @@ class Stage(Step):
         ctx.folder.write_record(self.name, unit.id, rec)
         summary = dict(rec.get("summary", {}))
         summary["_wall_s"] = time.perf_counter() - t0
+        summary["_unit"] = unit.id
         return summary

@@ -37,6 +37,9 @@ class LocalExecutor:
         self._pool = None
         self._ctx: RunContext | None = None     # the in-process context (one worker)
 
+    def connect(self) -> None:
+        """Nothing to reach: the pool starts with the first stage that has work."""
+
     def map(self, spec, run_dir: Path, jobs):
         if not jobs:
             return

@@ -62,6 +62,7 @@ class Endpoints(Stage):
     render_reads = WORLD_READS + ("camera", "hemisphere")
     reads = render_reads + ("endpoints",)
     code = WORLD_CODE
+    reuses_record = True        # its renders, when only the review changed (``candidates``)
 
     def extra_key(self, ctx, unit):
         from ..decisions import digest

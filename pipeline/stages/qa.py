@@ -30,6 +30,7 @@ class QAAnnotation(Stage):
     reads = ("qa",)
     code = ANNOTATOR_CODE
     inputs = (INITIAL_VIEWS, ENDPOINTS, TRAJECTORIES)
+    reads_files = (INITIAL_VIEWS, ENDPOINTS)     # the initial and terminal views it asks about
 
     def extra_key(self, ctx, unit):
         a = ctx.spec.annotators

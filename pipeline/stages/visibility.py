@@ -18,6 +18,7 @@ class VisibilityFilter(Stage):
     reads = ("visibility",)
     code = ANNOTATOR_CODE
     inputs = (INITIAL_VIEWS,)
+    reads_files = (INITIAL_VIEWS,)
 
     def extra_key(self, ctx, unit):
         # what can change an answer, not where or how fast the model is reached
