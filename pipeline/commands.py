@@ -29,7 +29,22 @@ def register(sub) -> None:
     p.add_argument("--stage", type=int, choices=range(1, 6), default=None,
                    help="stop after this stage (no publish)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--plan", action="store_true", help="print what the run will build and cost, and run nothing "
+                                                       "(as `fgeqa plan SPEC`)")
+    _plan_options(p)
     p.set_defaults(func=cmd_run)
+
+    pl = sub.add_parser(
+        "plan", help="what a spec will build and cost (core-hours, disk, wall time), rendering nothing",
+        description="Count a spec's scenes, targets, start views, candidate endpoints, expected trajectories "
+                    "and frames with the stages' own functions on the scenes' collision geometry (no frame "
+                    "rendered), and estimate core-hours, disk and wall time from the per-frame costs and rates "
+                    "measured by `python -m bench pipeline` (pipeline/costs.json).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    pl.add_argument("spec", help="dataset spec YAML")
+    _plan_options(pl)
+    pl.add_argument("--json", action="store_true", help="print the plan as JSON")
+    pl.set_defaults(func=cmd_plan)
 
     v = sub.add_parser(
         "verify", help="re-read every shard of a run and check it against the manifest",
@@ -39,7 +54,40 @@ def register(sub) -> None:
     v.set_defaults(func=cmd_verify)
 
 
+def _plan_options(p) -> None:
+    from .plan import DEFAULT_CORES, SAMPLE_SCENES
+    p.add_argument("--cores", type=int, nargs="+", default=list(DEFAULT_CORES), metavar="N",
+                   help="(plan) wall time for these core counts")
+    p.add_argument("--sample", type=int, default=SAMPLE_SCENES, metavar="K",
+                   help="(plan) scenes of each environment planned in full, the rest scaled (0: all)")
+    p.add_argument("--costs", default=None, metavar="FILE", help="(plan) per-frame costs and rates "
+                                                                 "(default: pipeline/costs.json)")
+
+
+def cmd_plan(args) -> int:
+    import json
+
+    from .errors import UserError
+    from .plan import COSTS_PATH, Costs, plan_spec, render_plan
+    from .spec import SpecError, load_spec
+    try:
+        spec = load_spec(args.spec)
+    except SpecError as e:
+        raise UserError(str(e)) from None
+    if any(n < 1 for n in args.cores):
+        raise UserError("--cores: every count must be at least 1")
+    costs = Costs.load(args.costs or COSTS_PATH)
+    plan = plan_spec(spec, costs, sample=max(0, args.sample))
+    if getattr(args, "json", False):
+        print(json.dumps(plan.to_dict(args.cores), indent=1, sort_keys=True))
+    else:
+        print(render_plan(plan, args.cores, source=args.spec))
+    return 0
+
+
 def cmd_run(args) -> int:
+    if args.plan:
+        return cmd_plan(args)
     import annotators
 
     from .errors import UserError

@@ -409,8 +409,9 @@ def schema_markdown() -> str:
     lines = ["# Dataset specs", "",
              "A spec is a YAML file; every field has a default and a file states only what it changes. "
              "`fgeqa run` checks it before writing anything and names the file and field of any mistake.",
-             "Shipped: `default.yaml` (the embedded default, `make dataset`) and `smoke.yaml` (all five "
-             "stages in well under a minute).", "",
+             "Shipped: `default.yaml` (the embedded default, `make dataset`), `smoke.yaml` (all five "
+             "stages in well under a minute), `paper_scale.yaml` (about 40K trajectories, a cluster job: "
+             "`fgeqa plan` it first) and `plan_check.yaml` (the small spec the plan is checked against).", "",
              "This page is generated from `pipeline/spec.py`: `python -m pipeline.spec > manifests/README.md`.", ""]
     lines += section(Spec, "top level")
     for f in dataclasses.fields(Spec):

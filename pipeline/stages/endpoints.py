@@ -35,6 +35,11 @@ def hemisphere(target, spec) -> list[tuple[float, float, np.ndarray]]:
     return out
 
 
+def is_blocked(world, pos, spec) -> bool:
+    """A candidate too close to scene geometry for the UAV to hover at."""
+    return bool(world.clearance(pos) < spec.uav.radius_m + 0.3)
+
+
 def auto_accept(c: dict, spec) -> bool:
     ep = spec.endpoints
     ev = c["evidence"]
@@ -81,11 +86,10 @@ class Endpoints(Stage):
         if old and old.get("render_key") == rkey:
             return [{k: v for k, v in c.items() if k not in ("accepted", "reviewer", "auto")} for c in old["candidates"]]
         spec, world, target, camera = ctx.spec, ctx.world(unit.plan), ctx.target(unit), ctx.camera()
-        need = spec.uav.radius_m + 0.3
         out = []
         for i, (el, az, pos) in enumerate(hemisphere(target, spec)):
             pose = Pose.looking_at(pos, target.centre)
-            blocked = bool(world.clearance(pos) < need)
+            blocked = is_blocked(world, pos, spec)
             frame = world.render(pose, camera)
             ev = world.evidence(pose, camera, target.id, frame=frame)
             cid = f"{unit.id}/c{i:02d}"

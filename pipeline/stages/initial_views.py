@@ -44,6 +44,19 @@ def start_positions(world, target, spec, rng) -> list[np.ndarray]:
     return starts
 
 
+def start_rng(spec, unit_id: str) -> np.random.Generator:
+    return np.random.default_rng(derive_seed(spec.seed, "starts", unit_id))
+
+
+def view_poses(p: np.ndarray, target, spec) -> list[tuple[float, Pose]]:
+    """The poses at one start: the line of sight turned by each yaw offset, the gimbal pitched
+    toward the target within its range."""
+    lo, hi = (math.radians(v) for v in spec.uav.gimbal_range_deg)
+    los = Pose.looking_at(p, target.centre)
+    return [(off, Pose(los.x, los.y, los.z, wrap_angle(los.yaw + math.radians(off)), min(max(los.pitch, lo), hi)))
+            for off in spec.starts.yaw_offsets_deg]
+
+
 class InitialViews(Stage):
     name = INITIAL_VIEWS
     title = "initial views"
@@ -55,14 +68,10 @@ class InitialViews(Stage):
         world = ctx.world(unit.plan)
         target = ctx.target(unit)
         camera = ctx.camera()
-        rng = np.random.default_rng(derive_seed(spec.seed, "starts", unit.id))
-        starts = start_positions(world, target, spec, rng)
-        lo, hi = (math.radians(v) for v in spec.uav.gimbal_range_deg)
+        starts = start_positions(world, target, spec, start_rng(spec, unit.id))
         views = []
         for i, p in enumerate(starts):
-            los = Pose.looking_at(p, target.centre)
-            for off in spec.starts.yaw_offsets_deg:
-                pose = Pose(los.x, los.y, los.z, wrap_angle(los.yaw + math.radians(off)), min(max(los.pitch, lo), hi))
+            for off, pose in view_poses(p, target, spec):
                 frame = world.render(pose, camera)
                 ev = world.evidence(pose, camera, target.id, frame=frame)
                 vid = f"{unit.id}/s{i}/yaw{off:+03.0f}"

@@ -16,6 +16,7 @@ import time
 import numpy as np
 
 from ..files import sha256_file
+from ..geometry import Pose
 from ..run_folder import ENDPOINTS, INITIAL_VIEWS, TRAJECTORIES, VISIBILITY
 from ..shards import Episode, ShardWriter
 from ..spec import derive_seed
@@ -35,6 +36,27 @@ def perturbed_ids(episode_ids: list[str], share: float, seed: int, unit_id: str)
     n = int(np.floor(share * len(episode_ids) + phase))
     ranked = sorted(episode_ids, key=lambda e: derive_seed(seed, "perturb-rank", e))
     return set(ranked[:n])
+
+
+def fly(world, start: Pose, end: Pose, centre, spec, yaw_offset_deg: float):
+    """The flight of the first path variant that touches nothing, or None (discarded)."""
+    for variant in VARIANTS:
+        f = plan_flight(start, end, centre, spec.uav, spec.output.fps, variant=variant,
+                        yaw_offset=np.radians(yaw_offset_deg))
+        if world.first_collision(f.positions) is None:
+            return f
+    return None
+
+
+def perturb(world, flight, end: Pose, centre, spec, episode_id: str):
+    """The flight jolted mid-way and recovered, seeded by the episode; None when every try
+    collides (the episode is then kept unperturbed)."""
+    rng = np.random.default_rng(derive_seed(spec.seed, "perturb", episode_id))
+    for _ in range(PERTURB_TRIES):
+        p = perturb_flight(flight, end, centre, spec.uav, spec.perturbation, rng, spec.output.fps)
+        if world.first_collision(p.positions) is None:
+            return p
+    return None
 
 
 class Trajectories(Stage):
@@ -67,26 +89,17 @@ class Trajectories(Stage):
         dropped, episodes, flights = {}, [], []
         for start, end, eid in plans:
             s, e = pose_from_list(start["pose"]), pose_from_list(end["pose"])
-            flight = None
-            for variant in VARIANTS:
-                f = plan_flight(s, e, target.centre, spec.uav, fps, variant=variant,
-                                yaw_offset=np.radians(start["yaw_offset_deg"]))
-                if world.first_collision(f.positions) is None:
-                    flight = f
-                    break
+            flight = fly(world, s, e, target.centre, spec, start["yaw_offset_deg"])
             if flight is None:
                 dropped["collision"] = dropped.get("collision", 0) + 1
                 continue
             if eid in chosen:
-                rng = np.random.default_rng(derive_seed(spec.seed, "perturb", eid))
-                for _ in range(PERTURB_TRIES):
-                    p = perturb_flight(flight, e, target.centre, spec.uav, spec.perturbation, rng, fps)
-                    if world.first_collision(p.positions) is None:
-                        flight = p
-                        break
-                else:
+                p = perturb(world, flight, e, target.centre, spec, eid)
+                if p is None:
                     dropped["perturbation_collides_kept_unperturbed"] = dropped.get(
                         "perturbation_collides_kept_unperturbed", 0) + 1
+                else:
+                    flight = p
             flights.append((start, end, eid, flight))
         render_s, frames = 0.0, 0
         rel = ctx.folder.unit_file(self.name, unit.id, suffix=".mcap")

@@ -1,0 +1,88 @@
+"""``fgeqa plan``: counts from the stages' own functions, no frame rendered, nothing written; costs
+from the committed ``pipeline/costs.json``."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT, fgeqa
+from depot_scene import make_depot
+
+
+@pytest.fixture(scope="module")
+def depot(tmp_path_factory) -> Path:
+    return make_depot(tmp_path_factory.mktemp("depot"))
+
+
+@pytest.fixture(scope="module")
+def depot_run(depot, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("run") / "run"
+    fgeqa("run", depot, "--out", out, "--workers", "1", "--stage", "3", "--quiet")
+    return out
+
+
+def test_committed_costs_cover_every_environment():
+    from pipeline.plan import Costs
+    from pipeline.world.scene import ENVIRONMENTS
+    c = Costs.load()
+    assert set(ENVIRONMENTS) <= set(c.seconds) and "*" in c.seconds
+    for stage in ("1_initial_views", "2_visibility", "3_endpoints", "4_trajectories", "5_qa", "publish"):
+        assert c.seconds["*"][stage] >= 0
+    assert c.seconds["*"]["4_trajectories"] > 0 and c.bytes["4_trajectories"] > 0 and c.bytes["shards"] > 0
+    assert all(len(t) == 3 and all(0 <= x <= 1 for x in t) for t in c.targets["*"])
+    assert c.about["cpu"] and c.about["command"] == "python -m bench pipeline"
+
+
+def test_plan_counts_what_the_stages_build(depot, depot_run):
+    """Start views and candidates are exact: the stages' own functions, seeded as the stages seed
+    them, on the collision geometry alone."""
+    from pipeline.plan import Costs, plan_spec
+    from pipeline.spec import load_spec
+    plan = plan_spec(load_spec(depot), Costs.load())
+    recs = lambda stage: [json.loads(p.read_text()) for p in sorted((depot_run / "stages" / stage).glob("*.json"))]
+    views = sum(len(r["views"]) for r in recs("1_initial_views"))
+    cands = sum(len(r["candidates"]) for r in recs("3_endpoints"))
+    assert plan.total("targets") == 2
+    assert plan.total("views") == views and plan.total("candidates") == cands
+    assert 0 < plan.total("trajectories") <= plan.total("kept_views") * 1   # max_per_target is 1
+    assert plan.total("frames") > 50 * plan.total("trajectories")            # ~100 frames a flight
+    assert plan.core_hours() > 0 and plan.wall_s(1) > plan.wall_s(16) > 0
+
+
+def test_plan_follows_the_stages_candidate_generator(depot, monkeypatch):
+    """The planner asks ``endpoints.hemisphere`` (what the stage renders): change it, the plan follows."""
+    from pipeline.plan import Costs, plan_spec
+    from pipeline.spec import load_spec
+    from pipeline.stages import endpoints
+    spec = load_spec(depot)
+    before = plan_spec(spec, Costs.load()).total("candidates")
+    original = endpoints.hemisphere
+    monkeypatch.setattr(endpoints, "hemisphere", lambda target, spec: original(target, spec)[:3])
+    assert plan_spec(spec, Costs.load()).total("candidates") == 3 * 2 < before
+
+
+def test_plan_command_prints_the_plan_and_writes_nothing(depot, tmp_path):
+    out = tmp_path / "never"
+    r = fgeqa("run", depot, "--out", out, "--plan", "--cores", "4", "32")
+    assert not out.exists() and not (ROOT / "runs" / "depot").exists()
+    assert "| **total** |" in r.stdout and "core-hours" in r.stdout and "| 32 |" in r.stdout
+    j = json.loads(fgeqa("plan", depot, "--json", "--cores", "8").stdout)
+    assert j["totals"]["targets"] == 2 and set(j["wall_s"]) == {"8"} and j["core_hours"] > 0
+
+
+def test_plan_with_a_bad_costs_file_is_one_clear_line(depot, tmp_path):
+    bad = tmp_path / "costs.json"
+    bad.write_text("{}")
+    r = fgeqa("plan", depot, "--costs", bad, check=False)
+    assert r.returncode == 2 and r.stderr.strip().splitlines()[-1].startswith(f"fgeqa: error: {bad}: not a costs file")
+
+
+def test_paper_scale_spec_plans_about_40k_trajectories():
+    """The shipped paper-scale spec, planned on a sample of its scenes."""
+    from pipeline.plan import Costs, plan_spec
+    from pipeline.spec import load_spec
+    plan = plan_spec(load_spec(ROOT / "manifests" / "paper_scale.yaml"), Costs.load(), sample=1)
+    assert len(plan.environments) == 9
+    assert 34_000 <= plan.total("trajectories") <= 46_000, plan.total("trajectories")
