@@ -158,24 +158,37 @@ def driver_write_throughput(tmp: Path, mb: int = 64, files: int = 8) -> float:
 # -- costs and the check ------------------------------------------------------------------------
 
 def overheads(spec_dict: dict, repeats: int = 3) -> dict:
-    """Per environment: seconds to build a scene, and to build it and open its World (with its
-    collision manager), the median over the first ``repeats`` scenes of the spec."""
+    """Per environment: CPU seconds to build a scene, and to build it and open its World (with its
+    collision manager and its target's isolated renderers), the median over the first
+    ``repeats`` scenes of the spec."""
+    import numpy as np
+
+    from pipeline.geometry import Pose
     from pipeline.spec import spec_from_dict
     from pipeline.world import build_scene, open_world
     spec = spec_from_dict(spec_dict, base_dir=str(ROOT))
+    camera = spec.camera.camera()
     out = {}
     for env in ENVIRONMENTS:
         scene_s, world_s = [], []
         for plan in [p for p in spec.scene_plans() if p.environment == env][:repeats]:
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             scene = build_scene(plan, spec)
-            t1 = time.perf_counter()
+            t1 = time.process_time()
             world = open_world(scene, spec)
             world.collision
-            t2 = time.perf_counter()
+            # a unit's first evidence query loads its isolated bodies into their own renderers:
+            # once a unit, so counted here; the second query is what each further view costs
+            target = scene.targets[0]
+            pose = Pose.looking_at(np.asarray(target.centre) + [6.0, 0.0, 4.0], target.centre)
+            t2 = time.process_time()
+            world.evidence(pose, camera, target.id)
+            t3 = time.process_time()
+            world.evidence(pose, camera, target.id)
+            t4 = time.process_time()
             world.close()
             scene_s.append(t1 - t0)
-            world_s.append(t2 - t0)
+            world_s.append((t2 - t0) + max(0.0, (t3 - t2) - (t4 - t3)))
         out[env] = {"scene": statistics.median(scene_s), "world": statistics.median(world_s)}
     return out
 
@@ -207,7 +220,7 @@ def calibrate(tmp: Path, cpu: str, write_bps: float) -> tuple[dict, dict]:
     m["about"] = {"command": COMMAND, "cpu": cpu, "date": datetime.now(timezone.utc).strftime("%Y-%m-%d"),
                   "run": f"calibration spec of bench/pipeline.py: 9 environments x 3 scenes, 1 start x 3 yaw "
                          f"offsets, up to 2 endpoints; 2 local workers; {run['frames']} frames",
-                  "note": "core-seconds on a 2-core machine shared with other work: per-unit wall time"}
+                  "note": "CPU seconds of the process running each unit (publish: the driver's)"}
     COSTS_PATH.write_text(json.dumps(m, indent=1, sort_keys=True) + "\n")
     return m, run
 
@@ -225,18 +238,22 @@ def check(tmp: Path) -> list[str]:
     stages = {s["title"]: s for s in rep["stages"]}
     traj = sum(len(json.loads(p.read_text())["episodes"]) for p in (out / "stages" / "4_trajectories").glob("*.json"))
     manifest = json.loads((out / "manifest.json").read_text())
-    core = sum(sum(s.get("unit_s", {}).values()) for s in rep["stages"][:5]) + stages["publish shards + manifest"]["wall_s"]
+    pub = stages["publish shards + manifest"]
+    cpu = sum(sum(s.get("unit_cpu_s", {}).values()) for s in rep["stages"][:5]) + pub["cpu_s"]
+    busy = sum(sum(s.get("unit_s", {}).values()) for s in rep["stages"][:5]) + pub["wall_s"]
     rows = [("trajectories", plan.total("trajectories"), traj),
             ("frames, stage 4", plan.total("frames"), stages["trajectories"]["new_frames"]),
             ("frames, all stages", plan.total("views") + plan.total("candidates") + plan.total("frames"), run["frames"]),
             ("published episodes", plan.total("published"), len(manifest["episodes"])),
-            ("core-seconds (units' wall time + publish)", sum(plan.core_s().values()), core),
-            ("wall time, 2 cores (s)", plan.wall_s(2), run["run_s"])]
+            ("core-seconds (CPU time of the units + publish)", sum(plan.core_s().values()), cpu),
+            ("wall time on 2 cores (s)", plan.wall_s(2), run["run_s"])]
     lines = [f"`fgeqa plan manifests/plan_check.yaml` ({plan_s:.0f} s, every scene surveyed) against "
-             f"`fgeqa run manifests/plan_check.yaml --workers 2` (load average {run['load']:.1f} at start):", "",
+             f"`fgeqa run manifests/plan_check.yaml --workers 2` (load average {run['load']:.1f} at its start):", "",
              "| quantity | planned | actual | planned / actual |", "| --- | ---: | ---: | ---: |"]
     for name, p, a in rows:
         lines.append(f"| {name} | {p:,.0f} | {a:,.0f} | {p / a:.2f} |" if a else f"| {name} | {p:,.0f} | {a} | - |")
+    lines += ["", f"The units' wall time was {busy / cpu:.2f}x their CPU time in that run (1.00 on an idle "
+                  f"machine): the wall-time row holds where the cores are the run's own."]
     return lines
 
 

@@ -20,9 +20,10 @@ target are then the mean, over that environment's measured targets, of
 ``views x kept x min(max_per_target, round(accepted x free candidates)) x collision-free share``.
 
 Environments with many scenes are planned on the first ``sample`` scenes and scaled by their
-count (scenes of an environment are drawn alike, differing by seed). Costs are core-seconds per
-frame of each stage, per environment; a camera of another size scales them (and the bytes) by
-the pixel count. Wall time for N cores: each stage's core-seconds over N, or the driver's write
+count (scenes of an environment are drawn alike, differing by seed). Costs are CPU seconds per
+frame of each stage (per view, per episode where a stage renders nothing), per environment, plus
+what each unit pays once to build its scene or open its World; a camera of another size scales
+them (and the bytes) by the pixel count. Wall time for N cores: each stage's core-seconds over N, or the driver's write
 time for the bytes the stage moves when that is longer (Ray without a shared disk), plus publish,
 which runs on the driver alone.
 """
@@ -175,7 +176,8 @@ def unit_overhead(costs_seconds: dict, stage: str) -> float:
 
 def measure(run_dir: Path, overheads: dict | None = None, frames_ratio: float | None = None) -> dict:
     """Per-item costs and per-target rates of a finished run (its records and ``run_report.json``,
-    every stage run in that invocation): what ``python -m bench pipeline`` stores as costs.
+    every stage run in that invocation): what ``python -m bench pipeline`` stores as costs. Costs
+    are CPU seconds of the process that ran each unit (publish: of the driver).
     ``overheads``: environment -> {"scene": s, "world": s}, the time to build a scene and to open
     its World, measured apart; each unit's share of it is taken out of its per-item cost."""
     overheads = overheads or {}
@@ -185,7 +187,8 @@ def measure(run_dir: Path, overheads: dict | None = None, frames_ratio: float | 
     manifest = json.loads(folder.manifest_path.read_text())
     spec = spec_from_manifest(manifest)
     report = json.loads(folder.report_path.read_text())
-    unit_s = {s["title"]: s["unit_s"] for s in report["stages"] if "unit_s" in s}
+    # CPU seconds, not wall: a run on a shared machine waits for cores it is not using
+    unit_s = {s["title"]: s["unit_cpu_s"] for s in report["stages"] if "unit_cpu_s" in s}
     published = {}
     for e in manifest["episodes"]:
         published[e["target"]] = published.get(e["target"], 0) + 1
@@ -240,7 +243,7 @@ def measure(run_dir: Path, overheads: dict | None = None, frames_ratio: float | 
     for k in ("scene", "world"):
         vals = [o[k] for o in overheads.values() if k in o]
         seconds["*"][k] = round(float(np.mean(vals)), 4) if vals else 0.0
-    seconds["*"]["publish"] = round(pub["wall_s"] / shard_frames, 8) if shard_frames else 0.0
+    seconds["*"]["publish"] = round(pub["cpu_s"] / shard_frames, 8) if shard_frames else 0.0
     targets["*"] = [t for env, ts in sorted(targets.items()) for t in ts]
     return {"camera": [spec.camera.width, spec.camera.height], "seconds": seconds,
             "bytes": {**{st: round(b / n, 1) for st, (b, n) in nbytes.items() if n},

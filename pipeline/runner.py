@@ -62,7 +62,9 @@ class Runner:
                 if isinstance(step, Stage):
                     self.reports.append(self._run_stage(number, step, ctx, units))
                 else:
+                    c0 = time.process_time()
                     self.reports.append(step.run(ctx, units))
+                    self.reports[-1].cpu_s = time.process_time() - c0
             # timings of this invocation, for benchmarks; not part of the dataset (never hashed)
             write_json_atomic(self.folder.report_path,
                               {"workers": getattr(self.executor, "workers", None),
@@ -97,6 +99,7 @@ class Runner:
             report.new_frames += summary.get("frames", 0)
             report.render_s += summary.get("render_s", 0.0)
             report.unit_s[summary.get("_unit", "")] = round(summary.get("_wall_s", 0.0), 4)
+            report.unit_cpu_s[summary.get("_unit", "")] = round(summary.get("_cpu_s", 0.0), 4)
             bar.update(1)
         bar.close()
         report.wall_s = time.perf_counter() - t0

@@ -152,7 +152,9 @@ class StageReport:
     new_frames: int = 0          # frames rendered by this run (frames/s counts these)
     render_s: float = 0.0        # time inside the renderer, summed over the units this run did
     wall_s: float = 0.0
-    unit_s: dict = field(default_factory=dict)   # unit id -> its wall seconds (the units this run did)
+    unit_s: dict = field(default_factory=dict)      # unit id -> its wall seconds (the units this run did)
+    unit_cpu_s: dict = field(default_factory=dict)  # unit id -> the CPU seconds of its process
+    cpu_s: float = 0.0           # a whole-run step: CPU seconds of the driver
     dropped: dict = field(default_factory=dict)
     kept: int = 0
 
@@ -205,14 +207,15 @@ class Stage(Step):
 
     def execute(self, ctx: RunContext, unit: Unit, key: str) -> dict:
         """Run one unit and write its files, then its record; returns the record's summary (with
-        ``_wall_s`` and ``_unit``). A worker without the run folder runs it against a private one
+        ``_wall_s``, ``_cpu_s`` and ``_unit``). A worker without the run folder runs it against a private one
         and ships what it wrote (``pipeline.executors.transfer``)."""
         inputs = {s: ctx.record(s, unit.id) for s in self.inputs}
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = self.run_unit(ctx, unit, inputs)
         rec = dict(out, unit=unit.id, stage=self.name, key=key)
         ctx.folder.write_record(self.name, unit.id, rec)
         summary = dict(rec.get("summary", {}))
         summary["_wall_s"] = time.perf_counter() - t0
+        summary["_cpu_s"] = time.process_time() - c0
         summary["_unit"] = unit.id
         return summary

@@ -4,7 +4,7 @@ no shared disk, with a shared disk, after losing a node mid-run and after killin
 The cluster (``ray_cluster.RayCluster``): a head with no CPUs and two worker nodes of one CPU
 each, every node its own ``ray start --block`` with its own raylet, temp dir and ports, started
 once for the module and ended by SIGTERM to exactly those pids. The spec is the depot scene of
-``depot_scene`` at 96 px, two scenes of it (4 targets), two starts a target.
+``depot_scene`` at 96 px (2 targets, one stage-4 task for each worker node), two starts a target.
 """
 from __future__ import annotations
 
@@ -28,13 +28,13 @@ pytest.importorskip("ray")
 from ray_cluster import RayCluster  # noqa: E402
 
 STAGES = ("1_initial_views", "2_visibility", "3_endpoints", "4_trajectories", "5_qa")
+UNITS = 2
 
 
 @pytest.fixture(scope="module")
 def spec(tmp_path_factory) -> Path:
-    path = make_depot(tmp_path_factory.mktemp("depot4"))
+    path = make_depot(tmp_path_factory.mktemp("depot"))
     s = yaml.safe_load(path.read_text())
-    s["environments"][0]["scenes"] = 2
     s["starts"]["per_target"] = 2
     path.write_text(yaml.safe_dump(s, sort_keys=False))
     return path
@@ -42,7 +42,7 @@ def spec(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def reference(spec, tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("ref4") / "run"
+    out = tmp_path_factory.mktemp("ref") / "run"
     fgeqa("run", spec, "--out", out, "--workers", "1", "--quiet")
     return out
 
@@ -154,7 +154,7 @@ cp -r '{private}/run/shards' '{private}/run/manifest.json' '{private}/run/run_re
     moved = report["transfer"]
     assert moved["4_trajectories"]["bytes_from_workers"] > moved["1_initial_views"]["bytes_from_workers"] > 0
     assert moved["5_qa"]["bytes_to_workers"] > 0          # the views it annotates went to the workers
-    assert_complete_once(out, 4)
+    assert_complete_once(out, UNITS)
 
 
 def test_three_nodes_with_shared_storage_give_identical_bytes(spec, reference, cluster, tmp_path):
@@ -188,18 +188,21 @@ def _records(run: Path, stage: str) -> int:
 
 
 def test_driver_killed_mid_run_then_rerun_is_identical(spec, reference, cluster, tmp_path):
+    """SIGKILL the driver with stage 4 in flight on both nodes; the rerun redoes only what was not
+    recorded and gives the bytes of an uninterrupted run."""
     out = tmp_path / "killed"
     proc = _driver(spec, out, cluster.address)
-    _wait_for(lambda: _records(out, STAGES[3]) >= 1, proc)      # stage 4 under way
+    _wait_for(lambda: _records(out, STAGES[2]) == UNITS, proc)     # stage 4 starts now
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     assert not (out / "manifest.json").exists()
-    assert _records(out, STAGES[3]) < 4, "the driver was killed too late to test anything"
+    assert _records(out, STAGES[3]) < UNITS, "the driver was killed too late to test anything"
     fgeqa("run", spec, "--out", out, "--executor", "ray", "--ray-address", cluster.address, "--quiet")
     assert tree_digest(out) == tree_digest(reference)
     report = json.loads((out / "run_report.json").read_text())
-    assert report["stages"][3]["skipped"] >= 1          # it resumed: finished units were not redone
-    assert_complete_once(out, 4)
+    assert [s["skipped"] for s in report["stages"][:3]] == [UNITS] * 3     # it resumed
+    assert report["stages"][3]["done"] >= 1
+    assert_complete_once(out, UNITS)
 
 
 def _busy_node(cluster: RayCluster):
@@ -216,14 +219,14 @@ def test_losing_a_node_mid_run_finishes_on_the_rest_with_identical_bytes(spec, r
     assert cluster.alive_nodes() == 3
     out = tmp_path / "lost"
     proc = _driver(spec, out, cluster.address)
-    _wait_for(lambda: _records(out, STAGES[2]) == 4, proc)       # stage 4 starts now
+    _wait_for(lambda: _records(out, STAGES[2]) == UNITS, proc)     # stage 4 starts now
     node = None
     t0 = time.time()
-    while node is None and time.time() - t0 < 30 and _records(out, STAGES[3]) < 3:
+    while node is None and time.time() - t0 < 30 and _records(out, STAGES[3]) == 0:
         node = _busy_node(cluster)
-        time.sleep(0.05)
+        time.sleep(0.02)
     assert node is not None, "no worker node was seen running a stage-4 task"
-    assert _records(out, STAGES[3]) < 4
+    assert _records(out, STAGES[3]) < UNITS
     cluster.kill_raylet(node)
     try:
         rc = proc.wait(timeout=300)
@@ -235,4 +238,4 @@ def test_losing_a_node_mid_run_finishes_on_the_rest_with_identical_bytes(spec, r
     assert node.proc.wait(timeout=60) is not None        # that node's ray start ended with it
     assert cluster.alive_nodes() == 2
     assert tree_digest(out) == tree_digest(reference)
-    assert_complete_once(out, 4)
+    assert_complete_once(out, UNITS)

@@ -161,7 +161,7 @@ class RayExecutor:
         spec_ref = ray.put(spec)
         rows = cache_rows(ctx.folder)
         cache = [f"{time.time_ns()}", ray.put(rows)] if rows else []
-        scenes: dict[str, object] = {}
+        scene_ref: list = []        # [scene id, ref] of the user scene of the units being sent
         # a bounded window of tasks in flight: the driver holds the inputs of these only
         window = max(2, 2 * int(ray.cluster_resources().get("CPU", 1)))
         stats = self.transfer.setdefault(jobs[0][0].name, {"units": 0, "bytes_to_workers": 0,
@@ -177,9 +177,11 @@ class RayExecutor:
             job = packer.pack(stage, unit, key)
             scene = []
             if unit.plan.scene_file:
-                if unit.plan.id not in scenes:
-                    scenes[unit.plan.id] = ray.put(ctx.scene(unit.plan))
-                scene = [unit.plan.id, scenes[unit.plan.id]]
+                # units come scene by scene: one built scene in the object store at a time (tasks
+                # still holding the previous one keep it alive until they end)
+                if not scene_ref or scene_ref[0] != unit.plan.id:
+                    scene_ref[:] = [unit.plan.id, ray.put(ctx.scene(unit.plan))]
+                scene = list(scene_ref)
             stats["bytes_to_workers"] += job.nbytes
             pending[task.remote(spec_ref, job, cache, scene)] = unit.id
             return True
