@@ -207,8 +207,8 @@ class Stage(Step):
 
     def execute(self, ctx: RunContext, unit: Unit, key: str) -> dict:
         """Run one unit and write its files, then its record; returns the record's summary (with
-        ``_wall_s``, ``_cpu_s`` and ``_unit``). A worker without the run folder runs it against a private one
-        and ships what it wrote (``pipeline.executors.transfer``)."""
+        ``_wall_s``, ``_cpu_s`` and ``_unit``). A worker without the run folder runs it against a
+        private one and ships what it wrote (``pipeline.executors.transfer``)."""
         inputs = {s: ctx.record(s, unit.id) for s in self.inputs}
         t0, c0 = time.perf_counter(), time.process_time()
         out = self.run_unit(ctx, unit, inputs)

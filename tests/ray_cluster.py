@@ -66,6 +66,38 @@ def free_port_range(n: int, host: str, taken=()) -> int:
     raise RuntimeError(f"no {n} consecutive free ports on {host}")
 
 
+def _term_with_parent() -> None:
+    """In the child: SIGTERM when the process that started the cluster dies, however it dies,
+    so a killed test run still ends its nodes (``ray start --block`` ends its node on SIGTERM)."""
+    try:
+        import ctypes
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def _alive(spawned: set) -> list[int]:
+    """The pids of ``spawned`` (pid, start time) still running as the same processes."""
+    import psutil
+    out = []
+    for pid, created in spawned:
+        try:
+            p = psutil.Process(pid)
+            if p.create_time() == created and p.status() != psutil.STATUS_ZOMBIE:
+                out.append(pid)
+        except psutil.NoSuchProcess:
+            pass
+    return out
+
+
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+        return True
+    except (ProcessLookupError, PermissionError):
+        return False
+
+
 @dataclass
 class Node:
     name: str
@@ -73,6 +105,7 @@ class Node:
     temp_dir: str
     proc: subprocess.Popen
     log: Path
+    spawned: set = field(default_factory=set)     # (pid, start time) of what it started, seen so far
 
     @property
     def pid(self) -> int:
@@ -141,7 +174,10 @@ class RayCluster:
         log = Path(self.root) / f"{name}.log"
         env = dict(os.environ, RAY_USAGE_STATS_ENABLED="0", **FAST_FAILURE_DETECTION, **self.env)
         with open(log, "wb") as out:
-            proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+            # its own process group (ended as one), but this session: Linux's autogroup scheduler
+            # shares the CPU per session, so the cluster competes for it as a local pool does
+            proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, env=env, process_group=0,
+                                    preexec_fn=_term_with_parent)
         node = Node(name, ip, temp_dir, proc, log)
         self.nodes.append(node)
         return node
@@ -204,15 +240,27 @@ class RayCluster:
 
     # -- stop --------------------------------------------------------------------------------
     def kill_raylet(self, node: Node) -> int:
-        """SIGKILL the node's raylet (a node lost mid-run); returns its pid."""
+        """SIGKILL the node's raylet (a node lost mid-run); returns its pid. Its workers, which
+        then leave on their own, are remembered so ``stop`` can make sure they did."""
+        import psutil
         pid = node.raylet_pid()
+        node.spawned |= {(c.pid, c.create_time()) for c in psutil.Process(pid).children(recursive=True)}
         os.kill(pid, signal.SIGKILL)
         return pid
+
+    @staticmethod
+    def _descendants(node: Node) -> set:
+        import psutil
+        try:
+            return {(c.pid, c.create_time()) for c in psutil.Process(node.pid).children(recursive=True)}
+        except psutil.NoSuchProcess:
+            return set()
 
     def stop(self, timeout: float = 30.0) -> None:
         """End exactly the nodes started here: SIGTERM to each ``ray start --block`` pid (workers
         first, the head last), wait, then SIGKILL their process groups if they have not gone."""
         for node in reversed(self.nodes):
+            node.spawned |= self._descendants(node)   # Ray workers make process groups of their own
             if node.proc.poll() is None:
                 try:
                     os.kill(node.pid, signal.SIGTERM)
@@ -224,12 +272,16 @@ class RayCluster:
                 node.proc.wait(max(0.1, deadline - time.time()))
             except subprocess.TimeoutExpired:
                 pass
+        # each node is its own process group, what its ray start spawned: whatever of it is
+        # still there (a node that did not go, workers orphaned by a killed raylet) gets SIGKILL
+        grace = min(deadline, time.time() + 10.0)
+        while time.time() < grace and any(_group_alive(n.pid) or _alive(n.spawned) for n in self.nodes):
+            time.sleep(0.2)
         for node in self.nodes:
-            # each node is its own session: its group holds what its ray start spawned
-            try:
+            if _group_alive(node.pid):
                 os.killpg(node.pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
+            for pid in _alive(node.spawned):
+                os.kill(pid, signal.SIGKILL)
             if node.proc.poll() is None:
                 node.proc.wait(10)
         self.nodes.clear()
