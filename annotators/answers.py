@@ -9,7 +9,6 @@ from __future__ import annotations
 import re
 import unicodedata
 
-from pipeline.world.scene import MAX_ANSWER_CHARS  # noqa: F401  (the paper's limit, one home)
 
 ARTICLES = {"a", "an", "the"}
 

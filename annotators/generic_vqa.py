@@ -30,7 +30,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .answers import MAX_ANSWER_CHARS
+from pipeline.world.scene import MAX_ANSWER_CHARS
 
 SOURCE = "llava_instruct_150k"
 

@@ -28,7 +28,8 @@ from __future__ import annotations
 import hashlib
 import re
 
-from .answers import MAX_ANSWER_CHARS, same_answer, tokens
+from pipeline.world.scene import MAX_ANSWER_CHARS
+from .answers import same_answer, tokens
 from .base import (QA, Answerer, CounterfactualChecker, QAGenerator, QAVerifier, Verdict, View,
                    VisibilityAnnotator)
 

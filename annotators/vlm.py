@@ -23,7 +23,7 @@ from pathlib import Path
 
 from pipeline.world.scene import CATEGORIES
 
-from .answers import MAX_ANSWER_CHARS
+from pipeline.world.scene import MAX_ANSWER_CHARS
 from .base import (QA, VISIBILITY_LABELS, Answerer, CounterfactualChecker, Judge, QAGenerator,
                    QAVerifier, Verdict, View, VisibilityAnnotator)
 from .cache import ResponseCache

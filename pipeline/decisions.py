@@ -47,6 +47,7 @@ and, for its provenance key, ``digest`` of the decisions about one unit's items.
 """
 from __future__ import annotations
 
+import copy
 import fcntl
 import hashlib
 import json
@@ -404,6 +405,14 @@ class Decisions:
             self._digests = {u: content_hash(g) for u, g in groups.items()}
             self._digests[None] = content_hash(self._digests) if groups else ""
         return self._digests.get(unit_id, "")
+
+    def for_unit(self, unit_id: str) -> "Decisions":
+        """These decisions restricted to one unit's items (what a worker without the run folder
+        is handed with the unit's job): ``get`` and ``digest(unit_id)`` answer as here."""
+        d = copy.copy(self)
+        d.by_item = {item: votes for item, votes in self.by_item.items() if unit_of(item) == unit_id}
+        d._digests = None
+        return d
 
     def stale(self, contents: dict[str, str]) -> list[dict]:
         """The decisions in force that no longer apply: {kind, reviewer, item, decision, why}."""

@@ -71,13 +71,16 @@ class Runner:
                 if isinstance(step, Stage):
                     self.reports.append(self._run_stage(number, step, ctx, units))
                 else:
+                    c0 = time.process_time()
                     self.reports.append(step.run(ctx, units))
+                    self.reports[-1].cpu_s = time.process_time() - c0
             from .decisions import stale_decisions
             self.stale = stale_decisions(self.run_dir)
             # timings of this invocation, for benchmarks; not part of the dataset (never hashed)
             write_json_atomic(self.folder.report_path,
                               {"workers": getattr(self.executor, "workers", None),
                                "executor": type(self.executor).__name__,
+                               "transfer": getattr(self.executor, "transfer", None),
                                "stages": [r.__dict__ for r in self.reports], "stale_decisions": self.stale})
         finally:
             if ctx is not None:
@@ -110,6 +113,8 @@ class Runner:
             report.merge(summary)
             report.new_frames += summary.get("frames", 0)
             report.render_s += summary.get("render_s", 0.0)
+            report.unit_s[summary.get("_unit", "")] = round(summary.get("_wall_s", 0.0), 4)
+            report.unit_cpu_s[summary.get("_unit", "")] = round(summary.get("_cpu_s", 0.0), 4)
             bar.update(1)
         bar.close()
         report.wall_s = time.perf_counter() - t0

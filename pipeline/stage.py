@@ -74,6 +74,9 @@ class RunContext:
         self._world_id = None
         self._scene = None
         self._annotators: dict = {}
+        # a worker that cannot see the run folder is handed the unit's decisions with its job
+        # (``pipeline.executors.transfer``); None: read them from the run folder's review logs
+        self.given_decisions: dict | None = None     # review kind -> ``Decisions``
 
     @property
     def run_dir(self) -> Path:
@@ -83,11 +86,19 @@ class RunContext:
         return self.folder.record(stage, unit_id)
 
     def decisions(self, kind: str):
-        """The review decisions of ``kind`` as the stages apply them (``pipeline.decisions.Decisions``)."""
+        """The review decisions of ``kind`` as the stages apply them (``pipeline.decisions.Decisions``);
+        a worker without the run folder is handed those about its unit with the job."""
+        if self.given_decisions is not None:
+            return self.given_decisions[kind]
         from .decisions import load
         return load(self.run_dir, kind)
 
     # -- the world ------------------------------------------------------------------------
+    def use_scene(self, scene) -> None:
+        """Take an already built scene for its plan (a worker without the spec's scene files)."""
+        if self._scene is None or self._scene.id != scene.id:
+            self._scene = scene
+
     def scene(self, plan: ScenePlan):
         """The scene's data (meshes, targets), cached for the process."""
         if self._scene is None or self._scene.id != plan.id:
@@ -143,6 +154,9 @@ class StageReport:
     new_frames: int = 0          # frames rendered by this run (frames/s counts these)
     render_s: float = 0.0        # time inside the renderer, summed over the units this run did
     wall_s: float = 0.0
+    unit_s: dict = field(default_factory=dict)      # unit id -> its wall seconds (the units this run did)
+    unit_cpu_s: dict = field(default_factory=dict)  # unit id -> the CPU seconds of its process
+    cpu_s: float = 0.0           # a whole-run step: CPU seconds of the driver
     dropped: dict = field(default_factory=dict)
     kept: int = 0
     tallies: dict = field(default_factory=dict)   # a stage's other counts (e.g. per category), summed
@@ -182,6 +196,8 @@ class Stage(Step):
     ``run_unit``; it returns the record (``summary`` holds kept/dropped/failed/frames counts)."""
 
     inputs: tuple[str, ...] = ()    # the stages whose records of the same unit it reads
+    reads_files: tuple[str, ...] = ()   # of those, the stages whose unit files (views) it opens
+    reuses_record: bool = False     # reads its own previous record of the unit (to reuse work)
     code: tuple[str, ...] = ()      # modules whose source decides its output (besides its own)
 
     def extra_key(self, ctx: RunContext, unit: Unit) -> str:
@@ -207,15 +223,18 @@ class Stage(Step):
         raise NotImplementedError
 
     def execute(self, ctx: RunContext, unit: Unit, key: str) -> dict:
-        """Run one unit and write its record; returns the record's summary with this run's
-        timings (``run_unit``'s ``timing``, kept out of the record so records are deterministic)."""
+        """Run one unit and write its files, then its record; returns the record's summary with
+        this run's timings (``run_unit``'s ``timing``, kept out of the record so records are
+        deterministic; ``_wall_s``, ``_cpu_s``) and ``_unit``. A worker without the run folder runs
+        it against a private one and ships what it wrote (``pipeline.executors.transfer``)."""
         inputs = {s: ctx.record(s, unit.id) for s in self.inputs}
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = dict(self.run_unit(ctx, unit, inputs))
         timing = out.pop("timing", {})
         rec = dict(out, unit=unit.id, stage=self.name, key=key)
         ctx.folder.write_record(self.name, unit.id, rec)
-        return dict(rec.get("summary", {}), **timing, _wall_s=time.perf_counter() - t0)
+        return dict(rec.get("summary", {}), **timing, _wall_s=time.perf_counter() - t0,
+                    _cpu_s=time.process_time() - c0, _unit=unit.id)
 
 
 def record_digest(rec: dict) -> str:

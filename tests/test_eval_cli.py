@@ -194,7 +194,7 @@ def test_failed_judges_never_flatter_the_scores(depot, tmp_path):
     t3 = metrics["terminal_view_answerability"]["rows"]["Shout"]["Shout"]
     assert t3["unscored"] == n and t3["qas"] == 1.0
     report = (out / "report.md").read_text()
-    assert "| unscored | panel incomplete |" in report and f"| Shout |" in report
+    assert "| unscored | panel incomplete |" in report and "| Shout |" in report
 
 
 def test_bad_input(depot, tmp_path, capsys):

@@ -287,7 +287,7 @@ def test_torn_log_warns_and_keeps_the_whole_entries(run, capfd):
     assert "torn last line 2" in r.stderr
     assert re.search(r"dan\s+1/16", r.stdout)
     # the pipeline reads the same whole entry
-    table = rerun(spec, run)
+    rerun(spec, run)
     assert json.loads(rec(run, "3_endpoints", T0).read_text())["selected"] == [4]
 
 

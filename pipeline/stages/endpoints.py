@@ -102,6 +102,11 @@ def candidates(target, spec, camera) -> list[Candidate]:
     return hemisphere(target, spec) + evidence_ring(target, spec, camera)
 
 
+def is_blocked(world, pos, spec) -> bool:
+    """A candidate too close to scene geometry for the UAV to hover at."""
+    return bool(world.clearance(pos) < spec.uav.radius_m + ENDPOINT_CLEARANCE_M)
+
+
 def auto_accept(c: dict, spec) -> bool:
     ep = spec.endpoints
     ev = c["evidence"]
@@ -154,6 +159,7 @@ class Endpoints(Stage):
     reads = render_reads + ("endpoints",)
     code = WORLD_CODE
     inputs = (INITIAL_VIEWS,)     # the start views: what they already show is not worth flying to
+    reuses_record = True        # its renders, when only the review changed (``candidates``)
 
     def extra_key(self, ctx, unit):
         return ctx.decisions("endpoints").digest(unit.id)
@@ -171,12 +177,11 @@ class Endpoints(Stage):
         if old and old.get("render_key") == rkey:
             return [{k: v for k, v in c.items() if k not in ("accepted", "reviewer", "auto")} for c in old["candidates"]]
         spec, world, target, camera = ctx.spec, ctx.world(unit.plan), ctx.target(unit), ctx.camera()
-        need = spec.uav.radius_m + ENDPOINT_CLEARANCE_M
         out = []
         for i, cand in enumerate(candidates(target, spec, camera)):
             pos, el, az = cand.position, cand.elevation_deg, cand.azimuth_deg
             pose = Pose.looking_at(pos, cand.look_at)
-            blocked = bool(world.clearance(pos) < need)
+            blocked = is_blocked(world, pos, spec)
             frame = world.render(pose, camera)
             ev = world.evidence(pose, camera, target.id, frame=frame)
             cid = f"{unit.id}/c{i:02d}"

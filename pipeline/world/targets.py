@@ -348,7 +348,7 @@ def truck(rng, target_id, body_id, position, yaw, colour=None, setting=None):
     a.add("wheels", [wheel(x, y, 0.5, 0.35) for x in (2.6, -1.4, -2.5) for y in (W / 2 - 0.2, -W / 2 + 0.2)], DARK)
     grey = (0.5, 0.5, 0.5)
     # bed: floor at z 1.05-1.15 from x -3.5 to 1.6, walls 0.75 high
-    x0, x1, top = -3.5, 1.6, 1.9
+    x0, x1 = -3.5, 1.6
     walls = {"left side": M.box((x1 - x0, 0.06, 0.75), ((x0 + x1) / 2, W / 2 - 0.03, 1.525)),
              "right side": M.box((x1 - x0, 0.06, 0.75), ((x0 + x1) / 2, -W / 2 + 0.03, 1.525)),
              "tailgate": M.box((0.06, W, 0.75), (x0 + 0.03, 0, 1.525))}

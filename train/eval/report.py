@@ -81,7 +81,7 @@ def table3(metrics: dict) -> str:
              "| --- | --- |" + " ---: |" * len(cols)]
     for src, row in t["rows"].items():
         lines.append(f"| {src} | QAS | " + " | ".join(_f(row[c]["qas"]) for c in cols) + " |")
-        lines.append(f"|  | QAC (%) | " + " | ".join(_f(row[c]["qac"]) for c in cols) + " |")
+        lines.append("|  | QAC (%) | " + " | ".join(_f(row[c]["qac"]) for c in cols) + " |")
     lines.append("")
     lines.append("Terminal views held fixed (every seed's); each answerer answers the original question "
                  "from them; the same judge panel scores. The mean leaves out the answerers given no image.")
