@@ -7,11 +7,12 @@ RUN ?= runs/default
 
 .PHONY: venv dataset smoke test bench train eval export clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q torch==2.13.0
 	$(BIN)/python -m pip install -q -e '.[test,ray]'
+	$(BIN)/python -m pip install -q --no-deps rapidocr-onnxruntime==1.4.4   # see pyproject.toml
 	touch $(STAMP)
 
 venv: $(STAMP)

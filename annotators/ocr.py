@@ -112,7 +112,7 @@ def available() -> str:
     import importlib.util
     for mod in ("rapidocr_onnxruntime", "onnxruntime", "pyclipper", "shapely"):
         if importlib.util.find_spec(mod) is None:
-            return (f"the OCR reader needs the package {PACKAGE} (pip install {PACKAGE}=={PACKAGE_VERSION}); "
+            return (f"the OCR reader needs the package {PACKAGE} (pip install --no-deps {PACKAGE}=={PACKAGE_VERSION}: `make venv` does it); "
                     f"module {mod} is not installed")
     return ""
 
@@ -147,7 +147,7 @@ def _engine(cfg: ReaderConfig):
             except ImportError as e:   # ImportError covers a missing onnxruntime/pyclipper too
                 raise OCRUnavailable(
                     f"annotators.ocr: the OCR reader needs the package {PACKAGE} "
-                    f"(pip install {PACKAGE}=={PACKAGE_VERSION}); importing it failed: {e}") from e
+                    f"(pip install --no-deps {PACKAGE}=={PACKAGE_VERSION}: `make venv` does it); importing it failed: {e}") from e
             try:
                 engine = RapidOCR(intra_op_num_threads=cfg.threads, inter_op_num_threads=cfg.threads,
                                   det_limit_side_len=cfg.det_side, det_limit_type="min", print_verbose=False)

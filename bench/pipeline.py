@@ -197,11 +197,12 @@ def frames_ratio(run: Path, spec) -> float:
     """Frames per trajectory flown over frames per planned pair, target by target (the endpoints
     chosen after rendering are not a uniform draw of the candidates)."""
     from pipeline.plan import survey
+    from pipeline.run_folder import TRAJECTORIES, RunFolder
     surveyed = {t.unit: t for _, _, ts in survey(spec, sample=0).values() for t in ts}
     share = spec.perturbation.share
     actual = planned = 0.0
     for uid, t in surveyed.items():
-        rec = json.loads((run / "stages" / "4_trajectories" / f"{uid.replace('/', '__')}.json").read_text())
+        rec = RunFolder(run).record(TRAJECTORIES, uid)
         if rec["episodes"] and t.frames:
             actual += rec["summary"]["frames"]
             planned += len(rec["episodes"]) * (statistics.mean(t.frames) + share * statistics.mean(t.perturbed_extra))

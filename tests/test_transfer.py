@@ -46,18 +46,9 @@ class InProcessTransfer:
 
 
 def tree(run: Path) -> dict[str, bytes]:
-    """Every file of a run but the timings report (and stage 4's render timings)."""
-    import json
-    out = {}
-    for p in sorted(run.rglob("*")):
-        if p.is_file() and p.name not in ("run_report.json", ".lock"):
-            data = p.read_bytes()
-            if p.parent.name == "4_trajectories" and p.suffix == ".json":
-                rec = json.loads(data)
-                rec["summary"].pop("render_s")
-                data = json.dumps(rec, sort_keys=True).encode()
-            out[p.relative_to(run).as_posix()] = data
-    return out
+    """Every file of a run but the timings report (records hold no timings)."""
+    return {p.relative_to(run).as_posix(): p.read_bytes() for p in sorted(run.rglob("*"))
+            if p.is_file() and p.name not in ("run_report.json", ".lock")}
 
 
 def test_declared_inputs_are_all_a_unit_needs(tmp_path):
@@ -98,7 +89,7 @@ class Probe(Stage):
         write_atomic(ctx.folder.path(self.name, ctx.folder.unit_file(self.name, unit.id, suffix=".mcap")), b"mcap")
         return {"saw_undeclared_file": hidden.exists(), "previous": (old or {}).get("n", 0),
                 "n": (old or {}).get("n", 0) + 1, "decision": ctx.decisions("endpoints").get("u/t0/c00"),
-                "other_units_decisions": len(ctx.decisions("endpoints")), "seeded": seeded,
+                "other_units_decisions": len(ctx.decisions("endpoints").by_item), "seeded": seeded,
                 "summary": {"kept": 1}}
 
 
@@ -125,7 +116,7 @@ def test_a_job_carries_declared_files_own_record_decisions_and_replies(tmp_path)
     job = pickle.loads(pickle.dumps(Packer(ctx).pack(Probe(), unit, "key1")))
     assert set(job.records) == {"8_source", "7_undeclared", "9_probe"}
     assert set(job.files) == {("8_source", "u__t0/view.jpg")}
-    assert set(job.decisions["endpoints"]) == {"u/t0/c00"}          # this unit's items only
+    assert set(job.decisions["endpoints"].by_item) == {"u/t0/c00"}          # this unit's items only
     from pipeline.executors.transfer import cache_rows
     scratch = Scratch(spec)
     try:
