@@ -145,11 +145,15 @@ def _probe_egl() -> tuple[bool, str]:
 
 
 class BulletScene:
-    """One pybullet DIRECT client holding some of a scene's bodies, with its own temp dir."""
+    """One pybullet DIRECT client holding some of a scene's bodies, with its own temp dir.
+    ``masks_only``: its renders are read for their segmentation masks alone (the evidence's
+    reference renders), so they skip the sun's shadow pass, which changes colours only and
+    costs about as much as the rest of a TinyRenderer frame."""
 
-    def __init__(self, scene: Scene, body_indices=None, renderer: str = "tiny"):
+    def __init__(self, scene: Scene, body_indices=None, renderer: str = "tiny", masks_only: bool = False):
         self.scene = scene
         self.renderer = renderer
+        self.masks_only = masks_only
         self.client = pybullet.connect(pybullet.DIRECT)
         if self.client < 0:
             raise RuntimeError("pybullet.connect(DIRECT) failed")
@@ -267,7 +271,7 @@ class BulletScene:
         return pybullet.getCameraImage(
             camera.width, camera.height, view, proj, renderer=renderer,
             lightDirection=[float(c) for c in light.sun_direction], lightColor=[1.0, 1.0, 1.0],
-            lightDistance=100.0, shadow=int(bool(light.shadows)),
+            lightDistance=100.0, shadow=int(bool(light.shadows) and not self.masks_only),
             lightAmbientCoeff=float(light.ambient), lightDiffuseCoeff=float(light.diffuse),
             lightSpecularCoeff=float(light.specular),
             flags=pybullet.ER_SEGMENTATION_MASK_OBJECT_AND_LINKINDEX, physicsClientId=self.client)
@@ -352,7 +356,7 @@ class World:
         """Body ``bi`` rendered with nothing else in the scene."""
         bs = self._isolated.get(bi)
         if bs is None:
-            bs = self._isolated[bi] = BulletScene(self.scene, (bi,), self.renderer)
+            bs = self._isolated[bi] = BulletScene(self.scene, (bi,), self.renderer, masks_only=True)
         return bs.render(pose, camera)
 
     def _parts_alone(self, target) -> tuple[BulletScene, list[tuple[str, str]]]:
@@ -367,7 +371,7 @@ class World:
                 b = self.scene.body(body_id)
                 bodies.append(dataclasses.replace(b, id=f"{body_id}:{link}", parts=[p for p in b.parts if p.name == link]))
             alone = dataclasses.replace(self.scene, bodies=bodies, targets=[])
-            self._isolated[key] = (BulletScene(alone, None, self.renderer), links)
+            self._isolated[key] = (BulletScene(alone, None, self.renderer, masks_only=True), links)
         return self._isolated[key]
 
     def surface_samples(self, target_id: str) -> np.ndarray:
