@@ -84,7 +84,7 @@ def survey_target(world, target, unit_id: str, environment: str, spec, pairs: in
     from .stages.trajectories import fly, perturb
     starts = start_positions(world, target, spec, start_rng(spec, unit_id))
     views = [(i, off, pose) for i, p in enumerate(starts) for off, pose in view_poses(p, target, spec)]
-    cands = candidates(target, spec, spec.camera.camera())
+    cands = candidates(target, spec, spec.camera.camera(), lambda p: not is_blocked(world, p, spec))
     free = [(k, Pose.looking_at(c.position, c.look_at)) for k, c in enumerate(cands)
             if not is_blocked(world, c.position, spec)]
     s = TargetSurvey(unit_id, environment, len(views), len(cands), len(free))

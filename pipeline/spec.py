@@ -88,10 +88,15 @@ class HemisphereSpec:
 class EvidenceRingSpec:
     """Phase 3 candidates close to each evidence part: around its normal, at the distance where
     its answering feature is ``margin`` times the pixel rule's legibility minimum (never nearer
-    than the UAV can fly, never beyond the hemisphere), the camera aimed at the part."""
+    than the UAV can fly, never beyond the hemisphere), the camera aimed at the part; backed off
+    toward ``backoff_margin`` where that spot is blocked."""
     azimuths_deg: tuple[float, ...] = (-25.0, 0.0, 25.0)   # about the vertical, from the part's normal
     elevations_deg: tuple[float, ...] = (15.0,)            # above the normal (parts facing up: tilt from vertical)
     margin: float = 1.6             # a licence plate's glyphs then span ~13 px, as near as the UAV may fly
+    # where that spot is too close to the scene to hover at (a shop sign under a roof's edge), the
+    # camera backs off along the same line while the feature still spans this many minimums
+    backoff_margin: float = 1.1
+    backoff_steps: int = 4
 
     @property
     def enabled(self) -> bool:

@@ -71,8 +71,11 @@ def _direction(normal, azimuth_deg: float, elevation_deg: float) -> np.ndarray:
     return np.array([math.cos(yaw) * math.cos(el), math.sin(yaw) * math.cos(el), math.sin(el)])
 
 
-def evidence_ring(target, spec, camera) -> list[Candidate]:
-    """Close-up candidates for every evidence part with a feature size (module docstring)."""
+def evidence_ring(target, spec, camera, free=None) -> list[Candidate]:
+    """Close-up candidates for every evidence part with a feature size (module docstring).
+    ``free(position)``: whether the UAV may hover there; a blocked spot is backed off along its
+    line of sight in ``backoff_steps`` until free, while the feature keeps ``backoff_margin``
+    times its minimum (a spot still blocked there stays, and is reported blocked)."""
     ring = spec.evidence_ring
     if not ring.enabled:
         return []
@@ -92,14 +95,19 @@ def evidence_ring(target, spec, camera) -> list[Candidate]:
             for az in ring.azimuths_deg:
                 d_hat = _direction(e.normal, az, el)
                 d = camera.focal_px * e.feature_m * foreshortening(e, d_hat) / (rule.legible_px * ring.margin)
-                d = float(np.clip(max(d, fit), nearest, farthest))
-                out.append(Candidate("evidence", e.name, float(el), float(az), look + d * d_hat, look))
+                tries = [d]
+                if free is not None and ring.backoff_steps > 0 and ring.margin > ring.backoff_margin:
+                    tries += list(np.linspace(d, d * ring.margin / ring.backoff_margin, ring.backoff_steps + 1)[1:])
+                spots = [look + float(np.clip(max(t, fit), nearest, farthest)) * d_hat for t in tries]
+                pos = next((p for p in spots if free(p)), spots[0]) if free is not None else spots[0]
+                out.append(Candidate("evidence", e.name, float(el), float(az), pos, look))
     return out
 
 
-def candidates(target, spec, camera) -> list[Candidate]:
-    """Every candidate endpoint of a target, in a fixed order: the hemisphere, then each part's ring."""
-    return hemisphere(target, spec) + evidence_ring(target, spec, camera)
+def candidates(target, spec, camera, free=None) -> list[Candidate]:
+    """Every candidate endpoint of a target, in a fixed order: the hemisphere, then each part's
+    ring (``free``: see ``evidence_ring``)."""
+    return hemisphere(target, spec) + evidence_ring(target, spec, camera, free)
 
 
 def is_blocked(world, pos, spec) -> bool:
@@ -178,7 +186,7 @@ class Endpoints(Stage):
             return [{k: v for k, v in c.items() if k not in ("accepted", "reviewer", "auto")} for c in old["candidates"]]
         spec, world, target, camera = ctx.spec, ctx.world(unit.plan), ctx.target(unit), ctx.camera()
         out = []
-        for i, cand in enumerate(candidates(target, spec, camera)):
+        for i, cand in enumerate(candidates(target, spec, camera, lambda p: not is_blocked(world, p, spec))):
             pos, el, az = cand.position, cand.elevation_deg, cand.azimuth_deg
             pose = Pose.looking_at(pos, cand.look_at)
             blocked = is_blocked(world, pos, spec)

@@ -739,7 +739,8 @@ def shack(rng, target_id, body_id, position, yaw, colour=None, setting=None):
         tyres.append(M.cylinder(0.3, 0.2, (x, y, z), sections=12))
     a.add("tyres", tyres, (0.06, 0.06, 0.06))
     activity = pick(rng, ("sitting", "waving", "crouching", "standing"))
-    fb, fa = figure(rng, body_id + "_resident", a.to_world((L / 2 + 1.1, -0.9, 0)), yaw + math.pi, activity,
+    # beside the doorway, facing out: clear of the sign, and a view of the person's front has room
+    fb, fa = figure(rng, body_id + "_resident", a.to_world((L / 2 + 1.1, 1.9, 0)), yaw, activity,
                     seat_height=0.0)
     ev = [
         a.evidence("door", "State Recognition", "door_state", "open" if opened else "closed", "door", (1, 0, 0),
