@@ -280,8 +280,9 @@ def main() -> str:
     lines = [
         "## Pipeline",
         "",
-        f"`{COMMAND}` on {cpu} ({os.cpu_count()} cores, shared with other agents' work while it ran: the load "
-        f"average at the start of each run is given; timings are noisy), Python {platform.python_version()}.",
+        f"`{COMMAND}` on {cpu} ({os.cpu_count()} cores; the load average at the start of each run is "
+        f"given: above the worker count, the machine was shared and the timings are noisy), "
+        f"Python {platform.python_version()}.",
         "",
         "### Scaling: local workers and a three-node Ray cluster",
         "",
