@@ -48,3 +48,19 @@ def sha256_file(path: str | os.PathLike) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def read_format_json(path: str | os.PathLike, fmt: str, error: type[Exception], what: str) -> dict:
+    """A JSON file stamped ``"format": fmt`` (a manifest, a checkpoint's config); anything else
+    raises ``error`` with one message naming the file (and the field)."""
+    p = Path(path)
+    try:
+        obj = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise error(f"{p}: no such {what}") from None
+    except json.JSONDecodeError as e:
+        raise error(f"{p}: not valid JSON ({e})") from None
+    if not isinstance(obj, dict) or obj.get("format") != fmt:
+        got = obj.get("format") if isinstance(obj, dict) else None
+        raise error(f"{p}: field 'format' is {got!r}, expected {fmt!r}")
+    return obj

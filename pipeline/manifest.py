@@ -24,8 +24,9 @@ Paths inside are relative to the manifest's folder.
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
+
+from .files import read_format_json
 
 FORMAT = "fgeqa-manifest/1"
 
@@ -39,14 +40,7 @@ def load_manifest(path: str | Path) -> dict:
     p = Path(path)
     if p.is_dir():
         p = p / "manifest.json"
-    try:
-        m = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise ManifestError(f"{p}: no such manifest") from None
-    except json.JSONDecodeError as e:
-        raise ManifestError(f"{p}: not valid JSON ({e})") from None
-    if m.get("format") != FORMAT:
-        raise ManifestError(f"{p}: field 'format' is {m.get('format')!r}, expected {FORMAT!r}")
+    m = read_format_json(p, FORMAT, ManifestError, "manifest")
     for key in ("shards", "episodes", "stats"):
         if key not in m:
             raise ManifestError(f"{p}: missing field '{key}'")

@@ -26,3 +26,10 @@ def smoke_run(tmp_path_factory) -> Path:
     r = fgeqa("run", ROOT / "manifests" / "smoke.yaml", "--out", out, "--workers", "2", "--quiet", check=False)
     assert r.returncode == 0, r.stdout + r.stderr
     return out
+
+
+@pytest.fixture(scope="module")
+def depot(tmp_path_factory) -> Path:
+    """The depot scene file spec (``depot_scene.make_depot``): a user scene with one target."""
+    from depot_scene import make_depot
+    return make_depot(tmp_path_factory.mktemp("depot"))

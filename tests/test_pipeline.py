@@ -19,11 +19,6 @@ from depot_scene import make_depot, tree_digest
 
 
 @pytest.fixture(scope="module")
-def depot(tmp_path_factory) -> Path:
-    return make_depot(tmp_path_factory.mktemp("depot"))
-
-
-@pytest.fixture(scope="module")
 def reference(depot, tmp_path_factory) -> Path:
     """One uninterrupted single-worker run: the reference every other run must equal."""
     out = tmp_path_factory.mktemp("ref") / "run"

@@ -8,12 +8,6 @@ from pathlib import Path
 import pytest
 
 from conftest import ROOT, fgeqa
-from depot_scene import make_depot
-
-
-@pytest.fixture(scope="module")
-def depot(tmp_path_factory) -> Path:
-    return make_depot(tmp_path_factory.mktemp("depot"))
 
 
 @pytest.fixture(scope="module")

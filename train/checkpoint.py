@@ -7,7 +7,6 @@ No pickle is ever loaded.
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import torch
@@ -24,16 +23,8 @@ class TrainError(Exception):
 
 
 def read_checkpoint_meta(ckpt: Path) -> dict:
-    p = Path(ckpt) / "config.json"
-    try:
-        meta = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise TrainError(f"{p}: no such checkpoint config") from None
-    except json.JSONDecodeError as e:
-        raise TrainError(f"{p}: not valid JSON ({e})") from None
-    if meta.get("format") != CKPT_FORMAT:
-        raise TrainError(f"{p}: field 'format' is {meta.get('format')!r}, expected {CKPT_FORMAT!r}")
-    return meta
+    from pipeline.files import read_format_json
+    return read_format_json(Path(ckpt) / "config.json", CKPT_FORMAT, TrainError, "checkpoint config")
 
 
 def build_model(meta: dict) -> ScoutVLA:
