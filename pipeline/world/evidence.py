@@ -51,7 +51,7 @@ class PixelRule:
 
 PIXEL_RULES: dict[str, PixelRule] = {
     # calibrated against RapidOCR on renders of every text part (bench/legibility.py): from 8 px of
-    # cap height every bin reads >= 90% at 224 px (9 px at 448 px); from 4 px it is read now and then
+    # cap height every bin reads >= 90% at 224 px (10 px at 448 px); from 4 px it is read now and then
     "Text Recognition": PixelRule(legible_px=9.0, answerable_px=4.0, in_frame_legible=0.99),
     # the others by looking at graded renders (bench/pixel_rule.py draws them: docs/pixel_rule_*.jpg)
     "Object Counting": PixelRule(legible_px=5.0, answerable_px=2.5),      # the smallest item or gap
