@@ -23,7 +23,10 @@ Word order counts for *text answers*: when the question asks what something read
 written on it (``TEXT_CUES``), or the reference mixes letters and digits like a code ("EX 355",
 "K7X 3PL"). Their tokens must match in order, and token F1 counts the tokens shared in order
 (the longest common subsequence), so a plate read out of order ("3PL K7X" for "K7X 3PL") is a 3,
-not the same text. Other answers match in any order ("door open" for "the open door" is a 5).
+not the same text; a reading that only runs its words together or splits them differently
+("SPAZASHOP", "KR6753" for "kr 6753": the same characters in the same order) is the same text, a
+5, as an OCR engine reports a plate. Other answers match in any order ("door open" for "the open
+door" is a 5).
 
 A panel averages its judges (QAS is the mean over items of the per-item panel mean; an item is
 correct for QAC when its panel mean exceeds 4). A judge that could not score an item returns 0;
@@ -145,8 +148,8 @@ def offline_score(reference: str, candidate: str, question: str = "") -> int:
         return 1
     ordered = is_text_answer(q, ref)
     same = (lambda a, b: a == b) if ordered else (lambda a, b: sorted(a) == sorted(b))
-    if same(ref, cand):
-        return 5
+    if same(ref, cand) or (ordered and "".join(ref) == "".join(cand)):
+        return 5      # a text read with its words run together or split ("spazashop") is the same text
     if _contradicts(ref, cand):
         return 1
     ref, cand = _fold_near(ref), _fold_near(cand)
