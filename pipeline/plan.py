@@ -284,19 +284,19 @@ class Plan:
     def total(self, name: str) -> float:
         return sum(getattr(e, name) for e in self.environments)
 
-    def core_s(self) -> dict[str, float]:
+    def _summed(self, name: str) -> dict[str, float]:
+        """A per-stage dict of the environments (``core_s``, ``bytes``), summed over them."""
         out: dict[str, float] = {}
         for e in self.environments:
-            for k, v in e.core_s.items():
+            for k, v in getattr(e, name).items():
                 out[k] = out.get(k, 0.0) + v
         return out
 
+    def core_s(self) -> dict[str, float]:
+        return self._summed("core_s")
+
     def bytes(self) -> dict[str, float]:
-        out: dict[str, float] = {}
-        for e in self.environments:
-            for k, v in e.bytes.items():
-                out[k] = out.get(k, 0.0) + v
-        return out
+        return self._summed("bytes")
 
     def core_hours(self) -> float:
         return sum(self.core_s().values()) / 3600.0
