@@ -4,15 +4,15 @@
 name: default
 seed: 2026
 environments:
-  - {name: urban_block,         scenes: 8, targets_per_scene: 1}
-  - {name: industrial_zone,     scenes: 8, targets_per_scene: 1}
-  - {name: construction_site,   scenes: 8, targets_per_scene: 1}
-  - {name: residential,         scenes: 8, targets_per_scene: 1}
-  - {name: lakeside_pier,       scenes: 8, targets_per_scene: 1}
-  - {name: campsite,            scenes: 8, targets_per_scene: 1}
-  - {name: beach,               scenes: 8, targets_per_scene: 1}
-  - {name: snow_field,          scenes: 8, targets_per_scene: 1}
-  - {name: informal_settlement, scenes: 8, targets_per_scene: 1}
+  - {name: urban_block,         scenes: 5, targets_per_scene: 1}
+  - {name: industrial_zone,     scenes: 5, targets_per_scene: 1}
+  - {name: construction_site,   scenes: 5, targets_per_scene: 1}
+  - {name: residential,         scenes: 5, targets_per_scene: 1}
+  - {name: lakeside_pier,       scenes: 5, targets_per_scene: 1}
+  - {name: campsite,            scenes: 5, targets_per_scene: 1}
+  - {name: beach,               scenes: 5, targets_per_scene: 1}
+  - {name: snow_field,          scenes: 5, targets_per_scene: 1}
+  - {name: informal_settlement, scenes: 5, targets_per_scene: 1}
 starts:
   per_target: 1
   yaw_offsets_deg: [0, 20, -20]

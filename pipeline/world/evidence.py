@@ -25,7 +25,8 @@ object (``solid``: a person, a bin) feature_px is the extent of its projection i
 - *answerable* (a reader could already make it out: what the initial view must not show) under
   the generous thresholds: the feature's size without foreshortening (an open hood rises toward a
   camera that sees the closed hood edge-on) at least ``answerable_px``, ``in_frame_answerable``,
-  half the unoccluded share and ``ANSWERABLE_EXTRA_ANGLE_DEG`` more angle.
+  half the unoccluded share and ``ANSWERABLE_EXTRA_ANGLE_DEG`` more angle (or the category's
+  ``answerable_angle_deg``: counted items are made out from nearly edge-on).
 
 The rule is strict for "legible at the terminal view" and generous for "answerable from the
 initial view", so the benchmark's premise holds for a reader of the pixels. The thresholds are
@@ -47,6 +48,10 @@ class PixelRule:
     answerable_px: float         # feature pixels from which a reader could make it out (generous)
     in_frame_legible: float = 0.97    # share of the part inside the frame, strict
     in_frame_answerable: float = 0.5  # and generous
+    # the generous side's angle limit where it is wider than the part's own plus
+    # ANSWERABLE_EXTRA_ANGLE_DEG: items that stand up from their face (tyres on a roof, crates on
+    # a pier) are counted from any view that still sees that face
+    answerable_angle_deg: float = 0.0
 
 
 PIXEL_RULES: dict[str, PixelRule] = {
@@ -54,7 +59,7 @@ PIXEL_RULES: dict[str, PixelRule] = {
     # cap height every bin reads >= 90% at 224 px (10 px at 448 px); from 4 px it is read now and then
     "Text Recognition": PixelRule(legible_px=9.0, answerable_px=4.0, in_frame_legible=0.99),
     # the others by looking at graded renders (bench/pixel_rule.py draws them: docs/pixel_rule_*.jpg)
-    "Object Counting": PixelRule(legible_px=5.0, answerable_px=2.5),      # the smallest item or gap
+    "Object Counting": PixelRule(legible_px=5.0, answerable_px=2.5, answerable_angle_deg=85.0),  # the smallest item or gap
     "Defect Detection": PixelRule(legible_px=1.0, answerable_px=0.4),     # a crack's stroke
     "Attribute Recognition": PixelRule(legible_px=8.0, answerable_px=3.0),  # the coloured patch
     "State Recognition": PixelRule(legible_px=24.0, answerable_px=10.0),  # the moving part
@@ -106,11 +111,12 @@ def part_evidence(part, camera, pixels: int, unoccluded: float, angle_deg: float
                   in_frame: float, shrink: float = 1.0, extent_px: float | None = None) -> PartEvidence:
     """The pixel rule (module docstring) for one evidence part seen in one view: ``shrink`` its
     feature's foreshortening, ``extent_px`` a solid part's projected extent."""
+    rule = PIXEL_RULES.get(part.category)
     a_ok = angle_deg <= part.max_angle_deg
     a_near = angle_deg <= min(180.0 if part.max_angle_deg >= 90 else 89.0,
-                              part.max_angle_deg + ANSWERABLE_EXTRA_ANGLE_DEG)
+                              max(part.max_angle_deg + ANSWERABLE_EXTRA_ANGLE_DEG,
+                                  rule.answerable_angle_deg if rule else 0.0))
     if part.feature_m > 0:
-        rule = PIXEL_RULES[part.category]
         if extent_px is not None:
             fpx = full = extent_px
         else:
