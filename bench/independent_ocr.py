@@ -4,9 +4,15 @@ from Debian's ``tesseract-ocr`` package), which the project itself never uses.
 The same measure as ``bench/evidence.py``: for every episode with a Text Recognition QA, the
 first and last frames as the shards store them; a frame reads the answer when Tesseract's text,
 upper-cased with everything but letters and digits removed, contains the answer so normalised.
-Tesseract wants glyphs some 20-30 px tall, so each frame is also read upscaled 3x (cubic), and
-a frame counts as read when either reading holds the answer. Without the command it says so and
-gives no section.
+Tesseract is a document reader: it wants glyphs some 20-30 px tall and a page it can binarise as a
+whole, so each frame is read in ``SETTINGS`` (as stored, upscaled 3x, and grey, upscaled 3x with
+Sauvola's local threshold; sparse-text page segmentation), each reported, and "any" when one of
+them holds the answer.
+
+To tell the engine's limit from the views', the same engine reads the calibration renders of
+``bench/legibility.py`` seen head-on (within ``FRONTAL.max_azimuth_deg`` to the side) at graded
+glyph heights up to 40 px: what it reads there is its ceiling on a rendered scene.
+Without the command it says so and gives no section.
 """
 from __future__ import annotations
 
@@ -27,21 +33,39 @@ def _norm(text: str) -> str:
     return re.sub(r"[^A-Z0-9]", "", text.upper())
 
 
-def tesseract(rgb, scale: int) -> str:
+# name: (upscale, grey, extra tesseract options)
+SETTINGS = {"as stored": (1, False, ()), "upscaled 3x": (3, False, ()),
+            "grey, 3x, Sauvola": (3, True, ("-c", "thresholding_method=2"))}
+
+
+def _frontal_plan():
+    from bench.legibility import Plan
+    return Plan(resolutions=((224, (0, 1)),), bins=((10, 13), (13, 16), (16, 20), (20, 25), (25, 32), (32, 40)),
+                px_max=40.0, max_azimuth_deg=1.0, max_elevation_deg=15.0)
+
+
+def tesseract(rgb, scale: int, grey: bool = False, options: tuple = ()) -> str:
     import cv2
-    img = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
+    img = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY if grey else cv2.COLOR_RGB2BGR)
     if scale > 1:
         img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
     with tempfile.TemporaryDirectory() as tmp:
         p = os.path.join(tmp, "f.png")
         cv2.imwrite(p, img)
-        out = subprocess.run(["tesseract", p, "stdout", "--psm", "11"], capture_output=True, text=True)
+        out = subprocess.run(["tesseract", p, "stdout", "--psm", "11", *options], capture_output=True, text=True)
     return out.stdout
 
 
-def reads(rgb, answer: str) -> bool:
+def reads(rgb, answer: str) -> dict[str, bool]:
+    """Per setting, whether Tesseract's reading of the frame holds the answer."""
     want = _norm(answer)
-    return bool(want) and any(want in _norm(tesseract(rgb, s)) for s in (1, 3))
+    return {name: bool(want) and want in _norm(tesseract(rgb, *setting)) for name, setting in SETTINGS.items()}
+
+
+def _tally(c: dict, prefix: str, got: dict[str, bool]) -> None:
+    for name, ok in got.items():
+        c[f"{prefix} {name}"] = c.get(f"{prefix} {name}", 0) + ok
+    c[f"{prefix} any"] = c.get(f"{prefix} any", 0) + any(got.values())
 
 
 def measure(run: Path) -> dict:
@@ -55,13 +79,25 @@ def measure(run: Path) -> dict:
             if ep["shard"] not in readers:
                 readers[ep["shard"]] = ShardReader(resolve(m, ep["shard"]))
             e = readers[ep["shard"]].episode(ep["id"])
-            c = counts.setdefault(ep.get("target_category", "?"), {"qa": 0, "terminal": 0, "initial": 0})
+            c = counts.setdefault(ep.get("target_category", "?"), {"qa": 0})
             c["qa"] += 1
-            c["terminal"] += reads(e.rgb(len(e) - 1), qa["answer"])
-            c["initial"] += reads(e.rgb(0), qa["answer"])
+            _tally(c, "terminal", reads(e.rgb(len(e) - 1), qa["answer"]))
+            _tally(c, "initial", reads(e.rgb(0), qa["answer"]))
     for r in readers.values():
         r.close()
     return {"counts": counts, "seconds": time.perf_counter() - t0}
+
+
+def ceiling() -> dict:
+    """Tesseract on head-on calibration renders: per glyph-height bin, views and views read (any setting)."""
+    from bench.legibility import render_views
+    plan = _frontal_plan()
+    out = {b: [0, 0] for b in plan.bins}
+    for v in render_views(plan):
+        b = next(b for b in plan.bins if b[0] <= v.glyph_px < b[1])
+        out[b][0] += 1
+        out[b][1] += any(reads(v.rgb, v.answer).values())
+    return out
 
 
 def main(run: Path | None = None) -> str | None:
@@ -76,17 +112,28 @@ def main(run: Path | None = None) -> str | None:
     r = measure(run)
     c = r["counts"]
     n = sum(v["qa"] for v in c.values())
-    term, init = sum(v["terminal"] for v in c.values()), sum(v["initial"] for v in c.values())
+    total = {k: sum(v.get(k, 0) for v in c.values()) for k in next(iter(c.values())) if k != "qa"} if c else {}
+    pct = lambda k, d: f"{d.get(k, 0)} ({100 * d.get(k, 0) / max(1, d['qa']):.0f}%)"   # noqa: E731
     version = subprocess.run(["tesseract", "--version"], capture_output=True, text=True).stdout.splitlines()[0]
+    cols = [*SETTINGS, "any"]
     lines = ["## Text evidence read by an independent OCR engine", "",
              f"`{COMMAND}` on `{run.name}` ({version}, which the project does not use; {cpu_model()}, "
              f"{r['seconds']:.0f} s): each Text Recognition QA's episode, first and last frames as stored, read "
-             "as is and upscaled 3x.", "",
-             "| target | text QA | terminal frames read | initial frames read |", "| --- | ---: | ---: | ---: |"]
-    for cat, v in sorted(c.items()):
-        lines.append(f"| {cat} | {v['qa']} | {v['terminal']} ({100 * v['terminal'] / v['qa']:.0f}%) | "
-                     f"{v['initial']} ({100 * v['initial'] / v['qa']:.0f}%) |")
-    lines.append(f"| all | {n} | {term} ({100 * term / max(1, n):.0f}%) | {init} ({100 * init / max(1, n):.0f}%) |")
+             f"in each setting ({', '.join(SETTINGS)}; sparse-text page segmentation).", "",
+             "| target | text QA | " + " | ".join(f"terminal: {s}" for s in cols) + " | initial: any |",
+             "| --- | ---: | " + " | ".join("---:" for _ in cols) + " | ---: |"]
+    for cat, v in sorted(c.items()) + [("all", dict(total, qa=n))]:
+        lines.append(f"| {cat} | {v['qa']} | " + " | ".join(pct(f"terminal {s}", v) for s in cols)
+                     + f" | {pct('initial any', v)} |")
+    t0 = time.perf_counter()
+    ceil = ceiling()
+    lines += ["", f"Its ceiling on rendered scenes: the calibration renders of `bench/legibility.py` (every text "
+              f"part, 2 target seeds, 224², within {_frontal_plan().max_azimuth_deg:.0f}° of head-on and "
+              f"{_frontal_plan().max_elevation_deg:.0f}° above), read in the same settings "
+              f"({time.perf_counter() - t0:.0f} s):", "",
+              "| glyph cap height (px) | views | read (any setting) |", "| --- | ---: | ---: |"]
+    for (lo, hi), (views, read) in ceil.items():
+        lines.append(f"| {lo:g}-{hi:g} | {views} | {read} ({100 * read / max(1, views):.0f}%) |")
     return "\n".join(lines)
 
 

@@ -52,6 +52,10 @@ class Plan:
     resolutions: tuple[tuple[int, tuple[int, ...]], ...] = ((224, (0, 1, 2)), (448, (3, 4)))
     preprocessing_views: int = 32
     categories: tuple[str, ...] = ()         # target categories with text parts (empty: all)
+    bins: tuple[tuple[float, float], ...] = BINS
+    px_max: float = PX_MAX
+    max_azimuth_deg: float = MAX_AZIMUTH_DEG
+    max_elevation_deg: float = MAX_ELEVATION_DEG
 
 
 @dataclass(frozen=True)
@@ -116,11 +120,11 @@ def render_views(plan: Plan) -> list[View]:
                     for tp in text_parts(target, bodies):
                         st = T.TEXT_STYLES[tp.style]
                         ink_w = T.text_layout(st, tp.evidence.answer).width_px / st.size[0] * tp.quad_width
-                        for lo, hi in BINS:
+                        for lo, hi in plan.bins:
                             for _ in range(30):
-                                px = float(rng.uniform(lo, min(hi, PX_MAX)))
-                                az = float(rng.uniform(-MAX_AZIMUTH_DEG, MAX_AZIMUTH_DEG))
-                                el = float(rng.uniform(0.0, MAX_ELEVATION_DEG))
+                                px = float(rng.uniform(lo, min(hi, plan.px_max)))
+                                az = float(rng.uniform(-plan.max_azimuth_deg, plan.max_azimuth_deg))
+                                el = float(rng.uniform(0.0, plan.max_elevation_deg))
                                 d = tp.cap_height * cam.focal_px * math.cos(math.radians(el)) / px
                                 width_px = ink_w * math.cos(math.radians(az)) * cam.focal_px / d
                                 if d >= 0.3 and width_px <= FIT * res:

@@ -137,3 +137,21 @@ def test_fence_blocks_legibility_of_a_readable_plate():
     with World(car_scene(fence=True)) as w:
         p = w.evidence(pose, CAM, "target_00").parts["rear_plate"]
     assert not p.legible and p.unoccluded < 0.8
+
+
+def test_counted_items_on_a_roof_are_answerable_from_low_over_the_roof_edge():
+    """The generous side of the pixel rule: tyres on a shack's roof, seen 67 degrees off the
+    roof's normal from 10 m, are made out (a person counts them there) though not legible by the
+    strict side's 45 degrees; from nearly edge-on they are not."""
+    from pipeline.world.evidence import PIXEL_RULES, part_evidence
+    from pipeline.world.targets import build_target
+
+    _, t = build_target("shack", np.random.default_rng(3), "s/t0", (0, 0, 0), 0.0)
+    tyres = next(e for e in t.evidence if e.name == "tyres")
+    cam = Camera()
+    assert PIXEL_RULES[tyres.category].answerable_angle_deg > tyres.max_angle_deg + 10
+    seen = part_evidence(tyres, cam, pixels=400, unoccluded=1.0, angle_deg=67.0, distance=10.0, in_frame=1.0,
+                         shrink=math.cos(math.radians(67.0)))
+    assert seen.answerable and not seen.legible
+    edge_on = part_evidence(tyres, cam, pixels=400, unoccluded=1.0, angle_deg=88.0, distance=10.0, in_frame=1.0)
+    assert not edge_on.answerable
