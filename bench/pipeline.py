@@ -340,7 +340,8 @@ def default_run_section() -> list[str]:
         total = sum(s["wall_s"] for s in r["stages"])
         frames = sum(s["frames"] for s in m["shards"])
         done = all(s["skipped"] == 0 for s in r["stages"][:5])
-        lines += ["", f"Full default run (`make dataset`, {r['workers']} workers"
+        from bench.legibility import cpu_model
+        lines += ["", f"Full default run (`make dataset`, {r['workers']} workers, {cpu_model()}"
                       f"{'' if done else ', resumed: the last invocation skipped finished units'}): "
                       f"**{total / 60:.1f} min**, {len(m['episodes'])} episodes, {frames} frames.", "",
                   "| stage | wall s | frames/s |", "| --- | ---: | ---: |"]

@@ -366,7 +366,11 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
 
 
 def _answerer_label(cfg) -> str:
-    return "oracle answerer" if cfg.backend == "oracle" else f"{cfg.backend}:{cfg.model}"
+    if cfg.backend == "oracle":
+        return "oracle answerer"
+    if cfg.backend == "ocr":
+        return "OCR reader (oracle beyond text)"
+    return f"{cfg.backend}:{cfg.model}" if cfg.model else cfg.backend
 
 
 def _round_tree(x, nd=4):
