@@ -69,6 +69,11 @@ class AnnotatorConfig:
     def source(self) -> str:
         return self.backend if self.backend in ("oracle", "ocr") else f"vlm:{self.model}"
 
+    @property
+    def label(self) -> str:
+        """How reports name this annotator."""
+        return {"oracle": "oracle answerer", "ocr": "OCR reader (oracle beyond text)"}.get(self.backend, self.source)
+
     def identity(self) -> dict:
         """The fields that can change an answer (for provenance keys). Where and how fast the
         model is reached (endpoint, key, concurrency, timeouts, retries) cannot."""

@@ -26,10 +26,9 @@ INITIAL_TARGET = 0.05
 TEXT = "Text Recognition"
 
 
-def measure(run: Path) -> dict:
-    """Per target category: text QAs, terminal frames reading the answer, initial frames reading
-    it, and the examples that miss; plus the reader's time."""
-    from annotators.ocr import read_text, reads_answer
+def text_episodes(run: Path) -> tuple[dict, list]:
+    """The run's manifest, and every episode with a Text Recognition QA as (episode, its text
+    QAs, first frame, last frame), the frames as the shards store them, shard by shard."""
     from pipeline.manifest import load_manifest, resolve
     from pipeline.shards import ShardReader
 
@@ -39,28 +38,40 @@ def measure(run: Path) -> dict:
         qas = [q for q in ep.get("qa", []) if q.get("category") == TEXT]
         if qas:
             by_shard[ep["shard"]].append((ep, qas))
-    counts = defaultdict(lambda: {"qa": 0, "terminal": 0, "initial": 0})
-    if by_shard:
-        import numpy as np
-        read_text(np.zeros((32, 32, 3), np.uint8))      # the engine's one-off start-up, not timed
-    misses, frames, t_read = [], 0, 0.0
+    out = []
     for shard, eps in sorted(by_shard.items()):
         with ShardReader(resolve(manifest, shard)) as reader:
             for ep, qas in eps:
                 stored = reader.episode(ep["id"])
-                t = time.perf_counter()
-                first, last = read_text(stored.rgb(0)), read_text(stored.rgb(len(stored) - 1))
-                t_read += time.perf_counter() - t
-                frames += 2
-                for qa in qas:
-                    c = counts[ep.get("target_category", "?")]
-                    term, init = reads_answer(last, qa["answer"]), reads_answer(first, qa["answer"])
-                    c["qa"] += 1
-                    c["terminal"] += term
-                    c["initial"] += init
-                    if not term or init:
-                        misses.append((ep["id"], qa["answer"], " | ".join(r.text for r in last),
-                                       " | ".join(r.text for r in first)))
+                out.append((ep, qas, stored.rgb(0), stored.rgb(len(stored) - 1)))
+    return manifest, out
+
+
+def measure(run: Path) -> dict:
+    """Per target category: text QAs, terminal frames reading the answer, initial frames reading
+    it, and the examples that miss; plus the reader's time."""
+    from annotators.ocr import read_text, reads_answer
+
+    manifest, episodes = text_episodes(run)
+    counts = defaultdict(lambda: {"qa": 0, "terminal": 0, "initial": 0})
+    if episodes:
+        import numpy as np
+        read_text(np.zeros((32, 32, 3), np.uint8))      # the engine's one-off start-up, not timed
+    misses, frames, t_read = [], 0, 0.0
+    for ep, qas, first_rgb, last_rgb in episodes:
+        t = time.perf_counter()
+        first, last = read_text(first_rgb), read_text(last_rgb)
+        t_read += time.perf_counter() - t
+        frames += 2
+        for qa in qas:
+            c = counts[ep.get("target_category", "?")]
+            term, init = reads_answer(last, qa["answer"]), reads_answer(first, qa["answer"])
+            c["qa"] += 1
+            c["terminal"] += term
+            c["initial"] += init
+            if not term or init:
+                misses.append((ep["id"], qa["answer"], " | ".join(r.text for r in last),
+                               " | ".join(r.text for r in first)))
     return {"counts": dict(counts), "misses": misses, "frames": frames, "seconds": t_read,
             "episodes": len(manifest["episodes"])}
 

@@ -10,7 +10,7 @@ Sauvola's local threshold; sparse-text page segmentation), each reported, and "a
 them holds the answer.
 
 To tell the engine's limit from the views', the same engine reads the calibration renders of
-``bench/legibility.py`` seen head-on (within ``FRONTAL.max_azimuth_deg`` to the side) at graded
+``bench/legibility.py`` seen head-on (``FRONTAL``: within 1 degree to the side) at graded
 glyph heights up to 40 px: what it reads there is its ceiling on a rendered scene.
 Without the command it says so and gives no section.
 
@@ -30,6 +30,9 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from bench.evidence import text_episodes
+from bench.legibility import Plan, cpu_model, render_views
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMAND = "python -m bench independent_ocr"
@@ -67,10 +70,9 @@ SETTINGS = {"as stored": (1, False, ()), "upscaled 3x": (3, False, ()),
             "grey, 3x, Sauvola": (3, True, ("-c", "thresholding_method=2"))}
 
 
-def _frontal_plan():
-    from bench.legibility import Plan
-    return Plan(resolutions=((224, (0, 1)),), bins=((10, 13), (13, 16), (16, 20), (20, 25), (25, 32), (32, 40)),
-                px_max=40.0, max_azimuth_deg=1.0, max_elevation_deg=15.0)
+# the calibration views of bench/legibility.py, head-on, glyphs up to 40 px
+FRONTAL = Plan(resolutions=((224, (0, 1)),), bins=((10, 13), (13, 16), (16, 20), (20, 25), (25, 32), (32, 40)),
+               px_max=40.0, max_azimuth_deg=1.0, max_elevation_deg=15.0)
 
 
 def tesseract(rgb, scale: int, grey: bool = False, options: tuple = ()) -> str:
@@ -97,21 +99,19 @@ def _tally(c: dict, prefix: str, got: dict[str, bool]) -> None:
     c[f"{prefix} any"] = c.get(f"{prefix} any", 0) + any(got.values())
 
 
+def _rows(counts: dict) -> list[tuple[str, dict]]:
+    """Per target category, then "all": the counts summed."""
+    total: dict = {}
+    for v in counts.values():
+        for k, x in v.items():
+            total[k] = total.get(k, 0) + x
+    return sorted(counts.items()) + [("all", total)]
+
+
 def text_frames(run: Path) -> list[tuple[str, str, object, object]]:
-    """(target category, answer, first frame, last frame) of every Text Recognition QA's episode."""
-    from pipeline.manifest import load_manifest, resolve
-    from pipeline.shards import ShardReader
-    m = load_manifest(run)
-    out, readers = [], {}
-    for ep in m["episodes"]:
-        for qa in (q for q in ep.get("qa", []) if q["category"] == "Text Recognition"):
-            if ep["shard"] not in readers:
-                readers[ep["shard"]] = ShardReader(resolve(m, ep["shard"]))
-            e = readers[ep["shard"]].episode(ep["id"])
-            out.append((ep.get("target_category", "?"), qa["answer"], e.rgb(0), e.rgb(len(e) - 1)))
-    for r in readers.values():
-        r.close()
-    return out
+    """(target category, answer, first frame, last frame) of every Text Recognition QA."""
+    return [(ep.get("target_category", "?"), qa["answer"], first, last)
+            for ep, qas, first, last in text_episodes(run)[1] for qa in qas]
 
 
 def measure(frames) -> dict:
@@ -151,11 +151,9 @@ def easyocr_measure(python: str, frames) -> dict:
 
 def ceiling() -> dict:
     """Tesseract on head-on calibration renders: per glyph-height bin, views and views read (any setting)."""
-    from bench.legibility import render_views
-    plan = _frontal_plan()
-    out = {b: [0, 0] for b in plan.bins}
-    for v in render_views(plan):
-        b = next(b for b in plan.bins if b[0] <= v.glyph_px < b[1])
+    out = {b: [0, 0] for b in FRONTAL.bins}
+    for v in render_views(FRONTAL):
+        b = next(b for b in FRONTAL.bins if b[0] <= v.glyph_px < b[1])
         out[b][0] += 1
         out[b][1] += any(reads(v.rgb, v.answer).values())
     return out
@@ -169,12 +167,8 @@ def main(run: Path | None = None) -> str | None:
     if not (run / "manifest.json").is_file():
         print(f"bench independent_ocr: no run at {run}", file=sys.stderr)
         return None
-    from bench.legibility import cpu_model
     frames = text_frames(run)
     r = measure(frames)
-    c = r["counts"]
-    n = sum(v["qa"] for v in c.values())
-    total = {k: sum(v.get(k, 0) for v in c.values()) for k in next(iter(c.values())) if k != "qa"} if c else {}
     pct = lambda k, d: f"{d.get(k, 0)} ({100 * d.get(k, 0) / max(1, d['qa']):.0f}%)"   # noqa: E731
     version = subprocess.run(["tesseract", "--version"], capture_output=True, text=True).stdout.splitlines()[0]
     cols = [*SETTINGS, "any"]
@@ -184,14 +178,14 @@ def main(run: Path | None = None) -> str | None:
              f"in each setting ({', '.join(SETTINGS)}; sparse-text page segmentation).", "",
              "| target | text QA | " + " | ".join(f"terminal: {s}" for s in cols) + " | initial: any |",
              "| --- | ---: | " + " | ".join("---:" for _ in cols) + " | ---: |"]
-    for cat, v in sorted(c.items()) + [("all", dict(total, qa=n))]:
+    for cat, v in _rows(r["counts"]):
         lines.append(f"| {cat} | {v['qa']} | " + " | ".join(pct(f"terminal {s}", v) for s in cols)
                      + f" | {pct('initial any', v)} |")
     t0 = time.perf_counter()
     ceil = ceiling()
     lines += ["", f"Its ceiling on rendered scenes: the calibration renders of `bench/legibility.py` (every text "
-              f"part, 2 target seeds, 224², within {_frontal_plan().max_azimuth_deg:.0f}° of head-on and "
-              f"{_frontal_plan().max_elevation_deg:.0f}° above), read in the same settings "
+              f"part, 2 target seeds, 224², within {FRONTAL.max_azimuth_deg:.0f}° of head-on and "
+              f"{FRONTAL.max_elevation_deg:.0f}° above), read in the same settings "
               f"({time.perf_counter() - t0:.0f} s):", "",
               "| glyph cap height (px) | views | read (any setting) |", "| --- | ---: | ---: |"]
     for (lo, hi), (views, read) in ceil.items():
@@ -201,12 +195,10 @@ def main(run: Path | None = None) -> str | None:
         lines += ["", f"EasyOCR: not measured (set ${EASYOCR_PYTHON}; see the module docstring)."]
         return "\n".join(lines)
     e = easyocr_measure(python, frames)
-    ec = e["counts"]
     lines += ["", f"EasyOCR {e['version']} (CRAFT detector and English recogniser, CPU, which the project does not "
               f"use either; {e['seconds']:.0f} s) on the same frames, as stored:", "",
               "| target | text QA | terminal frames read | initial frames read |", "| --- | ---: | ---: | ---: |"]
-    etotal = {k: sum(v[k] for v in ec.values()) for k in ("qa", "terminal", "initial")}
-    for cat, v in sorted(ec.items()) + [("all", etotal)]:
+    for cat, v in _rows(e["counts"]):
         lines.append(f"| {cat} | {v['qa']} | {pct('terminal', v)} | {pct('initial', v)} |")
     return "\n".join(lines)
 

@@ -331,7 +331,7 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
                                         "summary": _round_tree(metrics.aggregate(alt_seed))}
         out_policies[p.name] = entry
 
-    answerer_label = _answerer_label(spec.annotators.answerer)
+    answerer_label = spec.annotators.answerer.label
     t3_out = {"answerers": ["shared", "blind"] + [c for h in own_heads for c in (h.name, f"{h.name}:blind")],
               "answerer_labels": {"shared": answerer_label, "blind": f"{answerer_label}, no image",
                                   **{h.name: f"{h.name} (own head)" for h in own_heads},
@@ -363,14 +363,6 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
     if agreement:
         result["judge_agreement"] = _round_tree(agreement)
     return EvalResult(metrics=result, plots=plots, gif=gifs)
-
-
-def _answerer_label(cfg) -> str:
-    if cfg.backend == "oracle":
-        return "oracle answerer"
-    if cfg.backend == "ocr":
-        return "OCR reader (oracle beyond text)"
-    return f"{cfg.backend}:{cfg.model}" if cfg.model else cfg.backend
 
 
 def _round_tree(x, nd=4):
