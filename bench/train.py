@@ -1,12 +1,19 @@
-"""Trainer throughput: training samples/s per stage and the DataLoader's samples/s alone.
+"""Trainer throughput: optimiser steps/s at the default batch, split into data and model time, and
+main's previous trainer measured in the same run.
 
-``main()`` returns the Markdown section for BENCHMARKS.md. It measures on ``$FGEQA_BENCH_RUN``,
-else ``runs/default``, else ``runs/smoke``, else a synthetic run written to a temporary folder,
-and says which. ``bench/train_gpu.py`` runs the same measurement on a GPU.
+``main()`` returns the Markdown section for BENCHMARKS.md (``python -m bench train``). It measures
+on ``$FGEQA_BENCH_RUN``, else ``runs/default``, else ``runs/smoke``, else a synthetic run written
+to a temporary folder, and says which. The previous trainer (``BASELINE_COMMIT``: the last commit
+before the frame cache, whose trainer decoded each sample's JPEGs in a DataLoader worker and ran
+the model on one thread) is checked out with ``git worktree`` into a temporary folder and run on
+the same manifest, config and steps. ``bench/train_gpu.py`` runs the same measurement on a GPU.
 """
 from __future__ import annotations
 
 import csv
+import os
+import platform
+import subprocess
 import sys
 import tempfile
 import time
@@ -15,6 +22,19 @@ from pathlib import Path
 from bench import existing_run
 
 ROOT = Path(__file__).resolve().parents[1]
+BASELINE_COMMIT = "20cc021"
+EVIDENCE_CONFIG = ROOT / "train" / "configs" / "evidence_224.yaml"
+
+
+def cpu_name() -> str:
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
+        for line in out.splitlines():
+            if line.startswith("Model name:"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
 
 
 def pick_run(tmp: Path) -> tuple[Path, str]:
@@ -26,96 +46,113 @@ def pick_run(tmp: Path) -> tuple[Path, str]:
     return make_run(tmp / "run", n_episodes=16, frames=60), "synthetic (tests/synthetic_run.py, 16 episodes)"
 
 
-def loader_rate(manifest: Path, cfg, workers: int, batches: int = 40) -> float:
-    from torch.utils.data import DataLoader
-    from pipeline.manifest import load_manifest
-    from train.data import ActionDataset, StepBatches
-    from train.tokenizer import manifest_texts, train_tokenizer
-    m = load_manifest(manifest)
-    tok = train_tokenizer(manifest_texts(m), cfg.model.vocab_size)
-    mc = cfg.model
-    ds = ActionDataset(m, "train", tok.to_json(), mc.image_size, mc.action_horizon, mc.max_question_tokens)
-    B = cfg.train.batch_size
-    dl = DataLoader(ds, batch_sampler=StepBatches(len(ds), B, 0, 0, batches + 5), num_workers=workers,
-                    prefetch_factor=4 if workers else None)
-    it = iter(dl)
-    for _ in range(5):   # start-up and first reads of each episode's JPEGs
-        next(it)
-    t = time.perf_counter()
-    for _ in range(batches):
-        next(it)
-    return batches * B / (time.perf_counter() - t)
+def step_times(loss_csv: Path, skip: int = 6) -> dict[str, dict]:
+    """Per step kind: steps/s from the wall time between logged steps, and the share of it spent
+    gathering the batch (``data_s``, logged by the trainer)."""
+    rows = list(csv.DictReader(loss_csv.open()))[skip:]
+    out = {}
+    for kind in sorted({r["kind"] for r in rows}):
+        rs = [r for r in rows if r["kind"] == kind]
+        step_s = [1.0 / float(r["samples_per_s"]) for r in rs]   # seconds per sample
+        data = [float(r["data_s"]) for r in rs] if "data_s" in rs[0] else None
+        out[kind] = {"sample_s": sum(step_s) / len(step_s), "data_s": sum(data) / len(data) if data else None}
+    return out
 
 
-def train_rates(manifest: Path, out: Path, cfg, device: str, steps: int) -> dict[str, float]:
-    """Run stage 1 then stage 2 for ``steps`` each; samples/s per step kind (warm-up steps dropped)."""
+def train_new(manifest: Path, out: Path, cfg, device: str, steps: int) -> tuple[dict, float]:
+    """Stage 1 then stage 2 for ``steps`` each; per step kind: seconds per step and data seconds."""
     from train.trainer import train
+    B = cfg.train.batch_size
+    t = time.perf_counter()
     s1 = cfg.replace(train={"stage": 1, "steps": steps, "save_every": steps, "warmup_steps": 2})
     train(manifest, out / "s1", s1, device=device, progress=False)
+    setup_and_s1 = time.perf_counter() - t
     s2 = cfg.replace(train={"stage": 2, "steps": steps, "save_every": steps, "warmup_steps": 2})
     train(manifest, out / "s2", s2, init=out / "s1", device=device, progress=False)
-    rates = {}
+    res = {}
     for stage in ("s1", "s2"):
-        rows = list(csv.DictReader((out / stage / "loss.csv").open()))[6:]
-        for kind in sorted({r["kind"] for r in rows}):
-            # samples/s from the wall time between logged steps: includes waiting for data
-            xs = [float(r["samples_per_s"]) for r in rows if r["kind"] == kind]
-            inv = sum(1 / x for x in xs) / len(xs)
-            rates[kind] = 1 / inv
-    return rates
+        for kind, v in step_times(out / stage / "loss.csv").items():
+            res[kind] = {"step_s": v["sample_s"] * B, "data_s": v["data_s"]}
+    return res, setup_and_s1
 
 
-EVIDENCE_CONFIG = ROOT / "train" / "configs" / "evidence_224.yaml"
+BASELINE_SCRIPT = """
+import json, sys, time
+from train.config import Config
+from train.trainer import train
+cfg = Config().replace(train={"stage": 1, "steps": int(sys.argv[3]), "save_every": int(sys.argv[3]),
+                              "warmup_steps": 2})
+train(sys.argv[1], sys.argv[2], cfg, progress=False)
+"""
 
 
-def measure(device: str = "cpu", steps: int = 26, batch_size: int | None = None) -> str:
+def train_baseline(manifest: Path, tmp: Path, steps: int, B: int) -> float | None:
+    """Seconds per stage-1 step of the trainer at ``BASELINE_COMMIT`` (None where git cannot check it out)."""
+    tree = tmp / "baseline"
+    r = subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), BASELINE_COMMIT],
+                       capture_output=True, text=True)
+    if r.returncode:
+        print(f"bench train: no baseline ({r.stderr.strip()})", file=sys.stderr)
+        return None
+    try:
+        env = dict(os.environ, PYTHONPATH=str(tree))
+        subprocess.run([sys.executable, "-c", BASELINE_SCRIPT, str(manifest), str(tmp / "b1"), str(steps)],
+                       cwd=tree, env=env, check=True)
+        return step_times(tmp / "b1" / "loss.csv")["all"]["sample_s"] * B
+    finally:
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)
+
+
+def measure(device: str = "cpu", steps: int = 26, batch_size: int | None = None, baseline: bool = True) -> str:
     import torch
     from train.config import Config, load_config_file
     cfg = Config()
     if batch_size:
         cfg = cfg.replace(train={"batch_size": batch_size})
-    big = Config.from_dict(load_config_file(EVIDENCE_CONFIG), str(EVIDENCE_CONFIG)).replace(train={"batch_size": cfg.train.batch_size})
+    big = Config.from_dict(load_config_file(EVIDENCE_CONFIG), str(EVIDENCE_CONFIG)).replace(
+        train={"batch_size": cfg.train.batch_size})
+    B = cfg.train.batch_size
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         manifest, source = pick_run(tmp)
-        rates = train_rates(manifest, tmp, cfg, device, steps)
-        big_rates = train_rates(manifest, tmp / "evidence_224", big, device, steps)
-        loader = {w: loader_rate(manifest, cfg, w) for w in (1, 2)}
+        old = train_baseline(manifest, tmp, steps, B) if baseline and device == "cpu" else None
+        rates, setup_s = train_new(manifest, tmp, cfg, device, steps)
+        big_rates, _ = train_new(manifest, tmp / "evidence_224", big, device, steps)
     tc = cfg.train
-    B = tc.batch_size
+    threads = torch.get_num_threads()
+    dev = torch.cuda.get_device_name(0) if device.startswith("cuda") else f"{cpu_name()}, {threads} torch threads"
     r = tc.action_per_language
-    s2_rate = (r + 1) / (r / rates["action"] + 1 / rates["language"])
-    need = max(rates.values())
-    frames = 20_000
-    est_s1 = tc.stage1_steps * B / rates["all"]
-    est_s2 = tc.stage2_steps * B / s2_rate
-    dev = torch.cuda.get_device_name(0) if device.startswith("cuda") else f"CPU, {torch.get_num_threads()} threads"
+    s2_step = (r * rates["action"]["step_s"] + rates["language"]["step_s"]) / (r + 1)
     lines = [
         "## Trainer (compact ScoutVLA)", "",
         f"Data: {source}. Device: {dev}. Compact config (image {cfg.model.image_size}px, width "
         f"{cfg.model.width}, depth {cfg.model.depth}, expert width {cfg.model.expert_width}), batch {B}, "
-        f"{steps} steps per stage (first 6 dropped). Command: `python -m bench` "
+        f"{steps} steps per stage (first 6 dropped). Command: `python -m bench train` "
         f"(or `python bench/train_gpu.py` on a GPU).", "",
-        "| what | samples/s |", "|---|---:|",
-        f"| stage 1 training (flow matching, everything trainable) | {rates['all']:.1f} |",
-        f"| stage 2 action steps (action expert, knowledge insulation) | {rates['action']:.1f} |",
-        f"| stage 2 language steps (LoRA + LMAdapter) | {rates['language']:.1f} |",
-        f"| stage 2 overall (3:1 schedule) | {s2_rate:.1f} |",
-        f"| DataLoader alone, 1 worker | {loader[1]:.1f} |",
-        f"| DataLoader alone, 2 workers | {loader[2]:.1f} |", "",
-        f"DataLoader (1 worker) / fastest training consumer: {loader[1] / need:.1f}x (target >= 3x).", "",
-        f"Estimated default run with the default schedule ({tc.stage1_steps} + {tc.stage2_steps} steps x "
-        f"batch {B}; stage 1 ~{tc.stage1_steps * B / frames:.1f} epochs of a {frames}-frame run): "
-        f"stage 1 {est_s1 / 60:.1f} min, "
-        f"stage 2 {est_s2 / 60:.1f} min, total {(est_s1 + est_s2) / 60:.1f} min (target < 30 min on 2 CPU cores).",
-        "",
-        f"`{EVIDENCE_CONFIG.relative_to(ROOT)}` (views at {big.model.image_size}px in {big.model.patch_size}px "
-        f"patches, {big.model.patches_per_image} per view, so the answer head sees the evidence at the size the "
-        f"pixel rule calls legible): stage 1 {big_rates['all']:.1f} samples/s "
-        f"({big_rates['all'] / rates['all']:.2f}x the default), stage 2 action {big_rates['action']:.1f}, "
-        f"language {big_rates['language']:.1f} samples/s.",
-        "",
-    ]
+        "| step kind | steps/s | s/step | of which data (gathering the batch) | of which model |",
+        "|---|---:|---:|---:|---:|"]
+    names = {"all": "stage 1 (flow matching, everything trainable)",
+             "action": "stage 2 action steps (action expert, knowledge insulation)",
+             "language": "stage 2 language steps (LoRA + LMAdapter)"}
+    for kind in ("all", "action", "language"):
+        v = rates[kind]
+        lines.append(f"| {names[kind]} | {1 / v['step_s']:.2f} | {v['step_s']:.3f} | {v['data_s']:.4f} s | "
+                     f"{v['step_s'] - v['data_s']:.3f} s |")
+    lines += ["", f"Frames are decoded and resized once per run into memory (`train.data.FrameCache`); "
+                  f"setting up stage 1 and its {steps} steps took {setup_s:.0f} s in all."]
+    if old:
+        lines += ["", f"Main's previous trainer (commit {BASELINE_COMMIT}: JPEGs decoded per sample in a "
+                      f"DataLoader worker, the model on one thread), same manifest, config, batch and steps, "
+                      f"in the same run: stage 1 at {1 / old:.2f} steps/s ({old:.3f} s/step); this trainer "
+                      f"{1 / rates['all']['step_s']:.2f} steps/s: **{old / rates['all']['step_s']:.2f}x**."]
+    est_s1 = tc.stage1_steps * rates["all"]["step_s"]
+    est_s2 = tc.stage2_steps * s2_step
+    lines += ["", f"The default schedule ({tc.stage1_steps} + {tc.stage2_steps} steps at batch {B}) at these rates: "
+                  f"stage 1 {est_s1 / 60:.1f} min, stage 2 {est_s2 / 60:.1f} min.", "",
+              f"`{EVIDENCE_CONFIG.relative_to(ROOT)}` (views at {big.model.image_size}px in "
+              f"{big.model.patch_size}px patches): stage 1 {1 / big_rates['all']['step_s']:.2f} steps/s "
+              f"({rates['all']['step_s'] / big_rates['all']['step_s']:.2f}x the default), stage 2 action "
+              f"{1 / big_rates['action']['step_s']:.2f}, language {1 / big_rates['language']['step_s']:.2f} steps/s.", ""]
     return "\n".join(lines)
 
 

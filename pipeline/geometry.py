@@ -80,6 +80,15 @@ def command_between(a: Pose, b: Pose) -> np.ndarray:
     return np.array([c * wx + s * wy, -s * wx + c * wy, wz, wrap_angle(b.yaw - a.yaw), b.pitch - a.pitch])
 
 
+def start_relative(state, start) -> np.ndarray:
+    """State ``s`` expressed in the frame of the episode's start pose ``s_0``: position relative to
+    the start in the start's heading frame (+x the start's forward), yaw relative to the start's,
+    gimbal pitch as is. Invariant to where a scene lies and which way its start faces."""
+    a, b = Pose.from_state(start), Pose.from_state(state)
+    u = command_between(a, b)
+    return np.array([u[0], u[1], u[2], math.sin(u[3]), math.cos(u[3]), b.pitch], dtype=np.float64)
+
+
 def encode_action(command, stop: float) -> np.ndarray:
     """Command (5) and stop score -> model action a~ (7)."""
     dx, dy, dz, dpsi, dth = (float(c) for c in command)

@@ -138,17 +138,19 @@ class Plain(EvalPolicy):
 
 
 def _rec(detected, score, collided=False, dist=2.0, path=10.0, cat="Text Recognition", incomplete=False,
-         legible=True):
+         legible=True, endpoint=1.0):
     """An item as ``evaluate`` records it; ``score=None``: its panel could not score it."""
     ps = PanelScore(mean=0.0 if score is None else score, failed=["j: no score"] if incomplete else [])
     return {"detected": detected, "score": ps.value, "correct": ps.correct, "scored": ps.scored,
             "panel_incomplete": ps.incomplete, "collided": collided, "distance_m": dist,
-            "path_length_m": path, "category": cat, "evidence_legible": legible}
+            "path_length_m": path, "category": cat, "evidence_legible": legible, "endpoint_distance_m": endpoint}
 
 
 def test_metrics_as_the_paper_defines_them():
-    recs = [_rec(True, 5.0), _rec(True, 4.0), _rec(False, 5.0, dist=6.0), _rec(True, 1.0, collided=True, path=0.0)]
+    recs = [_rec(True, 5.0), _rec(True, 4.0), _rec(False, 5.0, dist=6.0), _rec(True, 1.0, collided=True, path=0.0,
+                                                                           endpoint=5.0)]
     s = summarize(recs)
+    assert s["de"] == pytest.approx(2.0)     # the mean terminal distance to the recorded endpoint
     assert s["tdr"] == 75.0 and s["dt"] == pytest.approx(3.0) and s["atl"] == pytest.approx(7.5)
     assert s["qas"] == pytest.approx(3.75)
     assert s["qac"] == 50.0                  # 4.0 is not > 4

@@ -33,7 +33,7 @@ def _cli(manifest, out, cfg_path, *extra):
 
 def test_resume_after_sigkill_matches_uninterrupted(run):
     manifest, root = run
-    cfg = tiny_config(steps=60, save_every=5, workers=1)
+    cfg = tiny_config(steps=60, save_every=5)
     cfg_path = root / "tiny.yaml"
     cfg_path.write_text(yaml.safe_dump(json.loads(json.dumps(cfg.to_dict()))))
     env = dict(os.environ, OMP_NUM_THREADS="1")

@@ -36,7 +36,7 @@ def register(subparsers) -> None:
                    "also update the language parameters")
     p.add_argument("--no-lmadapter", action="store_true", help="ablation: language head without the LMAdapter")
     p.add_argument("--batch-size", type=int, help="global batch size")
-    p.add_argument("--workers", type=int, help="DataLoader worker processes")
+    p.add_argument("--threads", type=int, help="torch CPU threads (default: train.threads, 0 = one per core)")
     p.add_argument("--seed", type=int, help="random seed")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_train)
@@ -60,10 +60,10 @@ def run_train(args) -> int:
     except ValueError as e:
         raise UserError(str(e)) from None
     changes = {"stage": args.stage}
-    for field, value in (("steps", args.steps), ("batch_size", args.batch_size), ("workers", args.workers),
+    for field, value in (("steps", args.steps), ("batch_size", args.batch_size), ("threads", args.threads),
                          ("seed", args.seed)):
         if value is not None:
-            if field != "seed" and value < (0 if field == "workers" else 1):
+            if field != "seed" and value < (0 if field == "threads" else 1):
                 raise UserError(f"--{field.replace('_', '-')}: must be positive, got {value}")
             changes[field] = value
     if args.no_lora:

@@ -46,7 +46,13 @@ class ModelConfig:
 @dataclass(frozen=True)
 class DataConfig:
     normalization: str = "mean_std"   # "mean_std" (pi0) or "quantile" (q01/q99 -> [-1, 1], pi0.5)
+    state_frame: str = "world"        # "world", or "start": relative to the episode's start pose
     val_split: str = "val"
+    perturbed: bool = True            # action samples include the perturbed (recovery) episodes
+
+    def __post_init__(self):
+        if self.state_frame not in ("world", "start"):
+            raise ValueError(f"field 'state_frame' must be 'world' or 'start', got {self.state_frame!r}")
 
 
 @dataclass(frozen=True)
@@ -74,9 +80,23 @@ class TrainConfig:
     save_every: int = 100
     keep_checkpoints: int = 2
     log_every: int = 1
-    workers: int = 1
-    threads: int = 1                 # torch intra-op threads (0 = torch default); 1 keeps a 2-core
-                                     # machine from thrashing between OpenMP threads and data workers
+    threads: int = 0                 # torch intra-op threads (0 = one per core); batches are
+                                     # gathered from the frame cache in the same process
+
+
+@dataclass(frozen=True)
+class InferConfig:
+    """How the closed loop uses the model (stored with the checkpoint; ``fgeqa eval`` may override
+    a field per policy: ``--policy NAME=CKPT@execute=5``)."""
+    execute: int = 10                # commands of each chunk flown before re-planning (1..horizon)
+    ensemble: float = 0.0            # > 0: re-plan every step and average the overlapping chunks'
+                                     # commands for it, older ones weighted exp(-ensemble * age)
+    flow_steps: int = 10             # Euler steps of the flow from noise to actions
+    stop_threshold: float = 0.85     # the policy stops once its stop score exceeds this
+
+    def __post_init__(self):
+        if self.execute < 1 or self.flow_steps < 1 or self.ensemble < 0:
+            raise ValueError("fields 'execute' and 'flow_steps' must be at least 1, 'ensemble' not negative")
 
 
 @dataclass(frozen=True)
@@ -84,6 +104,7 @@ class Config:
     model: ModelConfig = field(default_factory=ModelConfig)
     data: DataConfig = field(default_factory=DataConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    infer: InferConfig = field(default_factory=InferConfig)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -91,9 +112,9 @@ class Config:
     @staticmethod
     def from_dict(d: dict, where: str = "config") -> "Config":
         parts = {}
-        for name, cls in (("model", ModelConfig), ("data", DataConfig), ("train", TrainConfig)):
+        for name, cls in SECTIONS.items():
             parts[name] = _build(cls, d.get(name) or {}, f"{where}: {name}")
-        unknown = set(d) - {"model", "data", "train"}
+        unknown = set(d) - set(SECTIONS)
         if unknown:
             raise ValueError(f"{where}: unknown section(s) {sorted(unknown)}")
         return Config(**parts)
@@ -103,6 +124,9 @@ class Config:
         for name, changes in sections.items():
             out = dataclasses.replace(out, **{name: dataclasses.replace(getattr(out, name), **changes)})
         return out
+
+
+SECTIONS = {"model": ModelConfig, "data": DataConfig, "train": TrainConfig, "infer": InferConfig}
 
 
 def _build(cls, values: dict, where: str):
@@ -123,7 +147,10 @@ def _build(cls, values: dict, where: str):
         elif isinstance(default, int) and isinstance(v, float) and not v.is_integer():
             raise ValueError(f"{where}: field '{k}' must be an integer, got {v!r}")
         kw[k] = type(default)(v) if isinstance(default, (int, float)) and not isinstance(default, bool) else v
-    return cls(**kw)
+    try:
+        return cls(**kw)
+    except ValueError as e:
+        raise ValueError(f"{where}: {e}") from None
 
 
 def load_config_file(path: str | Path) -> dict:
@@ -136,7 +163,7 @@ def load_config_file(path: str | Path) -> dict:
     except yaml.YAMLError as e:
         raise ValueError(f"{p}: not valid YAML ({e})") from None
     if not isinstance(d, dict):
-        raise ValueError(f"{p}: expected a mapping with sections model/data/train")
+        raise ValueError(f"{p}: expected a mapping with sections {'/'.join(SECTIONS)}")
     return d
 
 
@@ -146,4 +173,4 @@ def tiny_config(**train) -> Config:
                                     width=48, depth=2, heads=2, head_dim=16, mlp_dim=96, vocab_size=300,
                                     expert_width=32, expert_mlp_dim=64, lm_adapter_dim=64),
                   train=TrainConfig(**{"steps": 40, "batch_size": 8, "warmup_steps": 5, "save_every": 10,
-                                       "workers": 0, "threads": 1, **train}))
+                                       "threads": 1, **train}))

@@ -3,7 +3,10 @@
 Action sample (episode, frame k): current view, initial view (frame 0), state s_k, the action chunk
 a_k..a_{k+H-1} padded at the episode's end with a mask, and one of the episode's questions.
 Language sample: the episode's terminal view (last frame), a question and its short answer; plus
-the generic-VQA shard's samples. States and actions are normalised with the manifest's statistics.
+the generic-VQA shard's samples. States are expressed in the model's state frame (the world's, or
+the episode's start pose: :func:`episode_states`) and normalised, as are the actions, with the
+statistics of the train split. Frames are decoded and resized once per run (:class:`FrameCache`),
+so a step's batch is gathered by index.
 
 Order is a pure function of (seed, step): :class:`StepBatches` yields for each optimiser step the
 keys ``epoch * n + index`` of its samples, so a resumed run reads exactly the batches an
@@ -13,8 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-from torch.utils.data import Dataset, Sampler
 
+from pipeline.geometry import start_relative
 from pipeline.manifest import resolve
 from pipeline.shards import ShardReader, decode_jpeg, read_vqa_shard
 from pipeline.spec import derive_seed
@@ -64,8 +67,7 @@ def split_episodes(manifest: dict, split: str) -> list[dict]:
 
 def load_episodes(manifest: dict, split: str, progress: bool = False) -> list:
     """Every episode of ``split`` read once, frames kept as JPEG bytes (about the shards' size in
-    memory). Reading is sequential per shard; DataLoader workers share the bytes by fork, and
-    decoding a frame is cheap next to a training step."""
+    memory; :class:`FrameCache` decodes them once). Reading is sequential per shard."""
     from tqdm import tqdm
     meta = split_episodes(manifest, split)
     if not meta:
@@ -85,100 +87,157 @@ def load_episodes(manifest: dict, split: str, progress: bool = False) -> list:
     return out
 
 
-class ActionDataset(Dataset):
-    def __init__(self, manifest: dict, episodes: list, tokenizer_json: str, image_size: int,
-                 horizon: int, max_question_tokens: int, normalization: str = "mean_std", seed: int = 0):
-        """``episodes``: from :func:`load_episodes` (or a split name, to read them here)."""
+STATE_FRAMES = ("world", "start")
+
+
+def episode_states(episode, frame: str) -> np.ndarray:
+    """An episode's recorded states in the model's state frame (``DataConfig.state_frame``)."""
+    states = np.asarray(episode.states, np.float64)
+    if frame == "world":
+        return states
+    if frame == "start":
+        return np.stack([start_relative(s, states[0]) for s in states])
+    raise ValueError(f"state_frame must be one of {', '.join(STATE_FRAMES)}, got {frame!r}")
+
+
+def state_stats(episodes: list, frame: str) -> dict:
+    """Normalisation statistics of the states in ``frame``, as the manifest stores them."""
+    x = np.concatenate([episode_states(e, frame) for e in episodes])
+    q = lambda p: np.quantile(x, p, axis=0).tolist()
+    return {"mean": x.mean(0).tolist(), "std": x.std(0).tolist(), "min": x.min(0).tolist(),
+            "max": x.max(0).tolist(), "q01": q(0.01), "q99": q(0.99)}
+
+
+class FrameCache:
+    """Every frame of the loaded episodes decoded and resized once, as one (N, 3, S, S) uint8
+    array: a training step then gathers its images by index instead of decoding JPEGs."""
+
+    def __init__(self, episodes: list, size: int, progress: bool = False):
+        from tqdm import tqdm
+        counts = np.array([len(e.frames) for e in episodes], np.int64)
+        self.offsets = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+        self.images = np.empty((int(counts.sum()), 3, size, size), np.uint8)
+        i = 0
+        for e in tqdm(episodes, desc=f"decoding frames at {size}px", disable=not progress, leave=False):
+            for k in range(len(e.frames)):
+                self.images[i] = resize_image(e.rgb(k), size)
+                i += 1
+
+    def subset(self, keep: list[int]) -> "FrameCache":
+        """The same frames for episodes ``keep`` (indices into the episodes it was built from)."""
+        if keep == list(range(len(self.offsets))):
+            return self
+        out = FrameCache.__new__(FrameCache)
+        out.images, out.offsets = self.images, self.offsets[keep]
+        return out
+
+    def gather(self, js: np.ndarray, ks: np.ndarray) -> np.ndarray:
+        return self.images[self.offsets[js] + ks]
+
+
+class _Questions:
+    """Tokenized questions, each text once."""
+
+    def __init__(self, tokenizer_json: str, max_len: int):
+        from .tokenizer import TextTokenizer
+        self.tok, self.max_len, self._ids = TextTokenizer.from_json(tokenizer_json), max_len, {}
+
+    def __call__(self, texts: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
+        for t in texts:
+            if t not in self._ids:
+                self._ids[t] = self.tok.question(t, self.max_len)
+        return (torch.tensor([self._ids[t][0] for t in texts]), torch.tensor([self._ids[t][1] for t in texts]))
+
+
+class ActionDataset:
+    """Action samples, one per frame; ``batch(keys)`` assembles a step's samples at once."""
+
+    def __init__(self, manifest: dict, episodes, tokenizer_json: str, image_size: int,
+                 horizon: int, max_question_tokens: int, normalization: str = "mean_std", seed: int = 0,
+                 state_frame: str = "world", frames: FrameCache | None = None, state_stats_: dict | None = None):
+        """``episodes``: from :func:`load_episodes` (or a split name, to read them here); ``frames``
+        their :class:`FrameCache` at ``image_size`` (built here when not given); ``state_stats_``
+        the statistics of the states in ``state_frame`` (the manifest's for the world frame)."""
         self.episodes = load_episodes(manifest, episodes) if isinstance(episodes, str) else episodes
-        self.state_norm = Normalizer(manifest["stats"]["observation.state"], normalization)
+        self.frames = frames if frames is not None else FrameCache(self.episodes, image_size)
+        stats = state_stats_ or manifest["stats"]["observation.state"]
+        self.state_norm = Normalizer(stats, normalization)
         self.action_norm = Normalizer(manifest["stats"]["action"], normalization)
-        self.states = [self.state_norm(e.states) for e in self.episodes]
-        self.actions = [self.action_norm(e.actions) for e in self.episodes]
-        self.index = np.array([(j, k) for j, s in enumerate(self.states) for k in range(len(s))], np.int64)
-        self.tokenizer_json, self._tok = tokenizer_json, None
-        self.image_size, self.horizon, self.max_q, self.seed = image_size, horizon, max_question_tokens, seed
-        self._initial: dict[int, np.ndarray] = {}
+        states = [self.state_norm(episode_states(e, state_frame)) for e in self.episodes]
+        actions = [self.action_norm(e.actions) for e in self.episodes]
+        self.lengths = np.array([len(a) for a in actions], np.int64)
+        self.index = np.array([(j, k) for j, n in enumerate(self.lengths) for k in range(n)], np.int64)
+        self.states = np.concatenate(states).astype(np.float32)
+        self.offsets = np.concatenate([[0], np.cumsum(self.lengths)[:-1]]).astype(np.int64)
+        # each episode's actions followed by ``horizon`` zero rows, so a chunk is one slice
+        self.act_offsets = np.concatenate([[0], np.cumsum(self.lengths + horizon)[:-1]]).astype(np.int64)
+        self.actions = np.concatenate([np.concatenate([a, np.zeros((horizon, a.shape[1]), np.float32)])
+                                       for a in actions]).astype(np.float32)
+        self.questions = _Questions(tokenizer_json, max_question_tokens)
+        self.horizon, self.seed = horizon, seed
 
     def __len__(self) -> int:
         return len(self.index)
 
-    def __getstate__(self):
-        d = dict(self.__dict__)
-        d["_tok"], d["_initial"] = None, {}
-        return d
-
-    @property
-    def tok(self):
-        if self._tok is None:
-            from .tokenizer import TextTokenizer
-            self._tok = TextTokenizer.from_json(self.tokenizer_json)
-        return self._tok
-
-    def image(self, j: int, k: int) -> np.ndarray:
-        return resize_image(self.episodes[j].rgb(k), self.image_size)
-
     def __getitem__(self, key: int) -> dict:
-        j, k = self.index[int(key) % len(self.index)]
-        acts = self.actions[j]
-        if j not in self._initial:
-            self._initial[j] = self.image(j, 0)
-        n = len(acts)
-        chunk = np.zeros((self.horizon, acts.shape[1]), np.float32)
-        m = min(self.horizon, n - k)
-        chunk[:m] = acts[k:k + m]
-        mask = np.arange(self.horizon) < m
-        qas = self.episodes[j].qa
-        if qas:
-            question = qas[int(_sample_rng(self.seed, key, len(self.index)).integers(len(qas)))]["question"]
-        else:
-            question = ""
-        q_ids, q_mask = self.tok.question(question, self.max_q)
-        return {"image": torch.from_numpy(self.image(j, k)), "initial": torch.from_numpy(self._initial[j]),
-                "state": torch.from_numpy(self.states[j][k]), "actions": torch.from_numpy(chunk),
-                "action_mask": torch.from_numpy(mask), "q_ids": torch.tensor(q_ids),
-                "q_mask": torch.tensor(q_mask)}
+        return {k: v[0] for k, v in self.batch([key]).items()}
+
+    def batch(self, keys) -> dict:
+        keys = np.asarray(keys, np.int64)
+        js, ks = self.index[keys % len(self.index)].T
+        steps = np.arange(self.horizon)
+        texts = []
+        for key, j in zip(keys, js):
+            qas = self.episodes[j].qa
+            texts.append(qas[int(_sample_rng(self.seed, key, len(self.index)).integers(len(qas)))]["question"]
+                         if qas else "")
+        q_ids, q_mask = self.questions(texts)
+        return {"image": torch.from_numpy(self.frames.gather(js, ks)),
+                "initial": torch.from_numpy(self.frames.gather(js, np.zeros_like(ks))),
+                "state": torch.from_numpy(self.states[self.offsets[js] + ks]),
+                "actions": torch.from_numpy(self.actions[(self.act_offsets[js] + ks)[:, None] + steps]),
+                "action_mask": torch.from_numpy(ks[:, None] + steps < self.lengths[js][:, None]),
+                "q_ids": q_ids, "q_mask": q_mask}
 
 
-class LanguageDataset(Dataset):
+class LanguageDataset:
     """(terminal view, question, short answer) from the split's QA, plus the generic VQA."""
 
-    def __init__(self, manifest: dict, episodes: list, tokenizer_json: str, image_size: int,
-                 max_question_tokens: int, max_answer_tokens: int, vqa_samples: list[dict] | None = None):
+    def __init__(self, manifest: dict, episodes, tokenizer_json: str, image_size: int,
+                 max_question_tokens: int, max_answer_tokens: int, vqa_samples: list[dict] | None = None,
+                 frames: FrameCache | None = None):
         episodes = load_episodes(manifest, episodes) if isinstance(episodes, str) else episodes
-        self.items = []   # (terminal-view index or -1, vqa index or -1, question, answer)
-        self.terminal = []   # JPEG bytes of each episode's last frame
-        for ep in episodes:
+        frames = frames if frames is not None else FrameCache(episodes, image_size)
+        self.items = []   # (image index, question, answer)
+        images = []
+        for j, ep in enumerate(episodes):
             for qa in ep.qa:
-                self.items.append((len(self.terminal), -1, qa["question"], qa["answer"]))
-            self.terminal.append(ep.frames[-1])
-        self.vqa_images = []
+                self.items.append((len(images), qa["question"], qa["answer"]))
+            images.append(frames.gather(np.array([j]), np.array([len(ep.frames) - 1]))[0])
         for s in vqa_samples or []:
-            self.items.append((-1, len(self.vqa_images), s["question"], s["answer"]))
-            self.vqa_images.append(s["image"])
+            self.items.append((len(images), s["question"], s["answer"]))
+            images.append(resize_image(decode_jpeg(s["image"]), image_size))
         if not self.items:
             raise ValueError("manifest has no QA or generic VQA samples for this split")
-        self.tokenizer_json, self._tok = tokenizer_json, None
-        self.image_size, self.max_q, self.max_a = image_size, max_question_tokens, max_answer_tokens
+        self.images = np.stack(images)
+        self.questions = _Questions(tokenizer_json, max_question_tokens)
+        self.max_a = max_answer_tokens
 
     def __len__(self) -> int:
         return len(self.items)
 
-    def __getstate__(self):
-        d = dict(self.__dict__)
-        d["_tok"] = None
-        return d
-
-    tok = ActionDataset.tok
-
     def __getitem__(self, key: int) -> dict:
-        j, v, question, answer = self.items[int(key) % len(self.items)]
-        rgb = decode_jpeg(self.terminal[j] if j >= 0 else self.vqa_images[v])
-        q_ids, q_mask = self.tok.question(question, self.max_q)
-        a_in, a_tgt, a_mask = self.tok.answer(answer, self.max_a)
-        return {"image": torch.from_numpy(resize_image(rgb, self.image_size)),
-                "q_ids": torch.tensor(q_ids), "q_mask": torch.tensor(q_mask),
-                "answer_in": torch.tensor(a_in), "answer_target": torch.tensor(a_tgt),
-                "answer_mask": torch.tensor(a_mask)}
+        return {k: v[0] for k, v in self.batch([key]).items()}
+
+    def batch(self, keys) -> dict:
+        items = [self.items[int(k) % len(self.items)] for k in keys]
+        q_ids, q_mask = self.questions([q for _, q, _ in items])
+        answers = [self.questions.tok.answer(a, self.max_a) for _, _, a in items]
+        return {"image": torch.from_numpy(self.images[[i for i, _, _ in items]]),
+                "q_ids": q_ids, "q_mask": q_mask,
+                "answer_in": torch.tensor([a[0] for a in answers]),
+                "answer_target": torch.tensor([a[1] for a in answers]),
+                "answer_mask": torch.tensor([a[2] for a in answers])}
 
 
 def load_vqa(manifest: dict) -> list[dict]:
@@ -186,7 +245,7 @@ def load_vqa(manifest: dict) -> list[dict]:
     return read_vqa_shard(resolve(manifest, g["path"])) if g else []
 
 
-class StepBatches(Sampler):
+class StepBatches:
     """Batches of sample keys for steps ``start..stop-1``; this rank's share of each global batch.
 
     The sample stream is the concatenation of per-epoch permutations seeded by (seed, stream,

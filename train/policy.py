@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pipeline.geometry import decode_action
+from pipeline.geometry import decode_action, start_relative
 from pipeline.world.scene import MAX_ANSWER_CHARS
 
 from .checkpoint import build_model, load_weights, read_checkpoint_meta
@@ -54,10 +54,16 @@ class Policy:
     @torch.no_grad()
     def act(self, observation: dict, seed: int = 0, steps: int = 10) -> dict:
         """observation: rgb (H, W, 3) uint8 current view, initial_rgb (first view of the episode),
-        state (6,), question (str). Returns the next chunk: actions (H, 7) in the manifest's units,
-        commands (H, 5) body-frame 5-DoF commands and stop (H,) scores in [0, 1]."""
+        state (6,), initial_state (6,) (the episode's first state; needed by a model whose state
+        frame is the start's), question (str). Returns the next chunk: actions (H, 7) in the
+        manifest's units, commands (H, 5) body-frame 5-DoF commands and stop (H,) scores in [0, 1]."""
         q_ids, q_mask = self._question(observation["question"])
-        state = torch.from_numpy(self.state_norm(np.asarray(observation["state"], np.float64)))[None]
+        state = np.asarray(observation["state"], np.float64)
+        if self.cfg.data.state_frame == "start":
+            if observation.get("initial_state") is None:
+                raise ValueError("observation: 'initial_state' is required by a model whose state frame is 'start'")
+            state = start_relative(state, np.asarray(observation["initial_state"], np.float64))
+        state = torch.from_numpy(self.state_norm(state))[None]
         b = {"image": self._image(observation["rgb"]), "initial": self._image(observation["initial_rgb"]),
              "state": state, "q_ids": q_ids, "q_mask": q_mask}
         gen = torch.Generator().manual_seed(int(seed))

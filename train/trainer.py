@@ -36,15 +36,14 @@ from pathlib import Path
 
 import torch
 from safetensors.torch import load_file, save_file
-from torch.utils.data import DataLoader
 
 from pipeline.manifest import load_manifest
 from pipeline.spec import derive_seed
 
 from .checkpoint import CKPT_FORMAT, TrainError, load_weights, read_checkpoint_meta
 from .config import Config
-from .data import (ActionDataset, LanguageDataset, StepBatches, action_inputs, language_inputs,
-                   load_episodes, load_vqa)
+from .data import (ActionDataset, FrameCache, LanguageDataset, StepBatches, action_inputs, language_inputs,
+                   load_episodes, load_vqa, state_stats)
 from .lora import is_lora_param
 from .model import ScoutVLA, is_action_param, is_adapter_param
 from .tokenizer import TextTokenizer, manifest_texts, train_tokenizer
@@ -140,11 +139,19 @@ def latest_checkpoint(out: Path) -> Path | None:
     return steps[-1] if steps else None
 
 
-def checkpoint_meta(cfg: Config, model: ScoutVLA, manifest: dict, stage: int) -> dict:
+def checkpoint_meta(cfg: Config, model: ScoutVLA, manifest: dict, stage: int, stats: dict) -> dict:
     return {"format": CKPT_FORMAT, "stage": stage, "config": cfg.to_dict(),
             "lora": list(model.lora) if model.lora else None,
             "manifest": {"name": manifest.get("name"), "spec_hash": manifest.get("spec_hash")},
-            "stats": {k: manifest["stats"][k] for k in ("observation.state", "action")}}
+            "stats": stats}
+
+
+def normalization_stats(manifest: dict, episodes: list, frame: str) -> dict:
+    """State and action statistics: the manifest's, the states' recomputed in the model's frame."""
+    stats = {k: manifest["stats"][k] for k in ("observation.state", "action")}
+    if frame != "world":
+        stats["observation.state"] = state_stats(episodes, frame)
+    return stats
 
 
 def write_checkpoint(out: Path, step: int, model, ema: EMA, optims, meta: dict, tok_json: str,
@@ -238,8 +245,9 @@ def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | P
         init_meta = read_checkpoint_meta(init)
         tok = TextTokenizer.load(init / "tokenizer.json")
         init_model = Config.from_dict(init_meta["config"]).model
-        # the architecture comes from the checkpoint; only the head switch is the user's
-        cfg = cfg.replace(model={**init_model.__dict__, "lm_adapter": cfg.model.lm_adapter})
+        # the architecture and the data encoding come from the checkpoint; only the head switch is the user's
+        cfg = cfg.replace(model={**init_model.__dict__, "lm_adapter": cfg.model.lm_adapter},
+                          data=Config.from_dict(init_meta["config"]).data.__dict__)
     else:
         tok = train_tokenizer(manifest_texts(manifest, vqa), cfg.model.vocab_size)
         cfg = cfg.replace(model={"vocab_size": tok.vocab_size})
@@ -281,31 +289,37 @@ def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | P
         start_step = state["step"]
         load_optimizers(optims, resume_from / "optimizer.safetensors", state["optimizer_groups"])
         ema.shadow = {k: v.to(device) for k, v in load_file(str(resume_from / "model.safetensors")).items()}
-    meta = checkpoint_meta(cfg, model, manifest, tc.stage)
-
     if tc.batch_size % world:
         raise TrainError(f"train.batch_size {tc.batch_size} is not divisible by WORLD_SIZE {world}")
     B = tc.batch_size // world
     mc = cfg.model
-    loaders = {}
     ratio = tc.action_per_language
     kinds = ["all"] if tc.stage == 1 else ["action", "language"]
     try:
         episodes = load_episodes(manifest, "train", progress=progress and rank == 0)
     except ValueError as e:
         raise TrainError(f"{manifest['_root']}/manifest.json: episodes: {e}") from None
+    if resume_from is not None:
+        stats = meta["stats"]
+    elif init is not None:
+        stats = init_meta["stats"]
+    else:
+        stats = normalization_stats(manifest, episodes, cfg.data.state_frame)
+    meta = checkpoint_meta(cfg, model, manifest, tc.stage, stats)
+    frames = FrameCache(episodes, mc.image_size, progress=progress and rank == 0)
+    datasets, samplers = {}, {}
     for i, kind in enumerate(kinds):
         if kind in ("all", "action"):
-            ds = ActionDataset(manifest, episodes, tok.to_json(), mc.image_size, mc.action_horizon,
-                               mc.max_question_tokens, cfg.data.normalization, tc.seed)
+            keep = [j for j, e in enumerate(episodes) if cfg.data.perturbed or not e.meta.get("perturbed")]
+            ds = ActionDataset(manifest, [episodes[j] for j in keep], tok.to_json(), mc.image_size,
+                               mc.action_horizon, mc.max_question_tokens, cfg.data.normalization, tc.seed,
+                               cfg.data.state_frame, frames.subset(keep), meta["stats"]["observation.state"])
         else:
             ds = LanguageDataset(manifest, episodes, tok.to_json(), mc.image_size, mc.max_question_tokens,
-                                 mc.max_answer_tokens, vqa)
-        sampler = StepBatches(len(ds), B, tc.seed, steps_of_kind_before(tc.stage, start_step, ratio, kind),
-                              steps_of_kind_before(tc.stage, tc.steps, ratio, kind), rank, world, stream=i)
-        workers = tc.workers if kind != "language" else min(1, tc.workers)
-        loaders[kind] = iter(DataLoader(ds, batch_sampler=sampler, num_workers=workers,
-                                        persistent_workers=False, prefetch_factor=4 if workers else None))
+                                 mc.max_answer_tokens, vqa, frames)
+        datasets[kind] = ds
+        samplers[kind] = iter(StepBatches(len(ds), B, tc.seed, steps_of_kind_before(tc.stage, start_step, ratio, kind),
+                                          steps_of_kind_before(tc.stage, tc.steps, ratio, kind), rank, world, stream=i))
 
     log_path = out / "loss.csv"
     if rank == 0:
@@ -314,7 +328,7 @@ def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | P
     log = open(log_path, "a", newline="") if rank == 0 else None
     writer = csv.writer(log) if log else None
     if log and log.tell() == 0:
-        writer.writerow(["step", "kind", "loss", "lr", "grad_norm", "samples_per_s"])
+        writer.writerow(["step", "kind", "loss", "lr", "grad_norm", "samples_per_s", "data_s"])
 
     from tqdm import tqdm
     bar = tqdm(range(start_step, tc.steps), initial=start_step, total=tc.steps, disable=not progress or rank != 0,
@@ -325,7 +339,9 @@ def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | P
     model.train()
     for step in bar:
         kind = step_kind(tc.stage, step, ratio)
-        batch = next(loaders[kind])
+        t0 = time.perf_counter()
+        batch = datasets[kind].batch(next(samplers[kind]))
+        data_s = time.perf_counter() - t0
         trainable = [params[n] for names in sets[kind].values() for n in names]
         for p in model.parameters():
             p.requires_grad_(False)
@@ -352,7 +368,7 @@ def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | P
         t_last = now
         lv = float(loss.detach())
         if writer and (step % tc.log_every == 0 or step == tc.steps - 1):
-            writer.writerow([step, kind, f"{lv:.6f}", f"{lr:.3e}", f"{float(gnorm):.4f}", f"{sps:.1f}"])
+            writer.writerow([step, kind, f"{lv:.6f}", f"{lr:.3e}", f"{float(gnorm):.4f}", f"{sps:.1f}", f"{data_s:.4f}"])
             log.flush()
         bar.set_postfix(kind=kind[:4], loss=f"{lv:.4f}")
         done = step + 1

@@ -11,7 +11,8 @@
   priors; the offline oracle says "unknown").
   Navigation metrics are not applicable (the paper's "--").
 - a checkpoint folder of ``fgeqa train``: ``train.policy.Policy`` acts on the current view; a
-  stage-2 checkpoint with its LMAdapter answers with its own language head.
+  stage-2 checkpoint with its LMAdapter answers with its own language head. ``CKPT@execute=5``
+  (fields of ``train.config.InferConfig``, ``@``-separated) changes how it is flown.
 - ``module.path:ClassName``: any ``EvalPolicy`` subclass (constructed without arguments).
 
 A ``--policy`` value may carry a label: ``pi0-small=runs/train-stage2``.
@@ -83,9 +84,13 @@ class ExpertPolicy(EvalPolicy):
 
 
 class CheckpointPolicy(EvalPolicy):
-    """A trained ScoutVLA checkpoint through ``train.policy.Policy``."""
+    """A trained ScoutVLA checkpoint through ``train.policy.Policy``, flown as its ``infer``
+    config says (``train.config.InferConfig``; ``overrides`` replace fields of it): the first
+    ``execute`` commands of each chunk, or, with ``ensemble`` > 0, a re-plan every step whose
+    command averages what the chunks still covering that step predicted for it."""
 
-    def __init__(self, path: str | Path, device: str = "cpu"):
+    def __init__(self, path: str | Path, device: str = "cpu", overrides: dict | None = None):
+        import dataclasses
         from train.policy import Policy
         self.path = Path(path)
         self.policy = Policy.load(self.path, device=device)
@@ -94,14 +99,47 @@ class CheckpointPolicy(EvalPolicy):
         # Stage 1 trains no answers; a stage-2 model without its LMAdapter gives no calibrated ones.
         self.answers = self.stage == 2 and bool(self.policy.cfg.model.lm_adapter)
         self.name = self.path.name
+        self.infer = dataclasses.replace(self.policy.cfg.infer, **(overrides or {}))
+
+    def reset(self, episode: EpisodeInfo, question: str, seed: int = 0) -> None:
+        self.initial_state = episode.start.state()
+        self.chunks: list[tuple[int, np.ndarray, np.ndarray]] = []   # (step planned at, commands, stop)
 
     def act(self, observation: dict) -> dict:
-        out = self.policy.act({k: observation[k] for k in ("rgb", "initial_rgb", "state", "question")},
-                              seed=observation["seed"])
-        return out
+        obs = {k: observation[k] for k in ("rgb", "initial_rgb", "state", "question")}
+        obs["initial_state"] = observation.get("initial_state", self.initial_state)
+        out = self.policy.act(obs, seed=observation["seed"], steps=self.infer.flow_steps)
+        commands, stop = out["commands"], out["stop"]
+        if self.infer.ensemble > 0:
+            step = observation["step"]
+            self.chunks = [c for c in self.chunks if step - c[0] < len(c[1])] + [(step, commands, stop)]
+            w = np.array([math.exp(-self.infer.ensemble * (step - s)) for s, _, _ in self.chunks])
+            commands = (np.stack([c[step - s] for s, c, _ in self.chunks]) * w[:, None]).sum(0, keepdims=True) / w.sum()
+            stop = np.array([(np.array([p[step - s] for s, _, p in self.chunks]) * w).sum() / w.sum()])
+        else:
+            commands, stop = commands[: self.infer.execute], stop[: self.infer.execute]
+        # the policy's own threshold, as a stop the loop cannot miss
+        return {"commands": commands, "stop": (stop > self.infer.stop_threshold).astype(np.float64)}
 
     def answer(self, rgb: np.ndarray | None, question: str) -> str:
         return self.policy.answer(rgb, question)
+
+
+def infer_overrides(text: str, where: str) -> dict:
+    """``key=value@key=value`` after a checkpoint's ``@``: fields of ``train.config.InferConfig``."""
+    import dataclasses
+    from train.config import InferConfig
+    types = {f.name: type(getattr(InferConfig(), f.name)) for f in dataclasses.fields(InferConfig)}
+    out = {}
+    for part in filter(None, text.split("@")):
+        key, _, value = part.partition("=")
+        if key not in types or not value:
+            raise PolicyLoadError(f"--policy {where!r}: '{part}' is not FIELD=VALUE with FIELD one of {', '.join(types)}")
+        try:
+            out[key] = types[key](value)
+        except ValueError:
+            raise PolicyLoadError(f"--policy {where!r}: {key} must be a {types[key].__name__}, got {value!r}") from None
+    return out
 
 
 BASELINES = {"random": RandomPolicy, "stay": StayPolicy, "expert": ExpertPolicy, "blind": BlindPolicy}
@@ -129,11 +167,13 @@ def load_policy(text: str, device: str = "cpu") -> EvalPolicy:
         raise PolicyLoadError(f"--policy {text!r}: empty policy")
     if spec in BASELINES:
         policy = BASELINES[spec]()
-    elif Path(spec).is_dir():
+    elif Path(spec.partition("@")[0]).is_dir():
         from train.checkpoint import TrainError
+        path, _, options = spec.partition("@")
+        overrides = infer_overrides(options, text)
         try:
-            policy = CheckpointPolicy(spec, device)
-        except TrainError as e:
+            policy = CheckpointPolicy(path, device, overrides)
+        except (TrainError, ValueError) as e:
             raise PolicyLoadError(f"--policy {text!r}: {e}") from None
     elif ":" in spec:
         mod_name, _, cls_name = spec.partition(":")

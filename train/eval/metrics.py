@@ -17,7 +17,8 @@ Each is computed per seed; tables report mean +- std over seeds (sample std, ddo
 seed). Beside them: the collision rate (% of items whose flight ended in a collision; a collided
 flight's terminal view is its last free pose and is scored like any other, as the paper's
 definitions say nothing of collisions), ``ssr_no_collision`` (SSR counting a collided flight as a
-failure), and QAC/QAS per question category pooled over seeds.
+failure), ``de`` (the mean terminal distance to the episode's recorded endpoint, m: how near the
+flight came to where the expert ended), and QAC/QAS per question category pooled over seeds.
 
 s_i is the item's score as ``annotators.base.PanelScore.value`` gives it: an item its judge panel
 could not score (fewer judges than the panel's quorum scored it, ``annotators.judges``) counts as
@@ -31,7 +32,7 @@ import math
 
 NAV = ("tdr", "dt", "atl")
 QA = ("qas", "qac")
-ALL = ("ssr", "ssr_evidence", "tdr", "dt", "atl", "qas", "qac", "collision_rate", "ssr_no_collision")
+ALL = ("ssr", "ssr_evidence", "tdr", "dt", "atl", "qas", "qac", "collision_rate", "ssr_no_collision", "de")
 COUNTS = ("unscored", "panel_incomplete")   # item counts, summed over seeds
 
 
@@ -49,6 +50,7 @@ def summarize(records: list[dict], navigates: bool = True) -> dict:
         out["tdr"] = 100.0 * sum(r["detected"] for r in records) / n
         out["dt"] = sum(r["distance_m"] for r in records) / n
         out["atl"] = sum(r["path_length_m"] for r in records) / n
+        out["de"] = sum(r["endpoint_distance_m"] for r in records) / n
         out["ssr"] = 100.0 * sum(r["detected"] and r["correct"] for r in records) / n
         out["ssr_evidence"] = 100.0 * sum(r["detected"] and r["evidence_legible"] and r["correct"]
                                           for r in records) / n
@@ -56,7 +58,7 @@ def summarize(records: list[dict], navigates: bool = True) -> dict:
         out["ssr_no_collision"] = 100.0 * sum(r["detected"] and r["correct"] and not r["collided"]
                                               for r in records) / n
     else:
-        for k in ("tdr", "dt", "atl", "ssr", "ssr_evidence", "collision_rate", "ssr_no_collision"):
+        for k in ("tdr", "dt", "atl", "de", "ssr", "ssr_evidence", "collision_rate", "ssr_no_collision"):
             out[k] = None
     return out
 
