@@ -35,6 +35,7 @@ class Row:
 VARIANTS = {
     "main": {},
     "start": {"data": {"state_frame": "start"}},
+    "start-k4": {"data": {"state_frame": "start"}, "train": {"flow_samples": 4}},
     "start-long": {"data": {"state_frame": "start"}, "train": {"stage1_steps": 3600}},
     "start-noperturb": {"data": {"state_frame": "start", "perturbed": False}},
     "start-224": {"data": {"state_frame": "start"}, "model": {"image_size": 224, "patch_size": 28}},
@@ -43,6 +44,7 @@ VARIANTS = {
 ROWS = [
     Row("main", "main's recipe (world-frame state, 1,200 steps, chunks of 10)", "main"),
     Row("start", "state relative to the start pose", "start"),
+    Row("start-k4", "flow-matching variance: 4 (t, noise) draws per sample, one prefix pass", "start-k4"),
     Row("start-long", "underfitting: 3x the steps (3,600)", "start-long"),
     Row("start-exec5", "chunk execution: fly 5 of 10 commands, then re-plan", "start", {"execute": 5}),
     Row("start-ens", "chunk execution: re-plan every step, temporal ensembling (0.5)", "start", {"ensemble": 0.5}),

@@ -172,3 +172,12 @@ def test_metrics_as_the_paper_defines_them():
                                                                           "panel_incomplete": 1}])
     assert agg["tdr"]["mean"] == 75.0 and agg["tdr"]["std"] == pytest.approx(math.sqrt(1250.0))
     assert agg["dt"] is None and agg["unscored"] == 1 and agg["panel_incomplete"] == 3
+
+
+def test_checkpoint_flight_options_parse_and_refuse_bad_fields():
+    from train.eval.baselines import PolicyLoadError, infer_overrides
+    assert infer_overrides("execute=5@stop_threshold=0.5", "x") == {"execute": 5, "stop_threshold": 0.5}
+    assert infer_overrides("", "x") == {}
+    for bad in ("execute", "speed=3", "execute=fast"):
+        with pytest.raises(PolicyLoadError, match="--policy 'x'"):
+            infer_overrides(bad, "x")

@@ -79,3 +79,36 @@ def test_step_batches_are_a_function_of_the_step():
     ranks = [list(StepBatches(50, 4, 3, 0, 20, rank=r, world=2)) for r in (0, 1)]
     assert [a + b for a, b in zip(*ranks)][:6] == [list(x) for x in
                                                    (k for k in (full[i] for i in range(6)))]
+
+
+def test_start_frame_states_are_invariant_to_where_the_scene_lies():
+    from pipeline.geometry import Pose, start_relative
+    start, later = Pose(3.0, -2.0, 5.0, 0.7, -0.3), Pose(4.0, -1.0, 4.5, 1.0, -0.5)
+    rel = start_relative(later.state(), start.state())
+    # the same two poses moved and turned together give the same relative state
+    c, s = np.cos(1.2), np.sin(1.2)
+    move = lambda p: Pose(c * p.x - s * p.y + 10, s * p.x + c * p.y - 4, p.z + 1, p.yaw + 1.2, p.pitch)
+    np.testing.assert_allclose(start_relative(move(later).state(), move(start).state()), rel, atol=1e-9)
+    np.testing.assert_allclose(start_relative(start.state(), start.state()), [0, 0, 0, 0, 1, -0.3], atol=1e-12)
+    # +x is the start's forward: one metre along its heading
+    ahead = Pose(start.x + np.cos(0.7), start.y + np.sin(0.7), 5.0, 0.7, -0.3)
+    np.testing.assert_allclose(start_relative(ahead.state(), start.state())[:3], [1, 0, 0], atol=1e-12)
+
+
+def test_start_frame_dataset_and_batches(run):
+    from train.data import FrameCache, episode_states, load_episodes, state_stats, target_subset
+    m, _, tok = run
+    eps = load_episodes(m, "train")
+    stats = state_stats(eps, "start")
+    ds = ActionDataset(m, eps, tok.to_json(), 48, 10, 24, state_frame="start", state_stats_=stats)
+    assert np.allclose(ds[0]["state"].numpy(), Normalizer(stats)(episode_states(eps[0], "start")[0]), atol=1e-6)
+    keys = [5, 0, 17, 3]
+    b = ds.batch(keys)
+    for i, k in enumerate(keys):   # a batch is its samples, gathered at once
+        assert all(torch.equal(b[name][i], ds[k][name]) for name in b)
+    # the frame cache holds each frame resized once
+    cache = FrameCache(eps, 48)
+    assert cache.images.shape == (sum(len(e.frames) for e in eps), 3, 48, 48)
+    # a smaller share of targets is inside a larger one
+    small = {e.meta["target"] for e in target_subset(eps, 0.34, 0)}
+    assert small and small <= {e.meta["target"] for e in target_subset(eps, 0.67, 0)}

@@ -76,6 +76,7 @@ class TrainConfig:
     clip_norm: float = 1.0
     ema_decay: float = 0.99
     action_per_language: int = 3    # stage 2: 3 action batches then 1 language batch
+    flow_samples: int = 1            # (t, noise) draws per sample on action steps, sharing its prefix
     lora: bool = True
     lora_rank: int = 16
     lora_alpha: float = 16.0

@@ -243,17 +243,23 @@ class ScoutVLA(nn.Module):
                                 cache, ctx_valid, detach_ctx)
         return self.action_out_proj(self.action_expert.final_norm(h[:, 1:]))
 
-    def flow_loss(self, batch, generator: torch.Generator, knowledge_insulation: bool):
+    def flow_loss(self, batch, generator: torch.Generator, knowledge_insulation: bool, samples: int = 1):
+        """Flow-matching loss; ``samples`` draws of (t, noise) per sample share its prefix pass (the
+        expert is a small share of the compute, and the draws are most of the loss's variance)."""
         actions = batch["actions"]
-        B = actions.shape[0]
         cache, valid = self.prefix(batch)
+        state, mask = batch["state"], batch["action_mask"]
+        if samples > 1:
+            cache = [(k.repeat_interleave(samples, 0), v.repeat_interleave(samples, 0)) for k, v in cache]
+            valid, state, mask, actions = (x.repeat_interleave(samples, 0) for x in (valid, state, mask, actions))
+        B = actions.shape[0]
         t = sample_time(B, generator, actions.device)
         noise = torch.randn(actions.shape, generator=generator).to(actions.device)
         tt = t[:, None, None]
         x_t = tt * noise + (1 - tt) * actions
-        v = self.velocity(cache, valid, batch["state"], x_t, t, detach_ctx=knowledge_insulation)
+        v = self.velocity(cache, valid, state, x_t, t, detach_ctx=knowledge_insulation)
         per_step = (v - (noise - actions)).pow(2).mean(-1)
-        m = batch["action_mask"].float()
+        m = mask.float()
         return (per_step * m).sum() / m.sum().clamp(min=1)
 
     @torch.no_grad()

@@ -358,7 +358,7 @@ def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | P
             loss = model.language_loss(language_inputs(batch, mc.image_slots, device))
         else:
             ki = tc.stage == 2 and tc.knowledge_insulation
-            loss = model.flow_loss(action_inputs(batch, mc.image_slots, device), gen, ki)
+            loss = model.flow_loss(action_inputs(batch, mc.image_slots, device), gen, ki, tc.flow_samples)
         loss.backward()
         allreduce_grads(trainable, world)
         gnorm = torch.nn.utils.clip_grad_norm_(trainable, tc.clip_norm)
