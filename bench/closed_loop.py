@@ -27,7 +27,8 @@ ROOT = Path(__file__).resolve().parents[1]
 class Row:
     name: str
     cause: str
-    train: str                                  # the training variant's name (a key of VARIANTS)
+    train: str                                  # the training variant (a key of VARIANTS), or a
+                                                # checkpoint folder relative to the repository
     infer: dict = field(default_factory=dict)   # InferConfig overrides
 
 
@@ -41,24 +42,32 @@ VARIANTS = {
     "start-224": {"data": {"state_frame": "start"}, "model": {"image_size": 224, "patch_size": 28}},
 }
 
+REF = "runs/ref-stage1"     # fgeqa train ... --config train/configs/reference.yaml --out runs/ref-stage1
+
 ROWS = [
     Row("main", "main's recipe (world-frame state, 1,200 steps, chunks of 10)", "main"),
     Row("start", "state relative to the start pose", "start"),
     Row("start-k4", "flow-matching variance: 4 (t, noise) draws per sample, one prefix pass", "start-k4"),
-    Row("start-long", "underfitting: 3x the steps (3,600)", "start-long"),
-    Row("start-exec5", "chunk execution: fly 5 of 10 commands, then re-plan", "start", {"execute": 5}),
-    Row("start-ens", "chunk execution: re-plan every step, temporal ensembling (0.5)", "start", {"ensemble": 0.5}),
-    Row("start-stop0.5", "stop threshold 0.5 (earlier)", "start", {"stop_threshold": 0.5}),
-    Row("start-stop0.95", "stop threshold 0.95 (later)", "start", {"stop_threshold": 0.95}),
     Row("start-noperturb", "recovery samples: none (perturbed episodes left out)", "start-noperturb"),
     Row("start-224", "input resolution 224 px (28 px patches)", "start-224"),
+    Row("ref-1200", "underfitting: the reference recipe after 1,200 of its 4,000 steps", f"{REF}/checkpoints/step-001200"),
+    Row("ref-2400", "underfitting: after 2,400 steps", f"{REF}/checkpoints/step-002400"),
+    Row("ref", "the reference recipe: start frame, 4 draws, 4,000 steps", REF),
+    Row("ref-exec5", "chunk execution: fly 5 of 10 commands, then re-plan", REF, {"execute": 5}),
+    Row("ref-ens", "chunk execution: re-plan every step, temporal ensembling (0.5)", REF, {"ensemble": 0.5}),
+    Row("ref-stop0.5", "stop threshold 0.5 (earlier)", REF, {"stop_threshold": 0.5}),
+    Row("ref-stop0.95", "stop threshold 0.95 (later)", REF, {"stop_threshold": 0.95}),
 ]
 
 
 def train_variant(manifest: Path, out: Path, name: str, progress: bool) -> tuple[Path, float]:
     from train.config import Config
     from train.trainer import train
-    ckpt = out / "ckpt" / name
+    if name not in VARIANTS:    # a checkpoint trained elsewhere
+        ckpt = ROOT / name
+        if not (ckpt / "model.safetensors").is_file():
+            raise SystemExit(f"python -m bench.closed_loop: {ckpt}: no checkpoint (train it first)")
+        return ckpt, float("nan")
     if (ckpt / "model.safetensors").is_file():
         return ckpt, json.loads((ckpt / "bench_time.json").read_text())["seconds"]
     cfg = Config().replace(**VARIANTS[name]) if VARIANTS[name] else Config()
@@ -144,7 +153,7 @@ def table(results: dict, episodes: int, seeds: int) -> str:
         lines.append(f"| {name} | {r['cause']} | {_m(s, 'ssr_evidence')} | {_m(s, 'ssr')} | {_m(s, 'tdr')} | "
                      f"{_m(s, 'collision_rate')} | {s['de']['mean']:.2f} | {s['dt']['mean']:.2f} | "
                      f"{steps.get(1, 0):.3f} / {steps.get(5, 0):.3f} / {steps.get(10, 0):.3f} | {ends} | "
-                     f"{r['train_seconds'] / 60:.1f} |")
+                     f"{r['train_seconds'] / 60:.1f} |".replace("nan", "--"))
     bins = sorted({d["chunks"] for r in results.values() for d in r["drift"]}, key=lambda b: int(b.split("-")[0].rstrip("+")))
     lines += ["", "Closed-loop drift: mean terminal distance to the recorded endpoint (m) [flights] by chunks flown", "",
               "| row | " + " | ".join(bins) + " |", "| --- |" + " ---: |" * len(bins)]
