@@ -13,6 +13,7 @@ $(STAMP): pyproject.toml Makefile
 	$(BIN)/python -m pip install -q torch==2.13.0
 	$(BIN)/python -m pip install -q -e '.[test,ray]'
 	$(BIN)/python -m pip install -q --no-deps rapidocr-onnxruntime==1.4.4   # see pyproject.toml
+	$(BIN)/python -m pip install -q --no-deps openpi-client==0.1.2   # the tests' real client; it pins numpy<2
 	touch $(STAMP)
 
 venv: $(STAMP)

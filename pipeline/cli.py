@@ -16,6 +16,7 @@ COMMAND_MODULES = [
     "annotators.review.commands",   # review endpoints | qa | episodes | status
     "pipeline.export.commands",     # export lerobot | inspect | stats
     "train.commands",               # train | eval
+    "train.serving.commands",       # serve
 ]
 
 

@@ -33,3 +33,27 @@ def depot(tmp_path_factory) -> Path:
     """The depot scene file spec (``depot_scene.make_depot``): a user scene with one target."""
     from depot_scene import make_depot
     return make_depot(tmp_path_factory.mktemp("depot"))
+
+
+@pytest.fixture(scope="session")
+def depot_run(tmp_path_factory) -> Path:
+    """The depot spec run through all five stages (two items with QA, split "all")."""
+    from depot_scene import make_depot
+    root = tmp_path_factory.mktemp("depotrun")
+    spec = make_depot(root / "spec")
+    r = fgeqa("run", spec, "--out", root / "run", "--workers", "1", "--quiet", check=False)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return root / "run"
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoint(depot_run, tmp_path_factory) -> Path:
+    """A stage-2 checkpoint of the tiny config (it flies and answers), four steps a stage on the
+    depot run."""
+    from train.config import tiny_config
+    from train.trainer import train
+    root = tmp_path_factory.mktemp("tinyckpt")
+    train(depot_run / "manifest.json", root / "s1", tiny_config(steps=4, save_every=4), progress=False)
+    train(depot_run / "manifest.json", root / "s2", tiny_config(stage=2, steps=4, save_every=4), init=root / "s1",
+          progress=False)
+    return root / "s2"

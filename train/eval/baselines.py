@@ -13,6 +13,7 @@
 - a checkpoint folder of ``fgeqa train``: ``train.policy.Policy`` acts on the current view; a
   stage-2 checkpoint with its LMAdapter answers with its own language head.
 - ``module.path:ClassName``: any ``EvalPolicy`` subclass (constructed without arguments).
+- ``ws://HOST:PORT``: a policy server speaking openpi's websocket protocol (``train.eval.remote``).
 
 A ``--policy`` value may carry a label: ``pi0-small=runs/train-stage2``.
 """
@@ -123,7 +124,7 @@ def split_policy(text: str) -> tuple[str, str]:
 
 
 def load_policy(text: str, device: str = "cpu") -> EvalPolicy:
-    """A policy from a ``--policy`` value: [LABEL=]random|stay|expert|blind|CKPT_DIR|module:Class."""
+    """A policy from a ``--policy`` value: [LABEL=]random|stay|expert|blind|CKPT_DIR|module:Class|ws://HOST:PORT."""
     label, spec = split_policy(text)
     if not spec:
         raise PolicyLoadError(f"--policy {text!r}: empty policy")
@@ -134,6 +135,14 @@ def load_policy(text: str, device: str = "cpu") -> EvalPolicy:
         try:
             policy = CheckpointPolicy(spec, device)
         except TrainError as e:
+            raise PolicyLoadError(f"--policy {text!r}: {e}") from None
+    elif spec.startswith(("ws://", "wss://")):
+        from train.serving.client import PolicyServerError
+
+        from .remote import RemotePolicy
+        try:
+            policy = RemotePolicy(spec)
+        except PolicyServerError as e:
             raise PolicyLoadError(f"--policy {text!r}: {e}") from None
     elif ":" in spec:
         mod_name, _, cls_name = spec.partition(":")
@@ -149,7 +158,7 @@ def load_policy(text: str, device: str = "cpu") -> EvalPolicy:
             policy.name = cls_name
     else:
         raise PolicyLoadError(f"--policy {text!r}: not a baseline ({', '.join(BASELINES)}), a checkpoint "
-                              "folder or module.path:ClassName")
+                              "folder, module.path:ClassName or ws://HOST:PORT")
     if label:
         policy.name = label
     return policy

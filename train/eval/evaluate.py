@@ -87,6 +87,41 @@ def select_items(manifest: dict, cfg: EvalConfig) -> list[tuple[dict, dict]]:
     return items
 
 
+def flight_seed(seed: int, ep: dict, qa: dict) -> int:
+    """The seed of seed ``seed``'s flight of an item (episode ``ep`` asked ``qa``)."""
+    return derive_seed(seed, "eval", ep["id"], qa["id"])
+
+
+def episode_info(ep: dict, episode, target, camera: Camera, spec, fps: float) -> EpisodeInfo:
+    """The ``EpisodeInfo`` of manifest episode ``ep``, read from the shard as ``episode``."""
+    return EpisodeInfo(id=ep["id"], scene=ep["scene"], target=ep["target"],
+                       target_category=ep.get("target_category", target.category),
+                       start=Pose.from_state(episode.states[0]),
+                       expert_states=np.asarray(episode.states, dtype=np.float64),
+                       expert_path_length_m=float(ep.get("path_length_m", 0.0)),
+                       camera=camera, uav=spec.uav, fps=fps)
+
+
+def terminal_view(world, pose: Pose, camera: Camera, target_id: str) -> tuple:
+    """The terminal view at ``pose``: (its JPEG, its pixels, the target's evidence in it)."""
+    frame = world.render(pose, camera)
+    return encode_jpeg(frame.rgb), frame.rgb, world.evidence(pose, camera, target_id, frame=frame)
+
+
+def flight_record(ro, ev, qa: dict, info: EpisodeInfo) -> dict:
+    """What a flight measured, before any answer: how it ended, its path, and what its terminal
+    view shows of the target (``ev``: ``TargetEvidence``); the evidence is legible when the QA's
+    evidence part passes the pixel rule there."""
+    return {"end": ro.end, "collided": ro.collided, "steps": ro.steps, "renders": ro.renders,
+            "path_length_m": _r(ro.path_length()),
+            "expert_path_length_m": _r(info.expert_path_length_m),
+            "terminal_pose": _pose_list(ro.terminal),
+            "detected": bool(ev.in_frustum), "distance_m": _r(ev.distance),
+            "visible_fraction": _r(ev.visible_fraction),
+            "legible_parts": ev.legible_parts(),
+            "evidence_legible": bool(qa.get("evidence") in ev.legible_parts())}
+
+
 def _spread(items: list[tuple[dict, dict]], n: int) -> list[int]:
     """``n`` item indices, one target after another (the first item of each target first)."""
     firsts, rest, seen = [], [], set()
@@ -207,28 +242,21 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
                         readers[ep["shard"]] = ShardReader(resolve(m, ep["shard"]))
                     episode = readers[ep["shard"]].episode(ep["id"])
                     initial_rgb = episode.rgb(0)
-                    info = EpisodeInfo(id=ep["id"], scene=scene_id, target=ep["target"],
-                                       target_category=ep.get("target_category", target.category),
-                                       start=Pose.from_state(episode.states[0]),
-                                       expert_states=np.asarray(episode.states, dtype=np.float64),
-                                       expert_path_length_m=float(ep.get("path_length_m", 0.0)),
-                                       camera=camera, uav=spec.uav, fps=fps)
+                    info = episode_info(ep, episode, target, camera, spec, fps)
                     max_steps = cfg.max_steps or 3 * info.expert_frames
                     views: dict[tuple, tuple] = {}
 
                     def terminal(pose: Pose):
                         key = (pose.x, pose.y, pose.z, pose.yaw, pose.pitch)
                         if key not in views:
-                            frame = world.render(pose, camera)
-                            ev = world.evidence(pose, camera, target.id, frame=frame)
-                            views[key] = (encode_jpeg(frame.rgb), frame.rgb, ev)
+                            views[key] = terminal_view(world, pose, camera, target.id)
                         return views[key]
 
                     item_paths = {}
                     flown: list[tuple[EvalPolicy, int, object, tuple]] = []
                     for policy in policies:
                         for seed in seeds:
-                            s = derive_seed(seed, "eval", ep["id"], qa["id"])
+                            s = flight_seed(seed, ep, qa)
                             ro = fly(policy, info, qa["question"], world, initial_rgb, s, max_steps)
                             flown.append((policy, seed, ro, terminal(ro.terminal)))
                             if seed == 0 and policy.navigates:
@@ -250,14 +278,7 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
                         rec = {
                             "episode": ep["id"], "qa": qa["id"], "category": qa["category"],
                             "question": qa["question"], "reference": qa["answer"], "seed": seed,
-                            "end": ro.end, "collided": ro.collided, "steps": ro.steps, "renders": ro.renders,
-                            "path_length_m": _r(ro.path_length()),
-                            "expert_path_length_m": _r(info.expert_path_length_m),
-                            "terminal_pose": _pose_list(ro.terminal),
-                            "detected": bool(ev.in_frustum), "distance_m": _r(ev.distance),
-                            "visible_fraction": _r(ev.visible_fraction),
-                            "legible_parts": ev.legible_parts(),
-                            "evidence_legible": bool(qa.get("evidence") in ev.legible_parts()),
+                            **flight_record(ro, ev, qa, info),
                             "answer": own if p.answers else ans_shared,
                             "answer_source": "own" if p.answers else ("blind" if p.blind else "shared"),
                             "answer_shared": ans_shared,

@@ -75,7 +75,7 @@ class EvalPolicy:
 
     ``act(observation)`` gets ``rgb`` (current view, (H, W, 3) uint8, JPEG round-tripped like the
     training frames, or None), ``initial_rgb`` (the episode's first recorded frame), ``state``
-    ((6,) s_t), ``question``, ``step`` (steps flown so far) and ``seed`` (an int for this re-plan:
+    ((6,) s_t), ``initial_state`` ((6,) s_0, the episode's start state), ``question``, ``step`` (steps flown so far) and ``seed`` (an int for this re-plan:
     derive any randomness from it, never from a global RNG). It returns a dict with ``commands``
     ((H, 5) body-frame u_t at 10 Hz) and ``stop`` ((H,) scores in [0, 1]); like ``Policy.act`` it
     may also carry ``actions`` (H, 7). A replaying policy may return ``poses`` (a list of Pose)
@@ -164,23 +164,68 @@ def observe(rgb: np.ndarray) -> np.ndarray:
     return decode_jpeg(encode_jpeg(rgb))
 
 
+def chunk_seed(seed: int, chunk: int) -> int:
+    """The seed a policy gets for the ``chunk``-th re-plan (0-based) of a flight seeded ``seed``."""
+    from pipeline.spec import derive_seed
+    return derive_seed(seed, "chunk", str(chunk)) & 0x7FFF_FFFF
+
+
+class Flight:
+    """One episode in flight, a step at a time: the loop of ``fly`` opened up, for a caller that
+    hands it each command itself (``fly``, and the Gymnasium environment ``train.eval.gym_env``).
+
+    ``observation`` is what a policy re-planning here sees; ``step`` flies one command (or goes to
+    one pose) within the limits and says whether the flight has ended; ``rollout`` is the flight
+    so far (its ``end`` is final once ``done``)."""
+
+    def __init__(self, episode: EpisodeInfo, question: str, world, initial_rgb: np.ndarray | None,
+                 seed: int, max_steps: int):
+        self.episode, self.question, self.world = episode, question, world
+        self.initial_rgb, self.seed, self.max_steps = initial_rgb, seed, max_steps
+        self.limits = Limits.from_uav(episode.uav, episode.fps)
+        self.pose = episode.start
+        self.rollout = Rollout([self.pose], "step_cap")
+        self.done = self.rollout.steps >= max_steps
+
+    def observation(self, image: bool = True) -> dict:
+        """The observation dict of ``EvalPolicy.act`` at the current pose (the current view is
+        rendered only when ``image``; the first is the episode's initial frame)."""
+        out = self.rollout
+        rgb = None
+        if image:
+            rgb = self.initial_rgb if out.steps == 0 else observe(self.world.render(self.pose, self.episode.camera).rgb)
+            out.renders += out.steps > 0
+        return {"rgb": rgb, "initial_rgb": self.initial_rgb, "state": self.pose.state(),
+                "initial_state": self.episode.start.state(), "question": self.question,
+                "step": out.steps, "seed": chunk_seed(self.seed, out.chunks)}
+
+    def step(self, command=None, stop: float = 0.0, pose: Pose | None = None) -> bool:
+        """Fly ``command`` (5,) clipped to the limits, or go to ``pose`` as given; the stop score
+        is read after its command runs. True when the flight has ended."""
+        nxt = pose if pose is not None else self.limits.apply(self.pose, command)
+        if self.world.segment_collides(self.pose.position, nxt.position):
+            return self.end("collision")
+        self.pose = nxt
+        self.rollout.poses.append(nxt)
+        if stop > STOP_THRESHOLD:
+            return self.end("stop")
+        if self.rollout.steps >= self.max_steps:
+            return self.end("step_cap")
+        return False
+
+    def end(self, reason: str) -> bool:
+        self.rollout.end, self.done = reason, True
+        return True
+
+
 def fly(policy: EvalPolicy, episode: EpisodeInfo, question: str, world, initial_rgb: np.ndarray,
         seed: int, max_steps: int) -> Rollout:
     """Fly one episode closed-loop (see the module docstring); ``seed`` is this (seed, episode)'s."""
-    from pipeline.spec import derive_seed
-    limits = Limits.from_uav(episode.uav, episode.fps)
     policy.reset(episode, question, seed)
-    pose = episode.start
-    out = Rollout([pose], "step_cap")
-    while out.steps < max_steps:
-        rgb = None
-        if policy.needs_image:
-            rgb = initial_rgb if out.steps == 0 else observe(world.render(pose, episode.camera).rgb)
-            out.renders += out.steps > 0
-        obs = {"rgb": rgb, "initial_rgb": initial_rgb, "state": pose.state(), "question": question,
-               "step": out.steps, "seed": derive_seed(seed, "chunk", str(out.chunks)) & 0x7FFF_FFFF}
-        chunk = policy.act(obs)
-        out.chunks += 1
+    flight = Flight(episode, question, world, initial_rgb, seed, max_steps)
+    while not flight.done:
+        chunk = policy.act(flight.observation(policy.needs_image))
+        flight.rollout.chunks += 1
         stops = np.asarray(chunk.get("stop", []), dtype=np.float64).reshape(-1)
         if "poses" in chunk:
             targets = list(chunk["poses"])
@@ -189,19 +234,9 @@ def fly(policy: EvalPolicy, episode: EpisodeInfo, question: str, world, initial_
             steps = list(np.asarray(chunk["commands"], dtype=np.float64).reshape(-1, 5))
             targets = [None] * len(steps)
         if not steps:
-            out.end = "stop"        # an empty chunk: nothing more to do
-            return out
+            flight.end("stop")        # an empty chunk: nothing more to do
+            break
         for k, (u, target) in enumerate(zip(steps, targets)):
-            nxt = target if target is not None else limits.apply(pose, u)
-            if world.segment_collides(pose.position, nxt.position):
-                out.end = "collision"
-                return out
-            pose = nxt
-            out.poses.append(pose)
-            if k < len(stops) and stops[k] > STOP_THRESHOLD:
-                out.end = "stop"
-                return out
-            if out.steps >= max_steps:
-                return out
-    return out
-
+            if flight.step(u, stops[k] if k < len(stops) else 0.0, pose=target):
+                break
+    return flight.rollout

@@ -1,0 +1,195 @@
+"""A Gymnasium environment over a run's split: ``gymnasium.make("fgeqa/FGEQA-v0", run=RUN, split=...)``.
+
+Importing this module registers ``fgeqa/FGEQA-v0``; so does the package's ``gymnasium.envs``
+entry point (``gym_registration``), so ``gymnasium.make`` finds it wherever the toolkit is installed.
+It is the evaluation's closed loop (``rollout.Flight``), stepped by the caller: the same limits,
+collision check, stop rule and step cap as ``fgeqa eval``, the same episodes (``evaluate.select_items``:
+each episode of the split with its first kept QA, or every QA with ``qa="all"``) and the same
+terminal-view measure (``evaluate.flight_record``).
+
+- ``reset(seed=None, options=None)``: ``options={"item": i}`` picks the i-th item of the split (in
+  ``fgeqa eval``'s order), else one is drawn with the env's RNG (seeded by ``seed``);
+  ``options["eval_seed"] = k`` seeds the flight as ``fgeqa eval``'s seed k (default 0). The
+  observation is the episode's initial one.
+- Observation (a ``Dict``): ``fpv`` and ``initial`` ((H, W, 3) uint8 at the dataset's size, the
+  current view through the training frames' JPEG round trip, and the episode's first frame),
+  ``state`` and ``initial_state`` ((6,) float64 s_t and s_0), ``prompt`` (the question) — the keys
+  of the policy protocol (``train.serving.protocol``).
+- Action: one step in the dataset's action encoding, (7,) float64 ``[dx, dy, dz, sin dyaw, cos
+  dyaw, dgimbal_pitch, stop]`` (decoded with ``pipeline.geometry.decode_action``); the command is
+  flown within the spec's UAV limits (translation scaled to the speed limit, yaw and gimbal rates
+  and the gimbal range clipped), so the ``Box`` bounds are the per-step limits and anything
+  beyond them is clipped, not refused.
+- Reward: 1.0 on the step that ends the episode with a stop (stop > 0.85) whose terminal view
+  makes the question's evidence legible by the pixel rule (``evidence_legible``); 0.0 otherwise.
+  A collision or the step cap earns nothing.
+- ``terminated``: the episode ended by a stop or a collision; ``truncated``: by the step cap
+  (``max_steps``; 0, the default, is ``fgeqa eval``'s: three times the expert's frame count).
+- ``info``: ``item``, ``episode``, ``qa``, ``question``, ``step`` and ``flight_seed``; at the end also
+  ``metrics``, the flight's record as ``fgeqa eval``'s metrics.json writes it (end, collided,
+  steps, path length, terminal pose, detected, distance, visible fraction, legible parts,
+  evidence_legible). ``env.unwrapped.episode`` is the item's ``EpisodeInfo`` (what an
+  ``EvalPolicy.reset`` takes; it holds the expert's trajectory, which a fair policy never reads).
+
+``fly_through(env, policy, item, seed)`` flies an ``EvalPolicy`` that returns ``actions`` (a
+checkpoint, a policy server) through the environment, re-planning after each chunk as the
+evaluation does; the tests check it gives ``fgeqa eval``'s numbers.
+"""
+from __future__ import annotations
+
+import string
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from pipeline.geometry import decode_action
+
+from .evaluate import EvalConfig, _target_index, episode_info, flight_record, flight_seed, select_items, terminal_view
+from .gym_registration import ENV_ID, register
+from .rollout import Flight, chunk_seed
+
+PROMPT_CHARS = 512
+REWARD = "1.0 at a stop whose terminal view makes the question's evidence legible by the pixel rule, else 0.0"
+
+
+class FGEQAEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, run, split: str = "test", qa: str = "first", episodes: int = 0, max_steps: int = 0,
+                 render_mode: str | None = None):
+        from pipeline.manifest import load_manifest
+        from pipeline.spec import spec_from_manifest
+
+        from .evaluate import EvalError
+        self.cfg = EvalConfig(split=split, seeds=1, max_steps=max_steps, episodes=episodes, qa=qa)
+        self.manifest = load_manifest(run)
+        self.spec = spec_from_manifest(self.manifest)
+        self.items = select_items(self.manifest, self.cfg)
+        if not self.items:
+            raise EvalError(f"{run}: no episodes with QA in split {split!r}")
+        self.camera = self.spec.camera.camera()
+        self.fps = float(self.manifest.get("fps", self.spec.output.fps))
+        self.render_mode = render_mode
+        h, w = self.camera.height, self.camera.width
+        image = spaces.Box(0, 255, (h, w, 3), np.uint8)
+        state = spaces.Box(-np.inf, np.inf, (6,), np.float64)
+        self.observation_space = spaces.Dict({"fpv": image, "initial": image, "state": state, "initial_state": state,
+                                              "prompt": spaces.Text(PROMPT_CHARS, charset=self._charset())})
+        uav = self.spec.uav
+        s = uav.max_speed_mps / self.fps
+        yaw, g = np.radians(uav.max_yaw_rate_dps) / self.fps, np.radians(uav.max_gimbal_rate_dps) / self.fps
+        self.action_space = spaces.Box(np.array([-s, -s, -s, -np.sin(yaw), np.cos(yaw), -g, 0.0]),
+                                       np.array([s, s, s, np.sin(yaw), 1.0, g, 1.0]), dtype=np.float64)
+        self._plans = {p.id: p for p in self.spec.scene_plans()}
+        self._world = self._scene_id = self._scene = None
+        self._readers: dict = {}
+        self.flight: Flight | None = None
+
+    def _charset(self) -> str:
+        chars = set(string.printable)
+        for _, qa in self.items:
+            chars.update(qa["question"])
+        return "".join(sorted(chars))
+
+    # -- the episode ------------------------------------------------------------------------------
+
+    def _open(self, ep: dict):
+        from pipeline.manifest import resolve
+        from pipeline.shards import ShardReader
+        from pipeline.world import build_scene, open_world
+
+        from .evaluate import EvalError
+        if ep["scene"] != self._scene_id:
+            self._close_world()
+            plan = self._plans.get(ep["scene"])
+            if plan is None:
+                raise EvalError(f"manifest.json: scene {ep['scene']!r} is not in the run's spec")
+            self._scene = build_scene(plan, self.spec)
+            self._ctx = open_world(self._scene, self.spec)
+            self._world, self._scene_id = self._ctx.__enter__(), ep["scene"]
+        k = _target_index(ep)
+        if k >= len(self._scene.targets):
+            raise EvalError(f"manifest.json: episode {ep['id']}: target {ep['target']!r} not in the scene")
+        if ep["shard"] not in self._readers:
+            self._readers[ep["shard"]] = ShardReader(resolve(self.manifest, ep["shard"]))
+        return self._scene.targets[k], self._readers[ep["shard"]].episode(ep["id"])
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        i = int(options["item"]) if "item" in options else int(self.np_random.integers(len(self.items)))
+        if not 0 <= i < len(self.items):
+            raise ValueError(f"options['item']: {i} is not in [0, {len(self.items)})")
+        ep, qa = self.items[i]
+        self.target, episode = self._open(ep)
+        self.episode = episode_info(ep, episode, self.target, self.camera, self.spec, self.fps)
+        self.item, self.qa = i, qa
+        fseed = flight_seed(int(options.get("eval_seed", 0)), ep, qa)
+        max_steps = self.cfg.max_steps or 3 * self.episode.expert_frames
+        self.flight = Flight(self.episode, qa["question"], self._world, episode.rgb(0), fseed, max_steps)
+        self._base_info = {"item": i, "episode": ep["id"], "qa": qa["id"], "question": qa["question"],
+                           "flight_seed": fseed}
+        return self._observation(), dict(self._base_info, step=0)
+
+    def _observation(self) -> dict:
+        o = self.flight.observation(image=True)
+        self._view = o["rgb"]
+        return {"fpv": o["rgb"], "initial": o["initial_rgb"], "state": o["state"],
+                "initial_state": o["initial_state"], "prompt": o["question"][:PROMPT_CHARS]}
+
+    def step(self, action):
+        if self.flight is None:
+            raise RuntimeError("step() before reset()")
+        if self.flight.done:
+            raise RuntimeError("step() after the episode ended: call reset()")
+        command, stop = decode_action(np.asarray(action, dtype=np.float64).reshape(7))
+        done = self.flight.step(command, stop)
+        info = dict(self._base_info, step=self.flight.rollout.steps)
+        reward, terminated, truncated = 0.0, False, False
+        if done:
+            ro = self.flight.rollout
+            ev = terminal_view(self._world, ro.terminal, self.camera, self.target.id)[2]
+            info["metrics"] = flight_record(ro, ev, self.qa, self.episode)
+            terminated, truncated = ro.end in ("stop", "collision"), ro.end == "step_cap"
+            reward = 1.0 if ro.end == "stop" and info["metrics"]["evidence_legible"] else 0.0
+        return self._observation(), reward, terminated, truncated, info
+
+    def render(self):
+        return None if self.flight is None else self._view
+
+    # -- closing ----------------------------------------------------------------------------------
+
+    def _close_world(self) -> None:
+        if self._world is not None:
+            self._ctx.__exit__(None, None, None)
+            self._world = self._scene_id = self._scene = None
+
+    def close(self) -> None:
+        self._close_world()
+        for r in self._readers.values():
+            r.close()
+        self._readers.clear()
+        super().close()
+
+
+def fly_through(env: gym.Env, policy, item: int, seed: int = 0) -> dict:
+    """Fly ``EvalPolicy`` ``policy`` (one whose chunks carry ``actions``) on item ``item`` through
+    ``env`` as ``fgeqa eval``'s seed ``seed`` flies it; the flight's record (``info["metrics"]``)."""
+    obs, info = env.reset(options={"item": item, "eval_seed": seed})
+    policy.reset(env.unwrapped.episode, info["question"], info["flight_seed"])
+    chunks = 0
+    while True:
+        chunk = policy.act({"rgb": obs["fpv"], "initial_rgb": obs["initial"], "state": obs["state"],
+                            "initial_state": obs["initial_state"], "question": info["question"],
+                            "step": info["step"], "seed": chunk_seed(info["flight_seed"], chunks)})
+        chunks += 1
+        if not len(chunk["actions"]):
+            raise ValueError(f"{policy.name}: an empty chunk; a step of the environment needs an action")
+        for a in chunk["actions"]:
+            obs, _, terminated, truncated, info = env.step(a)
+            if terminated or truncated:
+                return info["metrics"]
+
+
+register()

@@ -1,0 +1,50 @@
+"""A policy behind a websocket policy server: ``fgeqa eval RUN --policy NAME=ws://HOST:PORT``.
+
+Each re-plan of the closed loop (``rollout.fly``) is one request, the observation of
+``train.serving.protocol``; the reply's (H, 7) action chunk is decoded into commands and stop
+scores and flown exactly as an in-process policy's chunk. A server whose metadata says
+``"answers": true`` is asked for its answer about the terminal view in a second request;
+otherwise the run's shared answerer answers. The API key, when the server wants one, comes from
+``$FGEQA_POLICY_API_KEY`` (sent as openpi's client sends it: ``Authorization: Api-Key KEY``).
+"""
+from __future__ import annotations
+
+import os
+
+from train.serving import protocol
+from train.serving.client import PolicyClient, PolicyServerError
+
+from .evaluate import EvalError
+from .rollout import EvalPolicy
+
+API_KEY_ENV = "FGEQA_POLICY_API_KEY"
+
+
+class RemotePolicyError(EvalError):
+    pass
+
+
+class RemotePolicy(EvalPolicy):
+    needs_image = True
+
+    def __init__(self, url: str, api_key: str | None = None, **client_options):
+        self.url = url
+        self.client = PolicyClient(url, api_key if api_key is not None else os.environ.get(API_KEY_ENV) or None,
+                                   **client_options)
+        meta = self.client.metadata
+        self.answers = bool(meta.get("answers", False))
+        self.name = str(meta.get("policy") or url)
+
+    def act(self, observation: dict) -> dict:
+        try:
+            actions = self.client.act(observation)
+        except PolicyServerError as e:
+            raise RemotePolicyError(f"--policy: {e}") from None
+        commands, stop = protocol.decode_chunk(actions)
+        return {"actions": actions, "commands": commands, "stop": stop}
+
+    def answer(self, rgb, question: str) -> str:
+        try:
+            return self.client.answer(rgb, question)
+        except PolicyServerError as e:
+            raise RemotePolicyError(f"--policy: {e}") from None

@@ -1,0 +1,15 @@
+"""Policies over the network: openpi's websocket policy protocol, both ways.
+
+- ``protocol``: the wire format (msgpack with numpy arrays as openpi packs them), the observation
+  keys, the action layout, the answer request, and the errors: the one place they are spelled;
+- ``server``: a websocket policy server for any ``Served`` policy (loopback by default, an
+  optional API key, a message size limit, a log line per request);
+- ``client``: the client ``fgeqa eval --policy NAME=ws://HOST:PORT`` flies through (timeouts,
+  one reconnect, one clear error for a bad reply);
+- ``compact``: ``fgeqa serve CKPT`` (the compact model behind the server);
+- ``lerobot_server``: a ``lerobot-train`` checkpoint behind the same server, run by a Python
+  that has lerobot (``$FGEQA_LEROBOT_PYTHON``); the rest of the project never imports lerobot.
+
+``protocol``, ``server`` and ``client`` import numpy, msgpack and websockets only, so the
+LeRobot server runs in a venv of its own with the repository on its ``PYTHONPATH``.
+"""

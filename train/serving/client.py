@@ -1,0 +1,108 @@
+"""The client side of the policy protocol (``protocol``): one connection to a policy server.
+
+It connects within ``connect_timeout_s`` and reads the server's metadata; each request waits at
+most ``reply_timeout_s`` for its reply. A connection lost mid-request (the server restarted, a
+network blip) is reopened and the request sent again, ``retries`` times: a request carries its
+seed, so asking twice gives the same reply from a deterministic policy. Every failure is one
+``PolicyServerError`` naming the server and what went wrong.
+"""
+from __future__ import annotations
+
+from . import protocol
+
+CONNECT_TIMEOUT_S = 10.0
+REPLY_TIMEOUT_S = 120.0     # a first request may wait for a model to warm up on its device
+
+
+class PolicyServerError(RuntimeError):
+    pass
+
+
+class PolicyClient:
+    def __init__(self, url: str, api_key: str | None = None, connect_timeout_s: float = CONNECT_TIMEOUT_S,
+                 reply_timeout_s: float = REPLY_TIMEOUT_S, retries: int = 1):
+        if not url.startswith(("ws://", "wss://")):
+            raise PolicyServerError(f"{url}: a policy server address is ws://HOST:PORT")
+        self.url, self.api_key = url, api_key
+        self.connect_timeout_s, self.reply_timeout_s, self.retries = connect_timeout_s, reply_timeout_s, retries
+        self._ws = None
+        self.metadata: dict = {}
+        self._connect()
+
+    def _connect(self) -> None:
+        from websockets.exceptions import InvalidHandshake, InvalidStatus, InvalidURI
+        from websockets.sync.client import connect
+        headers = {"Authorization": f"Api-Key {self.api_key}"} if self.api_key else None
+        try:
+            ws = connect(self.url, open_timeout=self.connect_timeout_s, compression=None, max_size=None,
+                         additional_headers=headers)
+        except InvalidStatus as e:
+            status = e.response.status_code
+            if status in (401, 403):
+                raise PolicyServerError(f"{self.url}: the server refused the API key (HTTP {status}); "
+                                        f"{'it is wrong' if self.api_key else 'none was sent'} "
+                                        "(set $FGEQA_POLICY_API_KEY)") from None
+            raise PolicyServerError(f"{self.url}: the server refused the connection (HTTP {status})") from None
+        except (OSError, TimeoutError, InvalidURI, InvalidHandshake) as e:
+            raise PolicyServerError(f"{self.url}: cannot connect ({e or type(e).__name__})") from None
+        try:
+            meta = protocol.unpackb(ws.recv(timeout=self.connect_timeout_s))
+        except TimeoutError:
+            ws.close()
+            raise PolicyServerError(f"{self.url}: no metadata within {self.connect_timeout_s:g} s of connecting") from None
+        except protocol.ProtocolError as e:
+            ws.close()
+            raise PolicyServerError(f"{self.url}: metadata: {e}") from None
+        self._ws, self.metadata = ws, meta if isinstance(meta, dict) else {}
+
+    def request(self, msg: dict) -> dict:
+        """Send one request, return the server's reply (a map)."""
+        from websockets.exceptions import ConnectionClosed
+        data = protocol.packb(msg)
+        for attempt in range(self.retries + 1):
+            try:
+                if self._ws is None:
+                    self._connect()
+                self._ws.send(data)
+                reply = self._ws.recv(timeout=self.reply_timeout_s)
+                break
+            except TimeoutError:
+                self.close()
+                if attempt == self.retries:
+                    raise PolicyServerError(f"{self.url}: no reply within {self.reply_timeout_s:g} s") from None
+            except ConnectionClosed as e:
+                self.close()
+                if e.rcvd is not None and e.rcvd.code == 1009:
+                    raise PolicyServerError(f"{self.url}: the server refused a message of {len(data)} bytes "
+                                            "as too big (close 1009)") from None
+                if attempt == self.retries:
+                    raise PolicyServerError(f"{self.url}: connection lost ({e}); reconnected "
+                                            f"{self.retries} time(s)") from None
+        if isinstance(reply, str):
+            raise PolicyServerError(f"{self.url}: the server says: {reply}")
+        try:
+            return protocol.unpackb(reply)
+        except protocol.ProtocolError as e:
+            raise PolicyServerError(f"{self.url}: reply: {e}") from None
+
+    def act(self, observation: dict):
+        """The (H, 7) action chunk for the evaluation's observation dict."""
+        reply = self.request(protocol.observation_message(observation))
+        try:
+            return protocol.read_actions(reply, f"{self.url}: reply")
+        except protocol.ProtocolError as e:
+            raise PolicyServerError(str(e)) from None
+
+    def answer(self, rgb, question: str) -> str:
+        reply = self.request(protocol.answer_message(rgb, question))
+        try:
+            return protocol.read_answer(reply, f"{self.url}: reply")
+        except protocol.ProtocolError as e:
+            raise PolicyServerError(str(e)) from None
+
+    def close(self) -> None:
+        if self._ws is not None:
+            try:
+                self._ws.close()
+            finally:
+                self._ws = None
