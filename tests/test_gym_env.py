@@ -1,5 +1,5 @@
 """The Gymnasium environment: check_env, the same numbers as ``fgeqa eval``, reward, terminated
-vs truncated, and registration through the package's entry point."""
+vs truncated, and making it by its module-qualified id."""
 import os
 import subprocess
 import sys
@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture()
 def env(depot_run):
     import gymnasium
-    import train.eval.gym_env  # noqa: F401  (registers; the entry point does too, tested below)
+    import train.eval.gym_env  # noqa: F401  (registers it)
     e = gymnasium.make("fgeqa/FGEQA-v0", run=str(depot_run), split="all", render_mode="rgb_array")
     yield e
     e.close()
@@ -101,9 +101,10 @@ def test_reward_terminated_truncated(env, depot_run):
         capped.close()
 
 
-def test_registered_through_the_entry_point(depot_run):
-    """A process that imports only gymnasium finds the environment."""
-    code = ("import gymnasium, sys; e = gymnasium.make('fgeqa/FGEQA-v0', run=sys.argv[1], split='all'); "
+def test_made_by_module_and_id(depot_run):
+    """A process that imports only gymnasium makes the environment by its module-qualified id."""
+    code = ("import gymnasium, sys; e = gymnasium.make('train.eval.gym_env:fgeqa/FGEQA-v0', run=sys.argv[1], "
+            "split='all'); "
             "o, i = e.reset(seed=0); print(type(e.unwrapped).__name__, o['fpv'].shape); e.close()")
     r = subprocess.run([sys.executable, "-c", code, str(depot_run)], cwd=ROOT, capture_output=True, text=True,
                        env=dict(os.environ, PYTHONPATH=""))

@@ -1,7 +1,8 @@
 """A Gymnasium environment over a run's split: ``gymnasium.make("fgeqa/FGEQA-v0", run=RUN, split=...)``.
 
-Importing this module registers ``fgeqa/FGEQA-v0``; so does the package's ``gymnasium.envs``
-entry point (``gym_registration``), so ``gymnasium.make`` finds it wherever the toolkit is installed.
+Importing this module registers ``fgeqa/FGEQA-v0`` (Gymnasium 1.x loads no plugins by itself):
+``import train.eval.gym_env`` first, or name the module in the id, which makes Gymnasium import it:
+``gymnasium.make("train.eval.gym_env:fgeqa/FGEQA-v0", run=..., split=...)``.
 It is the evaluation's closed loop (``rollout.Flight``), stepped by the caller: the same limits,
 collision check, stop rule and step cap as ``fgeqa eval``, the same episodes (``evaluate.select_items``:
 each episode of the split with its first kept QA, or every QA with ``qa="all"``) and the same
@@ -46,8 +47,9 @@ from gymnasium import spaces
 from pipeline.geometry import decode_action
 
 from .evaluate import EvalConfig, _target_index, episode_info, flight_record, flight_seed, select_items, terminal_view
-from .gym_registration import ENV_ID, register
 from .rollout import Flight, chunk_seed
+
+ENV_ID = "fgeqa/FGEQA-v0"
 
 PROMPT_CHARS = 512
 REWARD = "1.0 at a stop whose terminal view makes the question's evidence legible by the pixel rule, else 0.0"
@@ -64,24 +66,24 @@ class FGEQAEnv(gym.Env):
         from .evaluate import EvalError
         self.cfg = EvalConfig(split=split, seeds=1, max_steps=max_steps, episodes=episodes, qa=qa)
         self.manifest = load_manifest(run)
-        self.spec = spec_from_manifest(self.manifest)
+        self.run_spec = spec_from_manifest(self.manifest)
         self.items = select_items(self.manifest, self.cfg)
         if not self.items:
             raise EvalError(f"{run}: no episodes with QA in split {split!r}")
-        self.camera = self.spec.camera.camera()
-        self.fps = float(self.manifest.get("fps", self.spec.output.fps))
+        self.camera = self.run_spec.camera.camera()
+        self.fps = float(self.manifest.get("fps", self.run_spec.output.fps))
         self.render_mode = render_mode
         h, w = self.camera.height, self.camera.width
         image = spaces.Box(0, 255, (h, w, 3), np.uint8)
         state = spaces.Box(-np.inf, np.inf, (6,), np.float64)
         self.observation_space = spaces.Dict({"fpv": image, "initial": image, "state": state, "initial_state": state,
                                               "prompt": spaces.Text(PROMPT_CHARS, charset=self._charset())})
-        uav = self.spec.uav
+        uav = self.run_spec.uav
         s = uav.max_speed_mps / self.fps
         yaw, g = np.radians(uav.max_yaw_rate_dps) / self.fps, np.radians(uav.max_gimbal_rate_dps) / self.fps
         self.action_space = spaces.Box(np.array([-s, -s, -s, -np.sin(yaw), np.cos(yaw), -g, 0.0]),
                                        np.array([s, s, s, np.sin(yaw), 1.0, g, 1.0]), dtype=np.float64)
-        self._plans = {p.id: p for p in self.spec.scene_plans()}
+        self._plans = {p.id: p for p in self.run_spec.scene_plans()}
         self._world = self._scene_id = self._scene = None
         self._readers: dict = {}
         self.flight: Flight | None = None
@@ -105,8 +107,8 @@ class FGEQAEnv(gym.Env):
             plan = self._plans.get(ep["scene"])
             if plan is None:
                 raise EvalError(f"manifest.json: scene {ep['scene']!r} is not in the run's spec")
-            self._scene = build_scene(plan, self.spec)
-            self._ctx = open_world(self._scene, self.spec)
+            self._scene = build_scene(plan, self.run_spec)
+            self._ctx = open_world(self._scene, self.run_spec)
             self._world, self._scene_id = self._ctx.__enter__(), ep["scene"]
         k = _target_index(ep)
         if k >= len(self._scene.targets):
@@ -123,7 +125,7 @@ class FGEQAEnv(gym.Env):
             raise ValueError(f"options['item']: {i} is not in [0, {len(self.items)})")
         ep, qa = self.items[i]
         self.target, episode = self._open(ep)
-        self.episode = episode_info(ep, episode, self.target, self.camera, self.spec, self.fps)
+        self.episode = episode_info(ep, episode, self.target, self.camera, self.run_spec, self.fps)
         self.item, self.qa = i, qa
         fseed = flight_seed(int(options.get("eval_seed", 0)), ep, qa)
         max_steps = self.cfg.max_steps or 3 * self.episode.expert_frames
@@ -135,8 +137,9 @@ class FGEQAEnv(gym.Env):
     def _observation(self) -> dict:
         o = self.flight.observation(image=True)
         self._view = o["rgb"]
-        return {"fpv": o["rgb"], "initial": o["initial_rgb"], "state": o["state"],
-                "initial_state": o["initial_state"], "prompt": o["question"][:PROMPT_CHARS]}
+        # fresh arrays each call: a caller may keep and modify what it was given
+        return {"fpv": np.array(o["rgb"]), "initial": np.array(o["initial_rgb"]), "state": np.array(o["state"]),
+                "initial_state": np.array(o["initial_state"]), "prompt": o["question"][:PROMPT_CHARS]}
 
     def step(self, action):
         if self.flight is None:
@@ -190,6 +193,11 @@ def fly_through(env: gym.Env, policy, item: int, seed: int = 0) -> dict:
             obs, _, terminated, truncated, info = env.step(a)
             if terminated or truncated:
                 return info["metrics"]
+
+
+def register() -> None:
+    if ENV_ID not in gym.registry:
+        gym.register(id=ENV_ID, entry_point=FGEQAEnv)
 
 
 register()
