@@ -15,6 +15,8 @@ Policies (repeat --policy or give a comma list; LABEL=POLICY names one):
   blind            answers the question without an image (navigation metrics: --)
   CKPT_DIR         a `fgeqa train` output folder; a stage-2 checkpoint answers with its own head
   module:Class     your own train.eval.EvalPolicy subclass
+  ws://HOST:PORT   a policy server speaking openpi's websocket protocol (`fgeqa serve`, the LeRobot
+                   server, your own); keys in train/serving/protocol.py; API key: $FGEQA_POLICY_API_KEY
 
 Each flight starts at the episode's initial pose; the policy acts in chunks of 10 commands at
 10 Hz, each clipped to the spec's UAV limits and swept-capsule checked (a collision ends the
@@ -35,7 +37,7 @@ def register(subparsers) -> None:
                               description=EVAL_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run", help="run folder or its manifest.json")
     p.add_argument("--policy", action="append", required=True, metavar="POLICY",
-                   help="random|stay|expert|blind|CKPT_DIR|module:Class, optionally LABEL=...; repeatable")
+                   help="random|stay|expert|blind|CKPT_DIR|module:Class|ws://HOST:PORT, optionally LABEL=...; repeatable")
     p.add_argument("--out", required=True, help="output folder for the reports")
     p.add_argument("--split", default="test", help="train, val, test or all (default test)")
     p.add_argument("--seeds", type=int, default=3, help="seeds 0..K-1 (default 3)")

@@ -19,8 +19,10 @@ Only what the policy needs is rendered: the current view at each re-plan for an 
 nothing for a policy that declares ``needs_image = False``. The terminal view is rendered once by
 the evaluation (``train.eval.evaluate``).
 
-Plug-in point: subclass ``EvalPolicy`` (importable as ``train.eval.EvalPolicy``) and pass
-``--policy my_module:MyPolicy`` to ``fgeqa eval``. See the class docstring.
+Plug-in points: subclass ``EvalPolicy`` (importable as ``train.eval.EvalPolicy``) and pass
+``--policy my_module:MyPolicy`` to ``fgeqa eval`` (see the class docstring), or serve the policy
+over openpi's websocket protocol and pass ``--policy NAME=ws://HOST:PORT`` (``train.serving``).
+``Flight`` is the loop a step at a time; ``fly`` and the Gymnasium environment both drive it.
 """
 from __future__ import annotations
 

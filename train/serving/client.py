@@ -32,10 +32,13 @@ class PolicyClient:
     def _connect(self) -> None:
         from websockets.exceptions import InvalidHandshake, InvalidStatus, InvalidURI
         from websockets.sync.client import connect
+        import inspect
         headers = {"Authorization": f"Api-Key {self.api_key}"} if self.api_key else None
+        # the connection outlives this call: websockets 17 asks for that to be said (legacy=True)
+        direct = {"legacy": True} if "legacy" in inspect.signature(connect).parameters else {}
         try:
             ws = connect(self.url, open_timeout=self.connect_timeout_s, compression=None, max_size=None,
-                         additional_headers=headers)
+                         additional_headers=headers, **direct)
         except InvalidStatus as e:
             status = e.response.status_code
             if status in (401, 403):

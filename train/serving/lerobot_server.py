@@ -12,8 +12,8 @@ batching, device) and maps the export's feature names (``pipeline.export.lerobot
 protocol's observation and action:
 
     protocol      LeRobot feature (fgeqa export lerobot)
-    fpv           observation.images.fpv      (3, H, W) float in [0, 1]
-    initial       observation.images.initial  (3, H, W) float in [0, 1]
+    fpv           observation.images.fpv      (3, H, W) float in [0, 1] (lerobot's own
+    initial       observation.images.initial   conversion, prepare_observation_for_inference)
     state         observation.state           (6,) float32
     prompt        task                        (the episode's question)
     actions       action                      (chunk, 7), the same encoding, unnormalised
@@ -40,6 +40,7 @@ from .server import PolicyServer, Served, serve_until_interrupted, setup_logging
 
 FEATURES = {"fpv": "observation.images.fpv", "initial": "observation.images.initial", "state": "observation.state"}
 OBSERVATION_KEYS = {"fpv": "rgb", "initial": "initial_rgb", "state": "state"}   # protocol -> read_observation's
+ROBOT_TYPE = "fgeqa_uav"        # the export's robot_type (pipeline.export.lerobot.ExportConfig)
 
 
 class LeRobotServed(Served):
@@ -70,19 +71,16 @@ class LeRobotServed(Served):
         self.policy.reset()
 
     def act(self, observation: dict) -> np.ndarray:
+        from lerobot.policies.utils import prepare_observation_for_inference
         torch = self.torch
-        batch = {"task": [observation["question"]]}
-        for key, feature in self.inputs.items():
-            x = torch.from_numpy(np.asarray(observation[OBSERVATION_KEYS[key]]))
-            if key == "state":
-                x = x.to(torch.float32)
-            else:                                   # (H, W, 3) uint8 -> (3, H, W) float in [0, 1], as the dataset gives
-                x = x.permute(2, 0, 1).to(torch.float32) / 255.0
-            batch[feature] = x[None]
+        arrays = {feature: np.asarray(observation[OBSERVATION_KEYS[key]], np.float32 if key == "state" else np.uint8)
+                  for key, feature in self.inputs.items()}
+        # lerobot's own conversion: images (H, W, 3) uint8 -> (1, 3, H, W) float in [0, 1], a batch of one
+        batch = prepare_observation_for_inference(arrays, torch.device(self.device), task=observation["question"],
+                                                  robot_type=ROBOT_TYPE)
         torch.manual_seed(observation["seed"])
         with torch.inference_mode():
-            chunk = self.policy.predict_action_chunk(self.pre(batch))
-            chunk = self.post(chunk)
+            chunk = self.post(self.policy.predict_action_chunk(self.pre(batch)))
         return chunk[0].detach().to("cpu", torch.float64).numpy()
 
 
