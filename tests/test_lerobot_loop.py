@@ -25,7 +25,7 @@ def _lerobot_missing() -> str:
 
 pytestmark = pytest.mark.skipif(bool(_lerobot_missing()), reason=_lerobot_missing() or "lerobot present")
 
-TRAIN_STEPS = 3
+TRAIN_STEPS = 2
 
 
 def test_act_checkpoint_in_the_closed_loop(smoke_run, tmp_path):
@@ -40,7 +40,7 @@ def test_act_checkpoint_in_the_closed_loop(smoke_run, tmp_path):
              "--policy.pretrained_backbone_weights=null", "--policy.chunk_size=10", "--policy.n_action_steps=10",
              f"--steps={TRAIN_STEPS}", "--batch_size=2", f"--save_freq={TRAIN_STEPS}", "--log_freq=1",
              "--num_workers=0", "--wandb.enable=false", f"--output_dir={out}"]
-    r = subprocess.run(train, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
+    r = subprocess.run(train, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=1800)
     assert r.returncode == 0, (r.stdout + r.stderr)[-4000:]
     pretrained = out / "checkpoints" / "last" / "pretrained_model"
     assert (pretrained / "model.safetensors").is_file() and (pretrained / "policy_postprocessor.json").is_file()

@@ -64,7 +64,8 @@ class LeRobotServed(Served):
         if missing:
             raise ValueError(f"{path}: input feature(s) {missing} are not in an fgeqa export "
                              f"(it has {', '.join(FEATURES.values())})")
-        self.name = f"{cfg.type}:{Path(path).resolve().parent.parent.name}"
+        where = Path(path).resolve()            # OUT/checkpoints/STEP/pretrained_model: named after OUT
+        self.name = f"{cfg.type}:{where.parents[2].name if where.parent.parent.name == 'checkpoints' else where.parent.name}"
         self.horizon = int(getattr(cfg, "chunk_size", 0) or getattr(cfg, "horizon", 0) or 0) or None
 
     def reset(self, question: str, seed: int) -> None:
