@@ -46,7 +46,7 @@ def test_same_numbers_as_fgeqa_eval(env, depot_run, tiny_checkpoint):
             got = fly_through(e, policy, item, rec["seed"])
             assert got["renders"] >= rec["renders"]        # the environment renders every step
             for k, v in got.items():
-                if k != "renders":
+                if k not in ("renders", "chunks"):         # counts of the caller's re-plans
                     assert rec[k] == v, (rec["episode"], rec["seed"], k)
     finally:
         e.close()

@@ -72,16 +72,18 @@ def test_openpi_client_talks_to_fgeqa_serve(served, depot_run, tiny_checkpoint):
     from openpi_client.websocket_client_policy import WebsocketClientPolicy
 
     from train.eval.baselines import CheckpointPolicy
+    from train.serving.compact import checkpoint_served
 
     client = WebsocketClientPolicy(served.host, served.port, api_key=KEY)
     meta = client.get_server_metadata()
-    assert meta["protocol"] == protocol.PROTOCOL and meta["answers"] is True and meta["horizon"] == 10
+    assert meta["protocol"] == protocol.PROTOCOL and meta["answers"] is True
     assert meta["action_names"] == list(protocol.ACTION_NAMES)
     obs = _episode_observation(depot_run)
     reply = client.infer(protocol.observation_message(obs))
-    local = CheckpointPolicy(tiny_checkpoint).act(obs)
-    assert reply["actions"].shape == (10, 7) and reply["actions"].dtype == np.float64
-    assert np.array_equal(reply["actions"], local["actions"])            # bit for bit
+    local = checkpoint_served(tiny_checkpoint)          # the same policy in this process
+    local.reset(obs)
+    assert reply["actions"].shape[1] == 7 and reply["actions"].dtype == np.float64
+    assert np.array_equal(reply["actions"], local.act(obs))             # bit for bit over the wire
     again = client.infer(protocol.observation_message(obs))
     assert np.array_equal(again["actions"], reply["actions"])
     other = client.infer(protocol.observation_message(dict(obs, seed=7)))

@@ -32,8 +32,8 @@ terminal-view measure (``evaluate.flight_record``).
   evidence_legible). ``env.unwrapped.episode`` is the item's ``EpisodeInfo`` (what an
   ``EvalPolicy.reset`` takes; it holds the expert's trajectory, which a fair policy never reads).
 
-``fly_through(env, policy, item, seed)`` flies an ``EvalPolicy`` that returns ``actions`` (a
-checkpoint, a policy server) through the environment, re-planning after each chunk as the
+``fly_through(env, policy, item, seed)`` flies an ``EvalPolicy`` through the environment (its
+chunks in the action encoding, ``train.serving.protocol.chunk_actions``), re-planning after each chunk as the
 evaluation does; the tests check it gives ``fgeqa eval``'s numbers.
 """
 from __future__ import annotations
@@ -45,6 +45,7 @@ import numpy as np
 from gymnasium import spaces
 
 from pipeline.geometry import decode_action
+from train.serving.protocol import chunk_actions
 
 from .evaluate import EvalConfig, _target_index, episode_info, flight_record, flight_seed, select_items, terminal_view
 from .rollout import Flight, chunk_seed
@@ -177,7 +178,7 @@ class FGEQAEnv(gym.Env):
 
 
 def fly_through(env: gym.Env, policy, item: int, seed: int = 0) -> dict:
-    """Fly ``EvalPolicy`` ``policy`` (one whose chunks carry ``actions``) on item ``item`` through
+    """Fly ``EvalPolicy`` ``policy`` (one that returns commands, not poses) on item ``item`` through
     ``env`` as ``fgeqa eval``'s seed ``seed`` flies it; the flight's record (``info["metrics"]``)."""
     obs, info = env.reset(options={"item": item, "eval_seed": seed})
     policy.reset(env.unwrapped.episode, info["question"], info["flight_seed"])
@@ -187,9 +188,10 @@ def fly_through(env: gym.Env, policy, item: int, seed: int = 0) -> dict:
                             "initial_state": obs["initial_state"], "question": info["question"],
                             "step": info["step"], "seed": chunk_seed(info["flight_seed"], chunks)})
         chunks += 1
-        if not len(chunk["actions"]):
+        actions = chunk_actions(chunk)
+        if not len(actions):
             raise ValueError(f"{policy.name}: an empty chunk; a step of the environment needs an action")
-        for a in chunk["actions"]:
+        for a in actions:
             obs, _, terminated, truncated, info = env.step(a)
             if terminated or truncated:
                 return info["metrics"]

@@ -2,15 +2,29 @@
 
 The server hands the policy the observation dict the closed loop builds in process
 (``train.eval.rollout.Flight.observation``: rgb, initial_rgb, state, initial_state, question,
-step, seed), so a checkpoint flown over the websocket gives the same chunks, bit for bit, as the
-same checkpoint flown in process. What does not travel is the episode's ``EpisodeInfo`` (it holds
-the expert's trajectory, which a fair policy never reads): ``reset`` gets ``None`` for it.
+step, seed), so a checkpoint flown over the websocket gives the same chunks as the same checkpoint flown in
+process (a chunk of commands travels in the 7-d encoding: yaw as sin and cos, recovered by atan2
+to within a rounding of the last bit). What does not travel is the episode's ``EpisodeInfo`` (it holds
+the expert's trajectory, which a fair policy never reads): ``reset`` gets a ``ServedEpisode``,
+its start pose from ``initial_state``.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from pipeline.geometry import Pose
+
+from . import protocol
 from .server import Served
+
+
+@dataclass(frozen=True)
+class ServedEpisode:
+    """The part of ``EpisodeInfo`` a server knows: where the episode starts."""
+
+    start: Pose
 
 
 class EvalPolicyServed(Served):
@@ -18,17 +32,12 @@ class EvalPolicyServed(Served):
         self.policy = policy
         self.name, self.answers, self.horizon = policy.name, bool(policy.answers), horizon
 
-    def reset(self, question: str, seed: int) -> None:
-        self.policy.reset(None, question, seed)
+    def reset(self, observation: dict) -> None:
+        self.policy.reset(ServedEpisode(Pose.from_state(observation["initial_state"])), observation["question"],
+                          observation["seed"])
 
     def act(self, observation: dict) -> np.ndarray:
-        chunk = self.policy.act(observation)
-        if "actions" in chunk:
-            return np.asarray(chunk["actions"], np.float64)
-        from pipeline.geometry import encode_action
-        commands = np.asarray(chunk["commands"], np.float64).reshape(-1, 5)
-        stop = np.asarray(chunk.get("stop", np.zeros(len(commands))), np.float64).reshape(-1)
-        return np.stack([encode_action(c, s) for c, s in zip(commands, stop)]) if len(commands) else np.zeros((0, 7))
+        return protocol.chunk_actions(self.policy.act(observation))
 
     def answer(self, rgb, question: str) -> str:
         return self.policy.answer(rgb, question)

@@ -68,7 +68,7 @@ class LeRobotServed(Served):
         self.name = f"{cfg.type}:{where.parents[2].name if where.parent.parent.name == 'checkpoints' else where.parent.name}"
         self.horizon = int(getattr(cfg, "chunk_size", 0) or getattr(cfg, "horizon", 0) or 0) or None
 
-    def reset(self, question: str, seed: int) -> None:
+    def reset(self, observation: dict) -> None:
         self.policy.reset()
 
     def act(self, observation: dict) -> np.ndarray:

@@ -182,6 +182,19 @@ def decode_chunk(actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             np.array([s for _, s in decoded], dtype=np.float64))
 
 
+def chunk_actions(chunk: dict) -> np.ndarray:
+    """An ``EvalPolicy`` chunk as (H, 7) actions: its ``actions`` when it carries them, else its
+    ``commands`` and ``stop`` encoded (``pipeline.geometry.encode_action``)."""
+    if "actions" in chunk:
+        return np.asarray(chunk["actions"], np.float64).reshape(-1, ACTION_DIM)
+    from pipeline.geometry import encode_action
+    commands = np.asarray(chunk["commands"], np.float64).reshape(-1, 5)
+    stop = np.asarray(chunk.get("stop", np.zeros(len(commands))), np.float64).reshape(-1)
+    if not len(commands):
+        return np.zeros((0, ACTION_DIM))
+    return np.stack([encode_action(c, stop[k] if k < len(stop) else 0.0) for k, c in enumerate(commands)])
+
+
 # -- the answer (a second request) ---------------------------------------------------------------
 
 def answer_message(rgb, question: str) -> dict:

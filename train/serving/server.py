@@ -29,8 +29,8 @@ class Served:
     answers = False
     horizon: int | None = None
 
-    def reset(self, question: str, seed: int) -> None:
-        """Called at an episode's first request (``step`` 0)."""
+    def reset(self, observation: dict) -> None:
+        """Called with an episode's first observation (``step`` 0), before ``act``."""
 
     def act(self, observation: dict):
         raise NotImplementedError
@@ -104,7 +104,7 @@ class PolicyServer:
             obs = protocol.read_observation(msg)
             with self._lock:
                 if obs["step"] == 0:
-                    self.served.reset(obs["question"], obs["seed"])
+                    self.served.reset(obs)
                 actions = self.served.act(obs)
             return "act", f" step={obs['step']} seed={obs['seed']}", protocol.packb(protocol.actions_reply(actions))
         except protocol.ProtocolError as e:
