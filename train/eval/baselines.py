@@ -14,6 +14,7 @@
   stage-2 checkpoint with its LMAdapter answers with its own language head. ``CKPT@execute=5``
   (fields of ``train.config.InferConfig``, ``@``-separated) changes how it is flown.
 - ``module.path:ClassName``: any ``EvalPolicy`` subclass (constructed without arguments).
+- ``ws://HOST:PORT``: a policy server speaking openpi's websocket protocol (``train.eval.remote``).
 
 A ``--policy`` value may carry a label: ``pi0-small=runs/train-stage2``.
 """
@@ -161,7 +162,7 @@ def split_policy(text: str) -> tuple[str, str]:
 
 
 def load_policy(text: str, device: str = "cpu") -> EvalPolicy:
-    """A policy from a ``--policy`` value: [LABEL=]random|stay|expert|blind|CKPT_DIR|module:Class."""
+    """A policy from a ``--policy`` value: [LABEL=]random|stay|expert|blind|CKPT_DIR|module:Class|ws://HOST:PORT."""
     label, spec = split_policy(text)
     if not spec:
         raise PolicyLoadError(f"--policy {text!r}: empty policy")
@@ -174,6 +175,14 @@ def load_policy(text: str, device: str = "cpu") -> EvalPolicy:
         try:
             policy = CheckpointPolicy(path, device, overrides)
         except (TrainError, ValueError) as e:
+            raise PolicyLoadError(f"--policy {text!r}: {e}") from None
+    elif spec.startswith(("ws://", "wss://")):
+        from train.serving.client import PolicyServerError
+
+        from .remote import RemotePolicy
+        try:
+            policy = RemotePolicy(spec)
+        except PolicyServerError as e:
             raise PolicyLoadError(f"--policy {text!r}: {e}") from None
     elif ":" in spec:
         mod_name, _, cls_name = spec.partition(":")
@@ -189,7 +198,7 @@ def load_policy(text: str, device: str = "cpu") -> EvalPolicy:
             policy.name = cls_name
     else:
         raise PolicyLoadError(f"--policy {text!r}: not a baseline ({', '.join(BASELINES)}), a checkpoint "
-                              "folder or module.path:ClassName")
+                              "folder, module.path:ClassName or ws://HOST:PORT")
     if label:
         policy.name = label
     return policy
