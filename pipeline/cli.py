@@ -19,7 +19,7 @@ COMMAND_MODULES = [
 ]
 
 
-from pipeline.errors import UserError  # noqa: E402  (one class, also under ``python -m``)
+from pipeline.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, UserError  # noqa: E402  (also under ``python -m``)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -44,15 +44,15 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
-        return 1
+        return EXIT_FAILED
     try:
         rc = args.func(args)
     except UserError as e:
         print(f"fgeqa: error: {e}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("fgeqa: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     return int(rc or 0)
 
 

@@ -7,6 +7,8 @@ import sys
 import time
 from pathlib import Path
 
+from .errors import EXIT_BAD_INPUT, EXIT_EMPTY, EXIT_FAILED, EXIT_INCOMPLETE, EXIT_OK, add_allow_failed
+
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -14,7 +16,10 @@ def register(sub) -> None:
         description="Run the five stages of a dataset spec into a run folder: initial views, visibility "
                     "filter, endpoints with review, trajectories, QA with filters; then publish MCAP shards "
                     "and manifest.json. Rerunning resumes finished work; a changed spec field reruns only "
-                    "the stages that read it; review decisions rerun only what they change.",
+                    "the stages that read it; review decisions rerun only what they change. "
+                    f"Exit status: {EXIT_OK} done; {EXIT_INCOMPLETE} finished, but some units failed (the last "
+                    f"line names them; a plain rerun retries them); {EXIT_EMPTY} finished, but published no "
+                    f"episode (the last line says why); {EXIT_BAD_INPUT} bad input.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("spec", help="dataset spec YAML (see manifests/default.yaml)")
     p.add_argument("--out", help="run folder (default: runs/<spec name>)")
@@ -31,6 +36,7 @@ def register(sub) -> None:
     p.add_argument("--no-retry-failed", dest="retry_failed", action="store_false",
                    help="skip units whose record says some items failed (by default a rerun retries them, "
                         "e.g. after a VLM server outage)")
+    add_allow_failed(p)
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument("--plan", action="store_true", help="print what the run will build and cost, and run nothing "
                                                        "(as `fgeqa plan SPEC`)")
@@ -95,7 +101,7 @@ def cmd_run(args) -> int:
 
     from .errors import UserError
     from .executors import make_executor
-    from .runner import RunLocked, Runner, counterfactual_table, default_steps, summary_table
+    from .runner import RunLocked, Runner, counterfactual_table, default_steps, outcome, summary_table
     from .spec import SpecError, load_spec
     try:
         spec = load_spec(args.spec)
@@ -125,8 +131,9 @@ def cmd_run(args) -> int:
         print(f"\nreview decisions that no longer apply ({len(runner.stale)}; the stages ignored them, "
               f"`fgeqa review stale {out}` lists them and the review screens offer their items again):")
         print("\n".join(describe_stale(runner.stale)))
-    print(f"\n{out}: done in {time.perf_counter() - t0:.1f} s" + ("" if args.stage else f"; manifest: {out / 'manifest.json'}"))
-    return 0
+    result = outcome(reports)
+    print("\n" + result.line(out, time.perf_counter() - t0, args.retry_failed, args.allow_failed))
+    return result.exit_status(args.allow_failed)
 
 
 def cmd_verify(args) -> int:
@@ -135,4 +142,4 @@ def cmd_verify(args) -> int:
     for p in problems:
         print(f"DEFECT: {p}", file=sys.stderr)
     print(summary)
-    return 1 if problems else 0
+    return EXIT_FAILED if problems else EXIT_OK

@@ -75,6 +75,9 @@ class TargetSurvey:
     flown: int = 0                              # pairs with a collision-free variant
     frames: list = field(default_factory=list)  # frames of each flown pair
     perturbed_extra: list = field(default_factory=list)   # extra frames a recovery adds
+    lengths: list = field(default_factory=list)            # path length (m) of each flown pair
+    perturbed_lengths: list = field(default_factory=list)  # and of its perturbed flight (kept unperturbed
+                                                            # when every perturbation collides)
 
 
 def survey_target(world, target, unit_id: str, environment: str, spec, pairs: int = PAIRS_PER_TARGET):
@@ -100,9 +103,11 @@ def survey_target(world, target, unit_id: str, environment: str, spec, pairs: in
             continue
         s.flown += 1
         s.frames.append(len(flight.poses))
+        s.lengths.append(flight.path_length())
         eid = f"{unit_id}/s{i}/yaw{off:+03.0f}/e{k:02d}"
         p = perturb(world, flight, end, target.centre, spec, eid)
         s.perturbed_extra.append(len(p.poses) - len(flight.poses) if p is not None else 0)
+        s.perturbed_lengths.append((p or flight).path_length())
     return s
 
 
@@ -269,6 +274,7 @@ class EnvPlan:
     frames: float = 0.0             # stage 4
     published: float = 0.0          # episodes
     published_frames: float = 0.0
+    length_m: float = 0.0           # published episodes x their mean path length (m), summed
     core_s: dict = field(default_factory=dict)      # stage -> core-seconds
     bytes: dict = field(default_factory=dict)       # stage folder or "shards" -> bytes
 
@@ -295,6 +301,11 @@ class Plan:
     def core_s(self) -> dict[str, float]:
         return self._summed("core_s")
 
+    def mean_length_m(self) -> float:
+        """The published episodes' mean path length (m), as ``fgeqa stats`` measures it on a run."""
+        n = self.total("published")
+        return self.total("length_m") / n if n else 0.0
+
     def bytes(self) -> dict[str, float]:
         return self._summed("bytes")
 
@@ -320,7 +331,8 @@ class Plan:
                                                       "endpoints", "trajectories", "frames", "published",
                                                       "published_frames")},
                 "core_s": self.core_s(), "core_hours": self.core_hours(), "bytes": self.bytes(),
-                "wall_s": {str(c): self.wall_s(c) for c in cores}, "pixel_scale": self.scale}
+                "wall_s": {str(c): self.wall_s(c) for c in cores}, "pixel_scale": self.scale,
+                "mean_length_m": self.mean_length_m()}
 
 
 def plan_spec(spec, costs: Costs, sample: int = SAMPLE_SCENES, pairs: int = PAIRS_PER_TARGET) -> Plan:
@@ -335,6 +347,7 @@ def plan_spec(spec, costs: Costs, sample: int = SAMPLE_SCENES, pairs: int = PAIR
         for t in targets:
             flown = t.flown / t.pairs if t.pairs else 0.0
             per_flight = (np.mean(t.frames) + share * np.mean(t.perturbed_extra)) * costs.frames_ratio if t.frames else 0.0
+            length = ((1 - share) * np.mean(t.lengths) + share * np.mean(t.perturbed_lengths)) if t.lengths else 0.0
             kept = [t.views * v for v, _, _ in rates]
             chosen = [min(k, int(math.floor(a * t.free_candidates + 0.5))) for _, a, _ in rates]
             traj = [kv * c * flown for kv, c in zip(kept, chosen)]
@@ -348,6 +361,7 @@ def plan_spec(spec, costs: Costs, sample: int = SAMPLE_SCENES, pairs: int = PAIR
             e.frames += f * float(np.mean(traj)) * per_flight
             e.published += f * float(np.mean(pub))
             e.published_frames += f * float(np.mean(pub)) * per_flight
+            e.length_m += f * float(np.mean(pub)) * length
         def sec(st):
             return costs.seconds_for(env, st) * (scale if st in OPENS_WORLD else 1.0)
 

@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import fcntl
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
+from .errors import counts_text
 from .files import write_atomic, write_json_atomic
 from .run_folder import RunFolder
 from .spec import Spec
@@ -153,3 +155,53 @@ def counterfactual_table(reports: list[StageReport]) -> str:
         rows.append("geometry and pixel reader disagreed on: " +
                     ", ".join(f"{k.replace('_', '-')} {v}" for k, v in sorted(disagree.items())))
     return "\n".join(rows)
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What a finished run lost: the units whose items still fail, per stage, and (a run that
+    published) whether it published nothing, with why."""
+    failed: dict            # stage title -> (units, items)
+    published: int | None   # episodes published; None: publish did not run (``--stage N``)
+    why_empty: str = ""
+
+    @property
+    def empty(self) -> bool:
+        return self.published == 0
+
+    def exit_status(self, allow_failed: bool = False) -> int:
+        from .errors import exit_status
+        return exit_status(bool(self.failed), self.empty, allow_failed)
+
+    def line(self, out, seconds: float, retry_failed: bool = True, allow_failed: bool = False) -> str:
+        """The run's last line: done, or what it lost and what to do about it."""
+        manifest = "" if self.published is None else f"; manifest: {Path(out) / 'manifest.json'}"
+        if not self.failed and not self.empty:
+            return f"{out}: done in {seconds:.1f} s{manifest}"
+        parts = []
+        if self.failed:
+            units = sum(u for u, _ in self.failed.values())
+            per = ", ".join(f"{t}: {u} unit{'s' * (u != 1)}, {n} item{'s' * (n != 1)}"
+                            for t, (u, n) in self.failed.items())
+            rerun = ("a plain rerun (the same `fgeqa run` command) retries them" if retry_failed else
+                     "a rerun without --no-retry-failed retries them")
+            parts.append(f"{units} unit{'s' * (units != 1)} failed ({per}); {rerun}")
+        if self.empty:
+            parts.append(f"no episode published ({self.why_empty or 'nothing reached publishing'})")
+        elif self.published is not None:
+            parts.append(f"{self.published} episodes published{manifest}")
+        status = self.exit_status(allow_failed)
+        verdict = "INCOMPLETE" if self.failed else "EMPTY"
+        return (f"{out}: {verdict} after {seconds:.1f} s: " + "; ".join(parts)
+                + (f"; exit {status}" if status else "; exit 0 (--allow-failed)"))
+
+
+def outcome(reports: list[StageReport]) -> Outcome:
+    """The ``Outcome`` of a run's step reports (the publish step's title is ``Publish.title``)."""
+    from .publish import Publish
+    failed = {r.title: (r.failed_units, r.failed) for r in reports if r.failed}
+    pub = next((r for r in reports if r.title == Publish.title), None)
+    if pub is None:
+        return Outcome(failed, None)
+    why = "; ".join(f"{r.title}: {counts_text(r.dropped)}" for r in reversed(reports) if counts_text(r.dropped))
+    return Outcome(failed, pub.kept, why)

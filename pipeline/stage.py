@@ -150,6 +150,7 @@ class StageReport:
     skipped: int = 0
     retried: int = 0             # units rerun because their record had failed items
     failed: int = 0              # items that still fail (over every unit, run now or before)
+    failed_units: int = 0        # units with such items
     frames: int = 0
     new_frames: int = 0          # frames rendered by this run (frames/s counts these)
     render_s: float = 0.0        # time inside the renderer, summed over the units this run did
@@ -165,6 +166,7 @@ class StageReport:
         self.frames += summary.get("frames", 0)
         self.kept += summary.get("kept", 0)
         self.failed += summary.get("failed", 0)
+        self.failed_units += 1 if summary.get("failed", 0) else 0
         add_counts(self.dropped, summary.get("dropped", {}))
         for k, v in summary.items():
             if isinstance(v, dict) and k != "dropped":

@@ -11,6 +11,8 @@ def _user_error(e: Exception):
 
 
 def _export_lerobot(args) -> int:
+    from pipeline.errors import finish
+
     from . import ExportError
     from .lerobot import ExportConfig, export_lerobot
 
@@ -20,9 +22,9 @@ def _export_lerobot(args) -> int:
         res = export_lerobot(args.run, args.out, cfg)
     except ExportError as e:
         raise _user_error(e) from None
-    print(f"{res.path}: LeRobot v3.0 dataset, {res.episodes} episodes, {res.frames} frames, "
-          f"{res.tasks} tasks ({res.encoder}); {res.seconds:.1f} s, {res.frames_per_s:.0f} frames/s")
-    return 0
+    done = (f"{res.path}: LeRobot v3.0 dataset, {res.episodes} episodes, {res.frames} frames, "
+            f"{res.tasks} tasks ({res.encoder}); {res.seconds:.1f} s, {res.frames_per_s:.0f} frames/s")
+    return finish(done, res.run_failures, allow_failed=args.allow_failed)
 
 
 def _inspect(args) -> int:
@@ -41,13 +43,13 @@ def _inspect(args) -> int:
 
 def _stats(args) -> int:
     from . import ExportError
-    from .stats import write_stats
+    from .stats import collect, markdown, write_stats
 
-    if not args.out and not args.sheets:
-        raise _user_error("give --out FIGURE.png, --sheets DIR, or both")
     try:
         if args.out:
             print(write_stats(args.run, args.out))
+        elif not args.sheets:
+            print(markdown(collect(args.run)))
         if args.sheets:
             from .sheets import draw_sheets
             for p in draw_sheets(args.run, args.sheets, per_category=args.per_category):
@@ -58,6 +60,9 @@ def _stats(args) -> int:
 
 
 def register(subparsers) -> None:
+    from pipeline.errors import EXIT_BAD_INPUT, EXIT_INCOMPLETE, add_allow_failed
+    from pipeline.paper import MAX_ENVIRONMENT_SHARE, TRAJECTORY_FIGURE, paper_mean_text
+
     export = subparsers.add_parser(
         "export", help="export a run to other tools' formats",
         description="Export a run to the formats other tools read.")
@@ -76,7 +81,10 @@ def register(subparsers) -> None:
                     "environment, scene and target are columns of meta/episodes. OUT is written\n"
                     "to OUT.tmp-XXXX and renamed when complete: a failed export leaves nothing.\n"
                     "OUT may not be RUN, a folder holding RUN or one inside it; an existing OUT\n"
-                    "must be a LeRobot dataset (a previous export), replaced only with --overwrite.")
+                    "must be a LeRobot dataset (a previous export), replaced only with --overwrite.\n"
+                    f"Exit status {EXIT_INCOMPLETE} (after writing OUT): RUN's manifest records failed\n"
+                    "items (a run that lost work, e.g. to a VLM outage); rerun `fgeqa run` first, or\n"
+                    f"pass --allow-failed. {EXIT_BAD_INPUT}: bad input, nothing written.")
     lr.add_argument("run", metavar="RUN", help="run folder (or its manifest.json)")
     lr.add_argument("out", metavar="OUT", help="dataset folder to create")
     lr.add_argument("--split", default="all", choices=["train", "val", "test", "all"],
@@ -90,6 +98,7 @@ def register(subparsers) -> None:
     lr.add_argument("--overwrite", action="store_true", help="replace OUT if it is a previous export (a LeRobot dataset; "
                          "anything else is refused), once the new one is complete")
     lr.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_allow_failed(lr)
     lr.set_defaults(func=_export_lerobot)
 
     ins = subparsers.add_parser(
@@ -110,9 +119,12 @@ def register(subparsers) -> None:
                     "of the generic VQA, most frequent answer words, episodes per environment, "
                     "trajectory lengths in metres, target and question categories) into one PNG, "
                     "and write the same numbers as a Markdown table beside it (FIGURE.md), also "
-                    "printed.")
+                    "printed; with neither --out nor --sheets, print the tables and write nothing. "
+                    "One table sets the run's trajectory lengths and environment balance beside the "
+                    f"paper's (mean {paper_mean_text()}, {TRAJECTORY_FIGURE}; no environment above about "
+                    f"{100 * MAX_ENVIRONMENT_SHARE:.0f}%, Fig. 5e).")
     st.add_argument("run", metavar="RUN", help="run folder (or its manifest.json)")
-    st.add_argument("--out", metavar="FIGURE.png", help="where to write the figure")
+    st.add_argument("--out", metavar="FIGURE.png", help="where to write the figure (default: print the tables only)")
     st.add_argument("--sheets", metavar="DIR",
                     help="also write contact sheets, DIR/evidence_<category>.png: sample episodes' first and "
                          "last frames with their question, answer and the pixel rule's verdict on both views")

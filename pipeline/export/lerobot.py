@@ -72,6 +72,7 @@ class ExportResult:
     seconds: float
     encoder: str
     files: list[str] = field(default_factory=list)
+    run_failures: dict = field(default_factory=dict)   # stage -> items the run lost (its manifest says)
 
     @property
     def frames_per_s(self) -> float:
@@ -395,6 +396,7 @@ def export_lerobot(run: str | os.PathLike, out: str | os.PathLike, config: Expor
     built in ``OUT.tmp-XXXX`` beside ``out``; only when it is complete is a previous export moved
     aside (``OUT.old-XXXX``), the new one renamed into place and the old one removed. On any
     failure the temporary folder is removed and ``out`` is untouched."""
+    from pipeline.errors import manifest_failures
     from pipeline.manifest import ManifestError, load_manifest
 
     t_start = time.perf_counter()
@@ -420,6 +422,7 @@ def export_lerobot(run: str | os.PathLike, out: str | os.PathLike, config: Expor
         raise
     result.path = out
     result.seconds = time.perf_counter() - t_start
+    result.run_failures = manifest_failures(manifest)
     return result
 
 

@@ -148,6 +148,31 @@ def _traj_bins(lengths: list[float]) -> list[tuple[str, int]]:
     return [(f"{a:g}-{b:g}", int(n)) for a, b, n in zip(edges[:-1], edges[1:], counts)]
 
 
+def paper_table(st: RunStats) -> str:
+    """The run's trajectory lengths and environment balance beside the paper's figures
+    (``pipeline.paper``), with whether the run matches them."""
+    from pipeline.paper import MAX_ENVIRONMENT_SHARE, TRAJECTORY_FIGURE, paper_mean_text, within_paper_mean
+
+    rows = ["| quantity | this run | paper | matches |", "| --- | ---: | ---: | --- |"]
+    x = np.asarray(st.path_lengths_m, dtype=float)
+    if len(x):
+        p10, p50, p90 = np.percentile(x, [10, 50, 90])
+        rows += [f"| trajectory length, mean (m) | {x.mean():.1f} | {paper_mean_text()} ({TRAJECTORY_FIGURE}) | "
+                 f"{'yes' if within_paper_mean(float(x.mean())) else 'no'} |",
+                 f"| trajectory length, median (m) | {p50:.1f} | | |",
+                 f"| trajectory length, 10th-90th percentile (m) | {p10:.1f}-{p90:.1f} | | |",
+                 f"| trajectory length, shortest-longest (m) | {x.min():.1f}-{x.max():.1f} | | |"]
+    else:
+        rows.append(f"| trajectory length, mean (m) | no episodes | {paper_mean_text()} ({TRAJECTORY_FIGURE}) | no |")
+    if st.episodes:
+        env, n = max(st.environments.items(), key=lambda kv: (kv[1], kv[0]))
+        share = n / st.episodes
+        rows.append(f"| largest environment's share of episodes | {100 * share:.1f}% ({env}) | "
+                    f"about {100 * MAX_ENVIRONMENT_SHARE:.0f}% (Fig. 5e) | "
+                    f"{'yes' if share <= MAX_ENVIRONMENT_SHARE + 0.005 else 'no'} |")
+    return "\n".join(rows)
+
+
 def markdown(st: RunStats) -> str:
     out = [f"## Descriptive statistics of run `{st.name}`", "",
            f"{st.episodes} episodes, {st.frames} frames; {len(st.qa_answers)} distinct simulated QA pairs; "
@@ -170,6 +195,7 @@ def markdown(st: RunStats) -> str:
           [(k, f"{v} ({100 * v / n:.1f}%)") for k, v in st.environments.items()])
     table("(f) Trajectory length (m)", ("length (m)", "episodes"), _traj_bins(st.path_lengths_m),
           _summary(st.path_lengths_m))
+    out.extend(["### The run beside the paper", "", paper_table(st), ""])
     table("(g) Episodes per target category", ("target category", "episodes (share)"),
           [(k, f"{v} ({100 * v / n:.1f}%)") for k, v in st.target_categories.items()])
     nq = max(1, len(st.qa_answers))

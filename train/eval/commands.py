@@ -3,7 +3,9 @@ from __future__ import annotations
 
 import argparse
 
-EVAL_HELP = """\
+from pipeline.errors import EXIT_BAD_INPUT, EXIT_INCOMPLETE
+
+EVAL_HELP = f"""\
 Fly each episode of a split closed-loop in the run's simulator and score the terminal views with
 the paper's metrics: TDR, DT, ATL, QAS, QAC, SSR (mean +- std over seeds), collisions, QAC per
 category, and the terminal-view answerability table.
@@ -27,10 +29,16 @@ Example:
   fgeqa eval runs/default --policy runs/train-stage2 --policy random --out runs/eval-stage2
 
 OUT gets metrics.json, table1.md, table3.md, report.md, trajectories.png and rollouts.gif.
+
+Exit status {EXIT_INCOMPLETE} (after writing OUT): some answers failed (a VLM answerer that was down),
+some judge failed on some answers (metrics.json "lost"), or the run's manifest records failed
+items; the last line says which, and rerunning retries them. --allow-failed exits 0 even so. {EXIT_BAD_INPUT}: bad input, nothing written.
 """
 
 
 def register(subparsers) -> None:
+    from pipeline.errors import add_allow_failed
+
     p = subparsers.add_parser("eval", help="closed-loop evaluation: TDR, DT, ATL, QAS, QAC, SSR",
                               description=EVAL_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run", help="run folder or its manifest.json")
@@ -50,11 +58,12 @@ def register(subparsers) -> None:
     p.add_argument("--plots", type=int, default=4, help="items in the trajectory plot (default 4)")
     p.add_argument("--gif", type=int, default=2, help="items in the rollout GIF (default 2; 0 = none)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_allow_failed(p)
     p.set_defaults(func=run_eval)
 
 
 def run_eval(args) -> int:
-    from pipeline.errors import UserError
+    from pipeline.errors import UserError, finish
     from pipeline.manifest import ManifestError
 
     from .baselines import BASELINES, PolicyLoadError, load_policy, policy_values, split_policy
@@ -88,5 +97,11 @@ def run_eval(args) -> int:
         raise UserError(str(e)) from None
     out = write_report(result, args.out)
     print(table1(result.metrics))
-    print(f"fgeqa eval: reports in {out}")
-    return 0
+    lost = result.metrics["lost"]
+    own = ", ".join(f"{n} {what}" for what, n in (
+        ("answers failed (scored as wrong)", lost["answers_failed"]),
+        ("answers no quorum of judges scored (scored as wrong)", lost["unscored_answers"]),
+        ("answers some judge failed on", lost["panel_incomplete_answers"])) if n)
+    return finish(f"fgeqa eval: reports in {out}", lost["run_failed_items"],
+                  f"{own}: rerun the same command to retry them (replies that succeeded come from the cache)"
+                  if own else "", allow_failed=args.allow_failed)

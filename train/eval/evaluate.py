@@ -152,6 +152,7 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
               opened: list) -> EvalResult:
     import annotators
     from annotators.base import View
+    from pipeline.errors import manifest_failures
     from pipeline.world import build_scene, open_world
     from tqdm import tqdm
 
@@ -183,6 +184,7 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
     # the same, per question category: {view source: {category: {answerer: [triples]}}}
     t3_cat: dict[str, dict] = {p.name: defaultdict(lambda: defaultdict(list)) for p in policies if not p.blind}
     plots, gifs = [], []
+    answers_failed = 0       # shared answerer requests that failed (a VLM that was down): answered ""
     by_scene: dict[str, list[int]] = defaultdict(list)
     for i, (ep, _qa) in enumerate(items):
         by_scene[ep["scene"]].append(i)
@@ -241,7 +243,9 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
                                                             view_id=f"{ep['id']}/{p.name}/seed{seed}"),
                                   qa["question"]) for p, seed, ro, tv in flown]
                     shared = answerer.answer(shared_in)
+                    answers_failed += len(getattr(answerer, "failures", ()))
                     blind_answer = answerer.answer([(None, qa["question"])])[0]
+                    answers_failed += len(getattr(answerer, "failures", ()))
                     own_blind = {h.name: h.answer(None, qa["question"]) for h in own_heads}
                     for (p, seed, ro, tv), ans_shared in zip(flown, shared):
                         ev = tv[2]
@@ -358,6 +362,13 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
         "stop_threshold": STOP_THRESHOLD,
         "policies": out_policies,
         "terminal_view_answerability": t3_out,
+        # work that failed and counts against the figures: a rerun retries it (replies that
+        # succeeded come from the cache), and ``fgeqa eval`` exits non-zero while any is left
+        "lost": {"answers_failed": answers_failed,
+                 # distinct answers judged: those no quorum of the panel scored, and those some judge failed on
+                 "unscored_answers": sum(not ps.scored for ps in scored.values()),
+                 "panel_incomplete_answers": sum(bool(ps.incomplete) for ps in scored.values()),
+                 "run_failed_items": manifest_failures(m)},
     }
     agreement = panel.agreement(list(scored.values()))
     if agreement:
