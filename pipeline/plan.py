@@ -286,6 +286,7 @@ class Plan:
     costs: Costs
     scale: float                    # pixel ratio to the measured camera
     sample: int
+    share: float = 0.0              # perturbed share of the trajectories
 
     def total(self, name: str) -> float:
         return sum(getattr(e, name) for e in self.environments)
@@ -375,7 +376,7 @@ def plan_spec(spec, costs: Costs, sample: int = SAMPLE_SCENES, pairs: int = PAIR
                    TRAJECTORIES: e.frames * b[TRAJECTORIES] * scale, "records": e.targets * b["records"],
                    "shards": e.published_frames * b["shards"] * scale}
         envs.append(e)
-    return Plan(spec.name, envs, costs, scale, sample)
+    return Plan(spec.name, envs, costs, scale, sample, share)
 
 
 # -- printing --------------------------------------------------------------------------------------
@@ -414,6 +415,11 @@ def render_plan(plan: Plan, cores=DEFAULT_CORES, source: str = "") -> str:
     for e in plan.environments:
         lines.append(f"| {e.environment} | {e.scenes}" + "".join(f" | {_n(getattr(e, k))}" for k in cols) + " |")
     lines.append(f"| **total** | {plan.total('scenes')}" + "".join(f" | **{_n(plan.total(k))}**" for k in cols) + " |")
+    from .paper import TRAJECTORY_FIGURE, paper_mean_text, within_paper_mean
+    mean = plan.mean_length_m()
+    lines += ["", f"Trajectory length: mean **{mean:.1f} m** over the published episodes (flights of the planned "
+                  f"pairs, {100 * plan.share:.0f}% perturbed); the paper's flights average {paper_mean_text()} "
+                  f"({TRAJECTORY_FIGURE}): {'within' if within_paper_mean(mean) else 'outside'} it."]
     cs, by = plan.core_s(), plan.bytes()
     about = c.about
     lines += ["", f"Costs: `pipeline/costs.json`, measured by `{about.get('command', '?')}` on {about.get('cpu', '?')} "

@@ -437,8 +437,9 @@ def schema_markdown() -> str:
              "A spec is a YAML file; every field has a default and a file states only what it changes. "
              "`fgeqa run` checks it before writing anything and names the file and field of any mistake.",
              "Shipped: `default.yaml` (the embedded default, `make dataset`), `smoke.yaml` (all five "
-             "stages in well under a minute), `paper_scale.yaml` (about 40K trajectories, a cluster job: "
-             "`fgeqa plan` it first) and `plan_check.yaml` (the small spec the plan is checked against).", "",
+             "stages in well under a minute), `paper_scale.yaml` (about 40K trajectories with the paper's "
+             "flight lengths, its starts farther out than the default's; a cluster job: `fgeqa plan` it first), `plan_check.yaml` (the small spec the plan is checked against) and `paper_check.yaml` "
+             "(paper_scale's starts on nine scenes, run for real to check its flight lengths).", "",
              "This page is generated from `pipeline/spec.py`: `python -m pipeline.spec > manifests/README.md`.", ""]
     lines += section(Spec, "top level")
     for f in dataclasses.fields(Spec):

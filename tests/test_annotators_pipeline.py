@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 
+from pipeline.errors import EXIT_INCOMPLETE
 from pipeline.run_folder import RunFolder
 from vlm_server import Truth, VLMServer
 
@@ -184,7 +185,10 @@ def test_one_candidates_malformed_qa_reply_does_not_fail_the_target(tmp_path):
         srv.inject("malformed", times=10 ** 6, match=sha)
         srv.reset_counts()
         proc = _run(spec, run)
-        assert proc.returncode == 0, proc.stderr[-3000:]
+        # the target lost one endpoint's QA: the run says so in its exit status and last line
+        assert proc.returncode == EXIT_INCOMPLETE, proc.stderr[-3000:]
+        last = proc.stdout.strip().splitlines()[-1]
+        assert "1 unit failed (QA + filters: 1 unit, 1 item); a plain rerun" in last and "episodes published" in last
         assert srv.by_task["qa_generation"] == 1 + 3 >= 4     # the good one once, the bad one 3 times
 
     rec5 = RunFolder(run).record("5_qa", unit.id)
@@ -221,18 +225,24 @@ def test_a_vlm_outage_during_stage_5_then_a_plain_rerun_gives_the_same_shards(tm
         port = srv.port
         srv.stop()                                                   # the outage
         down = _run(spec, out)
-        assert down.returncode == 0, down.stderr[-2000:]
+        assert down.returncode == EXIT_INCOMPLETE, down.stderr[-2000:]
+        last = down.stdout.strip().splitlines()[-1]
+        assert "1 unit failed (QA + filters: 1 unit," in last and "a plain rerun" in last, last
+        assert "no episode published (publish shards + manifest: no_qa_left: " in last, last
         rec5 = RunFolder(out).record("5_qa", "urban_block-000/t0")
         assert rec5["summary"]["failed"] > 0 and rec5["failures"]
         assert "connection error" in rec5["failures"][0]["reason"]
         skipped = subprocess.run(base + ["--no-retry-failed"], cwd=ROOT, env=env, capture_output=True, text=True)
         assert "| QA + filters | 0 | 1 | 0 |" in skipped.stdout, skipped.stdout
+        assert skipped.returncode == EXIT_INCOMPLETE
+        assert "a rerun without --no-retry-failed retries them" in skipped.stdout.strip().splitlines()[-1]
         assert tree_digest(out) != tree_digest(ref)
 
         srv.start(port)                                              # back on the same address
         srv.reset_counts()
         back = _run(spec, out)
         assert back.returncode == 0, back.stderr[-2000:]
+        assert " done in " in back.stdout.strip().splitlines()[-1]
         assert "| QA + filters | 1 | 0 | 1 | 0 |" in back.stdout, back.stdout   # done 1, retried 1, failed 0
         assert srv.requests > 0
         assert tree_digest(out) == tree_digest(ref)

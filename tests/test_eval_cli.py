@@ -13,6 +13,7 @@ from PIL import Image
 
 sys.path.insert(0, str(Path(__file__).parent))
 from depot_scene import make_depot  # noqa: E402
+from pipeline.errors import EXIT_INCOMPLETE  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -177,9 +178,14 @@ def test_failed_judges_never_flatter_the_scores(depot, tmp_path):
         out = tmp_path / "eval"
         r = fgeqa("eval", run, "--policy", "expert", "--policy", "shout:Shout", "--split", "all", "--seeds", "1",
                   "--gif", "0", "--out", out, "--quiet", env_extra={"PYTHONPATH": str(tmp_path / "plugins")})
-        assert r.returncode == 0, r.stdout + r.stderr
+        # the reports are written, and the exit status says that judging was incomplete
+        assert r.returncode == EXIT_INCOMPLETE, r.stdout + r.stderr
+        last = r.stdout.strip().splitlines()[-1]
+        assert "answers no quorum of judges scored" in last and "answers some judge failed on" in last, last
         assert srv.by_task.get("judge", 0) > 0
     metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["lost"]["unscored_answers"] >= 1 and metrics["lost"]["panel_incomplete_answers"] >= 2
+    assert metrics["lost"]["answers_failed"] == 0
     expert, shout = metrics["policies"]["expert"], metrics["policies"]["Shout"]
     seed = expert["per_seed"][0]
     assert seed["n"] == n and seed["unscored"] == 0 and seed["panel_incomplete"] == n

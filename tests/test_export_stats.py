@@ -9,7 +9,7 @@ import pytest
 from PIL import Image
 
 from pipeline.cli import main
-from pipeline.export.stats import collect, words
+from pipeline.export.stats import collect, markdown, words
 from pipeline.manifest import load_manifest, resolve
 from pipeline.shards import read_vqa_shard
 from pipeline.world.scene import CATEGORIES, ENVIRONMENTS
@@ -100,6 +100,28 @@ def test_contact_sheets_show_both_views_and_the_verdicts(smoke_run, tmp_path, ca
     assert ini[1] is False and ini[0].startswith("initial: not answerable")
 
 
-def test_stats_needs_an_output(smoke_run, capsys):
-    assert main(["stats", str(smoke_run)]) == 2
-    assert "--out FIGURE.png, --sheets DIR" in capsys.readouterr().err
+def test_stats_alone_prints_the_tables_and_writes_nothing(smoke_run, capsys):
+    before = sorted(p for p in smoke_run.rglob("*"))
+    assert main(["stats", str(smoke_run)]) == 0
+    printed = capsys.readouterr().out
+    st = collect(smoke_run)
+    assert printed.strip() == markdown(st).strip()
+    assert "### The run beside the paper" in printed
+    assert f"| trajectory length, mean (m) | {np.mean(st.path_lengths_m):.1f} | 35–45 m (Fig. 5f) |" in printed
+    assert sorted(p for p in smoke_run.rglob("*")) == before
+
+
+def test_the_paper_check_says_whether_the_run_matches():
+    from pipeline.export.stats import RunStats, paper_table
+    envs = {e: 10 for e in ENVIRONMENTS}
+    ok = RunStats("ok", 90, 0, environments=envs, path_lengths_m=[30.0, 40.0, 50.0])
+    rows = paper_table(ok).splitlines()
+    assert rows[2] == "| trajectory length, mean (m) | 40.0 | 35–45 m (Fig. 5f) | yes |"
+    assert "| trajectory length, shortest-longest (m) | 30.0-50.0 | | |" in rows
+    assert rows[-1].startswith("| largest environment's share of episodes | 11.1% (") and rows[-1].endswith("| yes |")
+    short = RunStats("short", 110, 0, environments=dict(envs, beach=30), path_lengths_m=[18.0, 19.2])
+    rows = paper_table(short).splitlines()
+    assert rows[2] == "| trajectory length, mean (m) | 18.6 | 35–45 m (Fig. 5f) | no |"
+    assert rows[-1] == "| largest environment's share of episodes | 27.3% (beach) | about 20% (Fig. 5e) | no |"
+    empty = RunStats("empty", 0, 0)
+    assert paper_table(empty).splitlines()[2] == "| trajectory length, mean (m) | no episodes | 35–45 m (Fig. 5f) | no |"

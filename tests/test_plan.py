@@ -64,6 +64,22 @@ def test_plan_command_prints_the_plan_and_writes_nothing(depot, tmp_path):
     assert "| **total** |" in r.stdout and "core-hours" in r.stdout and "| 32 |" in r.stdout
     j = json.loads(fgeqa("plan", depot, "--json", "--cores", "8").stdout)
     assert j["totals"]["targets"] == 2 and set(j["wall_s"]) == {"8"} and j["core_hours"] > 0
+    assert f"Trajectory length: mean **{j['mean_length_m']:.1f} m** over the published episodes" in r.stdout
+
+
+def test_planned_trajectory_length_follows_the_start_distance(depot):
+    """The planned mean length is that of the flights ``trajectories.fly`` gives from the starts
+    ``start_positions`` draws: starts farther out plan longer flights, by about the extra distance."""
+    from dataclasses import replace
+
+    from pipeline.plan import Costs, plan_spec
+    from pipeline.spec import load_spec
+    spec = load_spec(depot)
+    near = plan_spec(spec, Costs.load()).mean_length_m()
+    far_spec = replace(spec, starts=replace(spec.starts, distance_m=(24.0, 28.0)))
+    far = plan_spec(far_spec, Costs.load()).mean_length_m()
+    assert spec.starts.distance_m == (12, 16) and near > 10.0
+    assert far - near > 0.8 * (26.0 - 14.0), (near, far)
 
 
 def test_plan_with_a_bad_costs_file_is_one_clear_line(depot, tmp_path):
@@ -77,6 +93,13 @@ def test_paper_scale_spec_plans_about_40k_trajectories():
     """The shipped paper-scale spec, planned on a sample of its scenes."""
     from pipeline.plan import Costs, plan_spec
     from pipeline.spec import load_spec
-    plan = plan_spec(load_spec(ROOT / "manifests" / "paper_scale.yaml"), Costs.load(), sample=1)
+    from pipeline.paper import MAX_ENVIRONMENT_SHARE, within_paper_mean
+    spec = load_spec(ROOT / "manifests" / "paper_scale.yaml")
+    plan = plan_spec(spec, Costs.load(), sample=1)
     assert len(plan.environments) == 9
     assert 34_000 <= plan.total("trajectories") <= 46_000, plan.total("trajectories")
+    # the paper's shape: five yaw offsets, 30% perturbed, flights averaging 35-45 m (Fig. 5f),
+    # no environment above about 20% of the episodes (Fig. 5e)
+    assert sorted(spec.starts.yaw_offsets_deg) == [-30, -15, 0, 15, 30] and spec.perturbation.share == 0.3
+    assert within_paper_mean(plan.mean_length_m()), plan.mean_length_m()
+    assert max(e.published for e in plan.environments) <= MAX_ENVIRONMENT_SHARE * plan.total("published")
