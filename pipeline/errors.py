@@ -44,6 +44,11 @@ def exit_status(failed: bool, empty: bool = False, allow_failed: bool = False) -
     return EXIT_INCOMPLETE if failed else EXIT_EMPTY
 
 
+def status_text(status: int) -> str:
+    """How a last line that reports lost work ends: the status, and why it is 0 when it is."""
+    return f"exit {status}" if status else f"exit {EXIT_OK} (--allow-failed)"
+
+
 def counts_text(counts: dict) -> str:
     """``{"no_qa_left": 10, "defective": 1}`` as ``defective: 1, no_qa_left: 10``."""
     return ", ".join(f"{k}: {v}" for k, v in sorted(counts.items()) if v)
@@ -67,7 +72,6 @@ def finish(done: str, run_failures: dict | None = None, lost: str = "", allow_fa
                      f"on its spec (a plain rerun retries them), then this command")
     status = exit_status(bool(parts), allow_failed=allow_failed)
     if parts:
-        done = f"{done}; INCOMPLETE: " + "; ".join(parts) + (f"; exit {status}" if status else
-                                                           "; exit 0 (--allow-failed)")
+        done = f"{done}; INCOMPLETE: " + "; ".join(parts) + "; " + status_text(status)
     print(done)
     return status

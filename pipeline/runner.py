@@ -15,7 +15,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import counts_text
+from .errors import counts_text, exit_status, status_text
 from .files import write_atomic, write_json_atomic
 from .run_folder import RunFolder
 from .spec import Spec
@@ -170,7 +170,6 @@ class Outcome:
         return self.published == 0
 
     def exit_status(self, allow_failed: bool = False) -> int:
-        from .errors import exit_status
         return exit_status(bool(self.failed), self.empty, allow_failed)
 
     def line(self, out, seconds: float, retry_failed: bool = True, allow_failed: bool = False) -> str:
@@ -192,8 +191,7 @@ class Outcome:
             parts.append(f"{self.published} episodes published{manifest}")
         status = self.exit_status(allow_failed)
         verdict = "INCOMPLETE" if self.failed else "EMPTY"
-        return (f"{out}: {verdict} after {seconds:.1f} s: " + "; ".join(parts)
-                + (f"; exit {status}" if status else "; exit 0 (--allow-failed)"))
+        return f"{out}: {verdict} after {seconds:.1f} s: " + "; ".join(parts) + "; " + status_text(status)
 
 
 def outcome(reports: list[StageReport]) -> Outcome:
