@@ -13,6 +13,7 @@ import sys
 COMMAND_MODULES = [
     "pipeline.world.commands",      # scene list | scene preview
     "pipeline.commands",            # run | verify
+    "pipeline.flights.commands",    # import flights
     "annotators.review.commands",   # review endpoints | qa | episodes | status
     "pipeline.export.commands",     # export lerobot | inspect | stats
     "train.commands",               # train | eval

@@ -9,6 +9,7 @@ manifest is replaced last, so a manifest never lists an incomplete shard.
 """
 from __future__ import annotations
 
+from collections import Counter
 import hashlib
 import json
 import os
@@ -80,6 +81,9 @@ class Publish(Step):
 
     def run(self, ctx: RunContext, units):
         t0 = time.perf_counter()
+        from .flights.importer import real_units   # flights imported into this run publish with it
+        known = {u.id for u in units}
+        units = list(units) + [u for u in real_units(ctx.folder) if u.id not in known]
         pub = publish(ctx, units, self)
         return StageReport(self.title, done=1 if pub["written"] else 0, skipped=0 if pub["written"] else 1,
                            frames=pub["frames"], kept=pub["episodes"], dropped=pub["dropped"],
@@ -161,6 +165,7 @@ def publish(ctx: RunContext, units, step: Publish) -> dict:
                     w.write_episode(ep)
                     nframes += len(ep)
                     episodes.append(dict(e, shard=rel, split=splits[uid], fps=spec.output.fps, qa=clean_qa,
+                                         domain=e.get("domain", "sim"),
                                          endpoint_reviewer=reviewers[e["endpoint"]],
                                          episode_reviewer=",".join(d.get("reviewers", [])) if d else "auto"))
                     (states_train if splits[uid] == "train" else states_all).append(ep.states)
@@ -202,6 +207,7 @@ def publish(ctx: RunContext, units, step: Publish) -> dict:
                 "fps": spec.output.fps, "shards": shards, "episodes": episodes, "generic_vqa": vqa,
                 "splits": {t: s for t, s in sorted(splits.items())}, "split_groups": copies,
                 "stages": stage_counts, "stats": stats,
+                "domains": dict(sorted(Counter(e["domain"] for e in episodes).items())),
                 "publish_key": key, "publish_dropped": dropped}
     # swap in: no manifest while the shard folder is replaced, the new manifest last
     manifest_path.unlink(missing_ok=True)

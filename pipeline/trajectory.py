@@ -135,7 +135,7 @@ def _plan(start: Pose, end_pos: np.ndarray, centre: np.ndarray, uav: UAVSpec, fp
     return poses
 
 
-def _label(poses: list[Pose], perturbed_at: int = -1, commanded: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+def label_stop(poses: list[Pose], perturbed_at: int = -1, commanded: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
     poses = poses + [poses[-1]] * HOVER_FRAMES
     n = len(poses)
     arrive = n - 1 - HOVER_FRAMES
@@ -156,7 +156,7 @@ def plan_flight(start: Pose, end: Pose, centre, uav: UAVSpec, fps: float = 10.0,
     centre = np.asarray(centre, dtype=np.float64)
     poses = _plan(start, end.position, centre, uav, fps, variant, yaw_offset)
     poses[-1] = end
-    cmds, acts = _label(poses)
+    cmds, acts = label_stop(poses)
     return Flight(poses + [end] * HOVER_FRAMES, cmds, acts, variant=variant)
 
 
@@ -188,5 +188,5 @@ def perturb_flight(flight: Flight, end: Pose, centre, uav: UAVSpec, spec: Pertur
     poses = before + recovery
     # at frame k the UAV commanded the step to where the unperturbed flight was going
     commanded = {k: command_between(p, flight.poses[k + 1])}
-    cmds, acts = _label(poses, k + 1, commanded)
+    cmds, acts = label_stop(poses, k + 1, commanded)
     return Flight(poses + [end] * HOVER_FRAMES, cmds, acts, perturbed_at=k + 1, variant=flight.variant)

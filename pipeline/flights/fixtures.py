@@ -1,0 +1,259 @@
+"""Real-flight fixtures made from the project's own simulation.
+
+``simulate`` flies a simulated trajectory (``pipeline.trajectory.plan_flight`` in a scene of a
+dataset spec, at the video's frame rate) and renders every frame with ``pipeline.world``.
+``write_flight`` then writes what a pilot would bring home: the frames as an H.264 MP4 (PyAV) and
+the poses as telemetry in one of the formats, with the quantisation and noise of real logs:
+
+- ``srt-frame``: a per-frame DJI cue (``<font>`` tags, ``FrameCnt``/``DiffTime``, bracketed
+  fields with mixed spacing), GPS to 6 decimals with 0.3 m noise, ``rel_alt`` to 3 decimals,
+  ``gb_yaw`` as a compass heading to 0.1 degree, and 0, 0 fixes for the first ``lock_s`` seconds;
+- ``srt-second``: the older per-second cue, GPS rounded to 4 decimals (about 11 m), ``BAROMETER``
+  to 0.1 m, no attitude;
+- ``ulog``: a PX4 ULog written in the ULog format (pyulog's own writer only re-writes a log it
+  has parsed): ``vehicle_local_position`` (NED) at 50 Hz, ``vehicle_attitude`` and
+  ``gimbal_device_attitude_status`` quaternions, starting ``ulog_lead_s`` before the video;
+- ``csv``: 10 Hz rows of time, lat/lon/alt, compass heading and gimbal pitch.
+
+The geodetic origin (``ORIGIN``) is the simulated world's (0, 0, 0); the log's home point is the
+first fix (the ULog's reference is the origin itself), so an imported pose equals the simulated
+pose less ``home_xy`` of the written flight.
+"""
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..geometry import Camera, Pose
+from .telemetry import enu_to_geodetic, enu_to_ned
+
+ORIGIN = (47.397742, 8.545594)     # a field near Zurich
+FORMATS = ("srt-frame", "srt-second", "ulog", "csv")
+
+
+@dataclass
+class SimFlight:
+    poses: list[Pose]          # at ``fps``, video time k / fps
+    frames: list[np.ndarray]
+    fps: float
+    target: np.ndarray         # world metres
+    category: str
+
+    @property
+    def duration_s(self) -> float:
+        return len(self.poses) / self.fps
+
+    def pose_at(self, t: np.ndarray) -> np.ndarray:
+        """(N, 5) x, y, z, yaw, pitch interpolated at video times ``t``."""
+        k = np.arange(len(self.poses)) / self.fps
+        a = np.array([[p.x, p.y, p.z, p.yaw, p.pitch] for p in self.poses])
+        a[:, 3] = np.unwrap(a[:, 3])
+        return np.stack([np.interp(t, k, a[:, i]) for i in range(5)], axis=1)
+
+
+def simulate(spec_path: str | Path = "manifests/smoke.yaml", fps: float = 15.0, seconds: float = 6.0,
+             camera: Camera = Camera(width=192, height=108, fov_deg=40.0), distance: float = 14.0) -> SimFlight:
+    """A flight toward the first target of the spec's first scene, rendered at ``fps``."""
+    from ..spec import load_spec
+    from ..stage import RunContext, units_of
+    from ..trajectory import plan_flight
+    import tempfile
+    spec = load_spec(spec_path)
+    unit = units_of(spec)[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        ctx = RunContext(spec, tmp)
+        target = ctx.target(unit)
+        world = ctx.world(unit.plan)
+        c = np.asarray(target.centre, dtype=np.float64)
+        start = Pose.looking_at(c + np.array([distance * 0.8, distance * 0.6, 6.0]), c)
+        end = Pose.looking_at(c + np.array([3.0, -1.5, 2.0]), c)
+        uav = spec.uav
+        f = plan_flight(start, end, c, uav, fps)
+        poses = f.poses[: int(seconds * fps)] if seconds else f.poses
+        frames = [world.render(p, camera).rgb for p in poses]
+        ctx.close()
+    return SimFlight(poses, frames, fps, c, target.category)
+
+
+def write_mp4(path: Path, frames: list[np.ndarray], fps: float) -> None:
+    import av
+    from fractions import Fraction
+    with av.open(str(path), "w") as c:
+        s = c.add_stream("libx264", rate=Fraction(fps).limit_denominator(1000))
+        s.width, s.height = frames[0].shape[1], frames[0].shape[0]
+        s.pix_fmt = "yuv420p"
+        s.options = {"crf": "18", "preset": "veryfast"}
+        for img in frames:
+            for pkt in s.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(img), format="rgb24")):
+                c.mux(pkt)
+        for pkt in s.encode():
+            c.mux(pkt)
+
+
+def _srt_time(t: float) -> str:
+    ms = int(round(t * 1000))
+    return f"{ms // 3_600_000:02d}:{ms // 60_000 % 60:02d}:{ms // 1000 % 60:02d},{ms % 1000:03d}"
+
+
+def _geodetic(xy_up: np.ndarray):
+    return enu_to_geodetic(xy_up, *ORIGIN)
+
+
+def srt_per_frame(sim: SimFlight, rng: np.random.Generator, lock_s: float = 0.5, noise_m: float = 0.3) -> str:
+    a = sim.pose_at(np.arange(len(sim.poses)) / sim.fps)
+    enu = a[:, :3] + np.c_[rng.normal(0, noise_m, (len(a), 2)), np.zeros(len(a))]
+    lat, lon, _ = _geodetic(np.c_[enu[:, :2], np.zeros(len(a))])
+    out = []
+    for k in range(len(a)):
+        t0, t1 = k / sim.fps, (k + 1) / sim.fps
+        locked = t0 >= lock_s
+        heading = (90.0 - math.degrees(a[k, 3])) % 360.0
+        heading = heading - 360.0 if heading > 180 else heading
+        spacing = " : " if k % 2 else ": "          # firmware writes both
+        fields = [f"[iso{spacing}100]", "[shutter : 1/1000.0]", "[fnum : 280]", "[ev : 0]", "[focal_len : 24.00]",
+                  f"[latitude: {lat[k] if locked else 0.0:.6f}]", f"[longitude: {lon[k] if locked else 0.0:.6f}]",
+                  f"[rel_alt: {enu[k, 2] + rng.normal(0, 0.05):.3f} abs_alt: {enu[k, 2] + 412.0:.3f}]",
+                  f"[gb_yaw: {heading:.1f} gb_pitch: {math.degrees(a[k, 4]):.1f} gb_roll: 0.0]"]
+        out.append(f"{k + 1}\n{_srt_time(t0)} --> {_srt_time(t1)}\n"
+                   f"<font size=\"28\">FrameCnt: {k + 1}, DiffTime: {1000 / sim.fps:.0f}ms\n"
+                   f"2024-05-18 10:{k // int(60 * sim.fps):02d}:{(k / sim.fps) % 60:06.3f}\n"
+                   + " ".join(fields) + " </font>\n")
+    return "\n".join(out)
+
+
+def srt_per_second(sim: SimFlight, rng: np.random.Generator) -> str:
+    dur = sim.duration_s
+    n = int(math.ceil(dur - 1e-9))
+    a = sim.pose_at(np.arange(n, dtype=float))
+    lat, lon, _ = _geodetic(np.c_[a[:, :2], np.zeros(n)])
+    hlat, hlon = lat[0], lon[0]
+    out = []
+    for k in range(n):
+        out.append(f"{k + 1}\n{_srt_time(k)} --> {_srt_time(min(k + 1, dur))}\n"
+                   f"HOME({hlon:.4f},{hlat:.4f}) 2016.09.04 15:{k // 60:02d}:{k % 60:02d}\n"
+                   f"GPS({lon[k]:.4f},{lat[k]:.4f},16) BAROMETER:{a[k, 2] + rng.normal(0, 0.05):.1f}\n"
+                   f"ISO:100 Shutter:500 EV:0 Fnum:2.8\n")
+    return "\n".join(out)
+
+
+def csv_log(sim: SimFlight, rng: np.random.Generator, rate: float = 10.0, noise_m: float = 0.2) -> str:
+    t = np.arange(0, sim.duration_s - 1e-9, 1 / rate)
+    a = sim.pose_at(t)
+    enu = a[:, :3] + np.c_[rng.normal(0, noise_m, (len(t), 2)), np.zeros(len(t))]
+    lat, lon, _ = _geodetic(np.c_[enu[:, :2], np.zeros(len(t))])
+    rows = ["time_s,lat,lon,alt,heading_deg,gimbal_pitch_deg"]
+    for k in range(len(t)):
+        rows.append(f"{t[k]:.3f},{lat[k]:.7f},{lon[k]:.7f},{enu[k, 2]:.2f},"
+                    f"{(90.0 - math.degrees(a[k, 3])) % 360.0:.2f},{math.degrees(a[k, 4]):.2f}")
+    return "\n".join(rows) + "\n"
+
+
+# -- ULog (the format's definitions and data messages, as PX4 writes them) ----------------------
+_ULOG_MAGIC = b"ULog\x01\x12\x35"
+
+
+def _msg(kind: bytes, payload: bytes) -> bytes:
+    return struct.pack("<HB", len(payload), kind[0]) + payload
+
+
+def _quat(yaw_ned: float, pitch: float) -> list[float]:
+    """ZYX quaternion (w, x, y, z) of yaw about down, then pitch (nose up positive, FRD)."""
+    cy, sy = math.cos(yaw_ned / 2), math.sin(yaw_ned / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    return [cy * cp, -sy * sp, cy * sp, sy * cp]
+
+
+def ulog_bytes(sim: SimFlight, rng: np.random.Generator, lead_s: float = 5.0, rate: float = 50.0,
+               noise_m: float = 0.05, boot_us: int = 20_000_000) -> bytes:
+    t_video = np.arange(0, sim.duration_s - 1e-9, 1 / rate)
+    a = sim.pose_at(t_video)
+    ned = enu_to_ned(a[:, :3] + rng.normal(0, noise_m, (len(a), 3)))
+    yaw_ned = np.radians(90.0) - a[:, 3]
+    ts = (boot_us + (lead_s + t_video) * 1e6).astype(np.uint64)
+    topics = [
+        ("vehicle_local_position", "uint64_t timestamp;float x;float y;float z;float heading;double ref_lat;"
+                                   "double ref_lon;float ref_alt;",
+         lambda k: struct.pack("<Qffffddf", int(ts[k]), *ned[k], float(yaw_ned[k]), ORIGIN[0],
+                               ORIGIN[1], 412.0)),
+        ("vehicle_attitude", "uint64_t timestamp;float[4] q;",
+         lambda k: struct.pack("<Q4f", int(ts[k]), *_quat(float(yaw_ned[k]), 0.0))),
+        ("gimbal_device_attitude_status", "uint64_t timestamp;float[4] q;",
+         lambda k: struct.pack("<Q4f", int(ts[k]), *_quat(float(yaw_ned[k]), float(a[k, 4])))),
+    ]
+    out = bytearray(_ULOG_MAGIC + b"\x01" + struct.pack("<Q", boot_us))
+    out += _msg(b"B", bytes(40))    # flag bits: nothing incompatible, no appended data
+    for name, fmt, _ in topics:
+        out += _msg(b"F", f"{name}:{fmt}".encode())
+    info = b"char[6] sys_name"
+    out += _msg(b"I", bytes([len(info)]) + info + b"fixtur")
+    for i, (name, _, _) in enumerate(topics):
+        out += _msg(b"A", struct.pack("<BH", 0, i) + name.encode())
+    for k in range(len(ts)):
+        for i, (_, _, pack) in enumerate(topics):
+            out += _msg(b"D", struct.pack("<H", i) + pack(k))
+    return bytes(out)
+
+
+@dataclass
+class WrittenFlight:
+    video: Path
+    telemetry: Path
+    format: str              # the flights file's format field
+    home_xy: np.ndarray      # world xy of the log's home point
+    offset_s: float
+    trim_in_s: float
+
+
+def write_flight(sim: SimFlight, folder: Path, kind: str, seed: int = 0, video: Path | None = None) -> WrittenFlight:
+    """The MP4 (once per folder unless given) and one telemetry file of ``kind``."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    if video is None:
+        video = folder / "flight.mp4"
+        if not video.exists():
+            write_mp4(video, sim.frames, sim.fps)
+    first_xy = np.array([sim.poses[0].x, sim.poses[0].y])
+    if kind == "srt-frame":
+        p = folder / "flight_frame.SRT"
+        p.write_text(srt_per_frame(sim, rng))
+        lock_k = int(math.ceil(0.5 * sim.fps))     # the first fix is the home point
+        return WrittenFlight(video, p, "srt", np.array([sim.poses[lock_k].x, sim.poses[lock_k].y]), 0.0, 1.0)
+    if kind == "srt-second":
+        p = folder / "flight_second.SRT"
+        p.write_text(srt_per_second(sim, rng))
+        return WrittenFlight(video, p, "srt", first_xy, 0.0, 0.0)
+    if kind == "csv":
+        p = folder / "flight.csv"
+        p.write_text(csv_log(sim, rng))
+        return WrittenFlight(video, p, "csv", first_xy, 0.0, 0.0)
+    if kind == "ulog":
+        p = folder / "flight.ulg"
+        p.write_bytes(ulog_bytes(sim, rng))
+        return WrittenFlight(video, p, "ulog", np.zeros(2), 5.0, 0.0)
+    raise ValueError(f"unknown fixture kind {kind!r} (one of {', '.join(FORMATS)})")
+
+
+def flights_yaml(sim: SimFlight, written: dict[str, WrittenFlight], folder: Path, qa: list[dict] | None = None,
+                 trim_out_s: float = 0.0) -> Path:
+    """A flights file listing the written flights, the target at its true geodetic position."""
+    import yaml
+    lat, lon, _ = _geodetic(np.array([[sim.target[0], sim.target[1], 0.0]]))
+    flights = []
+    for fid, w in written.items():
+        flights.append({"id": fid, "video": str(Path(w.video).relative_to(folder)),
+                        "telemetry": str(Path(w.telemetry).relative_to(folder)), "format": w.format,
+                        "target": {"category": sim.category, "lat": float(lat[0]), "lon": float(lon[0]),
+                                   "alt": float(sim.target[2])},
+                        "offset_s": w.offset_s, "trim_in_s": w.trim_in_s, "trim_out_s": trim_out_s,
+                        "qa": qa if qa is not None else [
+                            {"category": "Attribute Recognition", "question": f"What colour is the {sim.category}?",
+                             "answer": "red"}]})
+    p = Path(folder) / "flights.yaml"
+    p.write_text(yaml.safe_dump({"name": "fixture-flights", "frames": {"width": 96, "height": 96},
+                                 "splits": {"val": 0.0, "test": 0.0}, "flights": flights}, sort_keys=False))
+    return p

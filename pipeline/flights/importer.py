@@ -1,0 +1,341 @@
+"""Each flight becomes one unit of the run folder, written in the layout the five stages write.
+
+A flight ``ID`` is the unit ``real-ID/t0`` (its one "target"), with
+
+- stage 1: its initial frame as the start view ``real-ID/t0/start0``;
+- stage 3: its terminal frame as the one selected endpoint ``real-ID/t0/c00``, reviewed by the pilot;
+- stage 4: the episode ``real-ID/t0/start0/e00`` in the unit's MCAP, with ``domain: real``, the
+  camera's intrinsics and the provenance (sha256 of each source, the parser, offset and trim);
+- stage 5: the QA from the pilot's sheet (or read off the terminal frame by the OCR backend), the
+  counterfactual on the initial frame, and the reviewers' QA decisions applied as stage 5 applies
+  them.
+
+So ``fgeqa review qa|episodes``, publish, ``verify``, ``export`` and ``train`` read a real flight
+as they read a simulated target. The stage-5 record is written last: it marks the flight imported,
+and its ``key`` (the flight's entry, the sources' hashes, the importer's code, the QA decisions
+about it) lets a rerun skip what did not change. A flight that fails leaves no record (and any
+earlier import of it is withdrawn, so the dataset never holds a flight the file no longer yields).
+Publishing then goes through ``pipeline.publish.publish``, as ``fgeqa run`` does.
+"""
+from __future__ import annotations
+
+import dataclasses
+import fcntl
+import hashlib
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..decisions import content_hash
+from ..files import sha256_file, write_atomic, write_json_atomic
+from ..geometry import Pose
+from ..run_folder import ENDPOINTS, INITIAL_VIEWS, QA, STAGE_FOLDERS, TRAJECTORIES, RunFolder
+from ..shards import Episode, ShardWriter
+from ..spec import CameraSpec, EnvironmentSpec, OutputSpec, ScenePlan, Spec
+from ..stage import CODE_VERSION, RunContext, Unit, source_digest
+from ..trajectory import HOVER_FRAMES, label_stop
+from ..views import pose_to_list, save_view
+from .align import align, decode_frames, output_camera, probe_video, source_hfov_deg
+from .config import FlightsFile, FlightSpec
+from .telemetry import FlightError
+
+DOMAIN = "real"
+SCENE_PREFIX = "real-"
+FLIGHTS_COPY = "flights.yaml"     # the flights file as imported, in the run folder
+CODE = ("pipeline.flights", "pipeline.trajectory", "pipeline.shards", "pipeline.geometry")
+
+
+def parsers():
+    from .csv import parse_csv
+    from .srt import parse_srt
+    from .ulog import parse_ulog
+    return {"srt": parse_srt, "ulog": parse_ulog, "csv": parse_csv}
+
+
+def unit_id(flight_id: str) -> str:
+    return f"{SCENE_PREFIX}{flight_id}/t0"
+
+
+def make_unit(uid: str, environment: str = DOMAIN) -> Unit:
+    return Unit(uid, ScenePlan(id=uid.split("/")[0], environment=environment, seed=0, n_targets=1), 0)
+
+
+def real_units(folder: RunFolder) -> list[Unit]:
+    """The imported flights of a run folder (publish adds them to a simulated run's targets)."""
+    out = []
+    for uid in folder.units(QA):
+        rec = folder.record(QA, uid) or {}
+        if rec.get("domain") == DOMAIN:
+            out.append(make_unit(uid, rec.get("environment", DOMAIN)))
+    return out
+
+
+@dataclass
+class FlightReport:
+    flight: str
+    status: str              # "imported" | "skipped" (unchanged since the last import) | "failed"
+    frames: int = 0
+    seconds: float = 0.0
+    message: str = ""
+
+
+@dataclass
+class ImportSummary:
+    reports: list[FlightReport] = field(default_factory=list)
+    published: dict = field(default_factory=dict)
+
+    def count(self, status: str) -> int:
+        return sum(r.status == status for r in self.reports)
+
+    def table(self) -> str:
+        lines = [f"{'flight':<24} {'status':<9} {'frames':>6} {'s':>6}  note"]
+        for r in self.reports:
+            lines.append(f"{r.flight:<24} {r.status:<9} {r.frames:>6} {r.seconds:>6.1f}  {r.message}")
+        lines.append(f"flights: {self.count('imported')} imported, {self.count('skipped')} skipped (unchanged), "
+                     f"{self.count('failed')} failed")
+        return "\n".join(lines)
+
+
+def _flight_key(ff: FlightsFile, f: FlightSpec, hashes: dict, decisions_digest: str) -> str:
+    return hashlib.sha256(json.dumps([CODE_VERSION, source_digest(CODE), dataclasses.asdict(f),
+                                      dataclasses.asdict(ff.frames), dataclasses.asdict(ff.checks),
+                                      ff.qa_generation, ff.counterfactual, hashes, decisions_digest],
+                                     sort_keys=True).encode()).hexdigest()
+
+
+def _withdraw(folder: RunFolder, uid: str) -> None:
+    """Remove a flight's records (the stage-5 one first), so it leaves the dataset."""
+    for stage in reversed(STAGE_FOLDERS):
+        folder.record_path(stage, uid).unlink(missing_ok=True)
+
+
+def _pilot_qa(f: FlightSpec, uid: str):
+    from annotators.base import QA as QAItem
+    return [QAItem(id=f"{uid}/c00/q{j}", category=q.category, question=q.question, answer=q.answer,
+                   reasoning=q.reasoning or "the pilot's sheet", evidence="") for j, q in enumerate(f.qa)]
+
+
+def _ocr_qa(rgb: np.ndarray, f: FlightSpec, uid: str, max_chars: int):
+    """A Text Recognition QA from the text the OCR reader finds at the terminal frame's centre."""
+    from annotators import ocr
+    from annotators.base import QA as QAItem
+    line = ocr.central_line(ocr.text_lines(ocr.read_text(rgb)), rgb.shape)
+    if line is None or not line.text.strip() or len(line.text.strip()) > max_chars:
+        return []
+    return [QAItem(id=f"{uid}/c00/ocr0", category="Text Recognition",
+                   question=f"What does the text on the {f.target.category} say?", answer=line.text.strip(),
+                   reasoning="read by the OCR backend on the terminal frame", evidence="text")]
+
+
+def _counterfactual(kind: str, rgb: np.ndarray, qa) -> dict:
+    """Whether the initial frame already answers the QA (then refining the view was not needed)."""
+    if kind == "none":
+        return {"ok": False, "failed": False, "reason": "not checked (counterfactual: none)", "source": "none"}
+    from annotators import ocr
+    if qa.category != "Text Recognition":
+        return {"ok": False, "failed": False, "reason": "the OCR backend judges Text Recognition only", "source": "ocr"}
+    readings = ocr.read_text(rgb)
+    hit = ocr.reads_answer(readings, qa.answer)
+    return {"ok": bool(hit), "failed": False, "source": "ocr",
+            "reason": "the answer is legible in the initial frame" if hit else "not legible in the initial frame",
+            "checks": {"reader": bool(hit), "read": " ".join(r.text for r in readings)[:200]}}
+
+
+def import_flight(ff: FlightsFile, f: FlightSpec, folder: RunFolder, key: str, hashes: dict, qa_decisions,
+                  max_answer_chars: int) -> int:
+    """Write one flight's unit; returns its frame count. Raises FlightError before any record."""
+    uid = unit_id(f.id)
+    t0 = time.perf_counter()
+    info = probe_video(ff.path(f.video))
+    tel = parsers()[f.format](ff.path(f.telemetry), f.altitude)
+    al = align(tel, f, ff.frames, ff.checks, info)
+    images = decode_frames(ff.path(f.video), al.times, ff.frames, info)
+    hfov, cam_source = source_hfov_deg(f, tel, info)
+    cam = output_camera(hfov, info, ff.frames)
+    poses = list(al.poses)
+    cmds, acts = label_stop(poses)          # the simulated episodes' labelling: stop ramp, then hover
+    poses += [poses[-1]] * HOVER_FRAMES
+    images += [images[-1]] * HOVER_FRAMES
+    states = np.array([p.state() for p in poses])
+    from ..stages.trajectories import trajectory_hash
+    path_len = float(np.linalg.norm(np.diff(states[:, :3], axis=0), axis=1).sum())
+    start_id, end_id = f"{uid}/start0", f"{uid}/c00"
+    eid = f"{start_id}/e00"
+    dist = float(np.linalg.norm(al.target - poses[-1].position))
+    d0 = float(np.linalg.norm(al.target - poses[0].position))
+    camera_meta = {"width": cam.width, "height": cam.height, "fov_deg": round(cam.fov_deg, 6),
+                   "K": [round(float(v), 6) for v in cam.intrinsics().ravel()], "source": cam_source,
+                   "source_hfov_deg": round(hfov, 6), "source_size": [info.width, info.height]}
+    provenance = {"sources": [{"role": "video", "path": f.video, "sha256": hashes["video"]},
+                              {"role": "telemetry", "path": f.telemetry, "sha256": hashes["telemetry"]}],
+                  "parser": tel.parser, "offset_s": f.offset_s, "trim_in_s": f.trim_in_s,
+                  "trim_out_s": round(float(al.times[-1]), 6), "altitude": tel.altitude_source,
+                  "attitude": al.attitude, "video_fps": info.fps, "telemetry": tel.notes,
+                  "home": list(tel.home) if tel.home else None}
+    meta = {"id": eid, "scene": uid.split("/")[0], "environment": f.environment, "target": uid,
+            "target_category": f.target.category, "start": start_id, "yaw_offset_deg": 0.0,
+            "endpoint": end_id, "perturbed": False, "perturbed_at": -1, "variant": "pilot",
+            "path_length_m": round(path_len, 6), "domain": DOMAIN, "flight": f.id, "camera": camera_meta,
+            "provenance": provenance}
+    # files first (each atomic), records after them, the stage-5 record last
+    start_rel = folder.unit_file(INITIAL_VIEWS, uid, "start0.jpg")
+    end_rel = folder.unit_file(ENDPOINTS, uid, "c00.jpg")
+    save_view(folder.path(INITIAL_VIEWS, start_rel), images[0])
+    render_sha = save_view(folder.path(ENDPOINTS, end_rel), images[-1])
+    mcap_rel = folder.unit_file(TRAJECTORIES, uid, suffix=".mcap")
+    mcap = folder.path(TRAJECTORIES, mcap_rel)
+    with ShardWriter(mcap, cam, ff.frames.fps) as w:
+        w.write_episode(Episode(meta=meta, frames=images, states=states, commands=cmds, actions=acts))
+    traj_sha = trajectory_hash(states, cmds, acts)
+
+    # -- QA: the pilot's sheet, else the OCR reader on the terminal frame; then the filters -----------
+    generated = _pilot_qa(f, uid) if f.qa else (_ocr_qa(images[-1], f, uid, max_answer_chars)
+                                                if ff.qa_generation == "ocr" else [])
+    source = "pilot" if f.qa else ff.qa_generation
+    kept, gen_rec, dropped = [], [], {}
+    for qa in generated:
+        content = content_hash(qa.question, qa.answer)
+        filters = {"self_consistency": {"ok": True, "failed": False, "source": source,
+                                        "reason": "the pilot's own answer" if f.qa else "read off the terminal frame"}}
+        d = qa_decisions.get(qa.id, content)
+        reviewer = source
+        if d is not None:
+            filters["human"] = dict(d)
+            reviewer = ",".join(d.get("reviewers", [])) or "human"
+        else:
+            filters["human"] = {"decision": "auto"}
+        gen_rec.append({"endpoint": end_id, "id": qa.id, "category": qa.category, "question": qa.question,
+                        "answer": qa.answer, "reasoning": qa.reasoning, "filters": dict(filters), "content": content})
+        if d is not None and d["decision"] == "reject":
+            dropped["rejected_by_reviewer"] = dropped.get("rejected_by_reviewer", 0) + 1
+            continue
+        answer = d["answer"] if d is not None and d["decision"] == "correct" and d.get("answer") else qa.answer
+        cf = _counterfactual(ff.counterfactual, images[0], dataclasses.replace(qa, answer=answer))
+        if cf["ok"]:
+            dropped["answerable_from_initial_view"] = dropped.get("answerable_from_initial_view", 0) + 1
+            continue
+        kept.append({"id": qa.id, "category": qa.category, "question": qa.question, "answer": answer,
+                     "reasoning": qa.reasoning, "evidence": qa.evidence, "reviewer": reviewer,
+                     "filters": dict(filters, counterfactual=cf)})
+
+    frames = len(images)
+    episode = dict(meta, frames=frames, trajectory_sha256=traj_sha)
+    common = {"unit": uid, "domain": DOMAIN, "environment": f.environment, "flight": f.id}
+    start_view = {"id": start_id, "pose": pose_to_list(poses[0]), "image": start_rel, "yaw_offset_deg": 0.0,
+                  "evidence": {"distance": round(d0, 6)}}
+    candidate = {"id": end_id, "index": 0, "pose": pose_to_list(poses[-1]), "image": end_rel,
+                 "render_sha256": render_sha, "reviewer": "pilot", "source": "terminal frame",
+                 "evidence": {"distance": round(dist, 6), "parts": {}}}
+    folder.write_record(INITIAL_VIEWS, uid, dict(common, key=key, views=[start_view],
+                                                 summary={"kept": 1}))
+    folder.write_record(ENDPOINTS, uid, dict(common, key=key, candidates=[candidate], selected=[0],
+                                             summary={"kept": 1}))
+    folder.write_record(TRAJECTORIES, uid, dict(common, key=key, episodes=[episode], mcap=mcap_rel,
+                                                sha256=sha256_file(mcap),
+                                                timing={"import_s": time.perf_counter() - t0},
+                                                summary={"kept": 1, "frames": frames, "dropped": {}}))
+    folder.write_record(QA, uid, dict(common, key=key, qa={eid: kept}, generated=gen_rec, failures=[],
+                                      summary={"kept": len(kept), "dropped": dropped, "failed": 0}))
+    return frames
+
+
+def _is_simulated_run(folder: RunFolder) -> bool:
+    return any(not u.startswith(SCENE_PREFIX) for u in folder.units(TRAJECTORIES))
+
+
+def run_spec(ff: FlightsFile, folder: RunFolder, first_camera) -> tuple[Spec, bool]:
+    """The spec publish runs under: the simulated run's own when RUN holds one (a mixed run),
+    else one made from the flights file."""
+    from ..spec import GenericVQASpec, SpecError, load_spec
+    if _is_simulated_run(folder) and folder.spec_path.is_file():
+        try:
+            return load_spec(folder.spec_path), True
+        except SpecError as e:
+            from ..errors import UserError
+            raise UserError(str(e)) from None
+    cam = first_camera or CameraSpec(width=ff.frames.width, height=ff.frames.height)
+    spec = Spec(name=ff.name, seed=ff.seed, environments=(EnvironmentSpec(DOMAIN),), camera=cam,
+                splits=ff.splits, output=OutputSpec(episodes_per_shard=ff.episodes_per_shard, fps=ff.frames.fps),
+                generic_vqa=ff.generic_vqa if ff.generic_vqa.json else GenericVQASpec())
+    return dataclasses.replace(spec, base_dir=ff.base_dir), False
+
+
+def import_flights(ff: FlightsFile, out: str | Path, progress: bool = True, publish_run: bool = True) -> ImportSummary:
+    from tqdm import tqdm
+
+    from ..decisions import load
+    from ..publish import Publish, publish
+    from ..runner import RunLocked
+    from ..world.scene import MAX_ANSWER_CHARS
+    folder = RunFolder(out)
+    folder.root.mkdir(parents=True, exist_ok=True)
+    lock = open(folder.lock_path, "w")
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        lock.close()
+        raise RunLocked(f"{folder.root}: another fgeqa run or import is using this folder") from None
+    summary = ImportSummary()
+    try:
+        mixed = _is_simulated_run(folder)
+        if mixed:   # a simulated run's frames have its camera's size: the real ones are made to match
+            from ..spec import load_spec
+            c = load_spec(folder.spec_path).camera
+            ff = dataclasses.replace(ff, frames=dataclasses.replace(ff.frames, width=c.width, height=c.height))
+        qa_decisions = load(folder.root, "qa")
+        bar = tqdm(ff.flights, desc="import flights", unit="flight", disable=not progress)
+        for f in bar:
+            uid = unit_id(f.id)
+            t0 = time.perf_counter()
+            hashes = {"video": sha256_file(ff.path(f.video)), "telemetry": sha256_file(ff.path(f.telemetry))}
+            key = _flight_key(ff, f, hashes, qa_decisions.digest(uid))
+            rec = folder.record(QA, uid)
+            if rec is not None and rec.get("key") == key and all(
+                    (folder.record(s, uid) or {}).get("key") == key for s in (INITIAL_VIEWS, ENDPOINTS, TRAJECTORIES)):
+                summary.reports.append(FlightReport(f.id, "skipped", sum(e["frames"] for e in folder.record(
+                    TRAJECTORIES, uid)["episodes"]), 0.0, "unchanged since the last import"))
+                continue
+            _withdraw(folder, uid)
+            try:
+                n = import_flight(ff, f, folder, key, hashes, qa_decisions, MAX_ANSWER_CHARS)
+            except FlightError as e:
+                _withdraw(folder, uid)
+                summary.reports.append(FlightReport(f.id, "failed", 0, time.perf_counter() - t0, str(e)))
+                continue
+            summary.reports.append(FlightReport(f.id, "imported", n, time.perf_counter() - t0))
+        write_atomic(folder.root / FLIGHTS_COPY, _flights_yaml(ff))
+        if publish_run:
+            units = real_units(folder)
+            first = next((folder.record(TRAJECTORIES, u.id)["episodes"][0]["camera"] for u in units), None)
+            cam = CameraSpec(width=first["width"], height=first["height"], fov_deg=first["fov_deg"]) if first else None
+            spec, mixed = run_spec(ff, folder, cam)
+            ctx = RunContext(spec, folder.root)
+            if mixed:
+                from ..stage import units_of
+                units = units_of(spec) + units
+            summary.published = publish(ctx, units, Publish()) if units else {}
+            write_json_atomic(folder.root / "import_report.json",
+                              {"flights": [dataclasses.asdict(r) for r in summary.reports], "mixed": mixed})
+    finally:
+        fcntl.flock(lock, fcntl.LOCK_UN)
+        lock.close()
+    return summary
+
+
+def _flights_yaml(ff: FlightsFile) -> str:
+    import yaml
+    d = dataclasses.asdict(ff)
+    d.pop("base_dir")
+    return yaml.safe_dump(d, sort_keys=True)
+
+
+def poses_of(folder: RunFolder, flight_id: str) -> list[Pose]:
+    """The imported poses of one flight (as its stage-4 recording stores them)."""
+    from ..shards import ShardReader
+    uid = unit_id(flight_id)
+    rec = folder.record(TRAJECTORIES, uid)
+    with ShardReader(folder.path(TRAJECTORIES, rec["mcap"])) as r:
+        return r.episode(rec["episodes"][0]["id"], images=False).poses()
