@@ -6,7 +6,8 @@ import argparse
 TRAIN_HELP = """\
 Train the compact ScoutVLA on a run's manifest, one stage per call.
 
-  stage 1: everything trainable, flow-matching loss only
+  stage 1: everything trainable, flow-matching loss only; with --init (e.g. a simulation
+           checkpoint on a real run, the paper's sim-to-real step) the action expert only
   stage 2: base frozen, 3 action batches (action expert only, knowledge insulation) for every
            language batch (rank-16 LoRA + LMAdapter at 2.5x lr, next-token loss on the short answer)
 
@@ -26,7 +27,8 @@ def register(subparsers) -> None:
     p.add_argument("manifest", help="run folder or its manifest.json")
     p.add_argument("--stage", type=int, choices=(1, 2), required=True)
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--init", help="checkpoint folder to start from (required for stage 2)")
+    p.add_argument("--init", help="checkpoint folder to start from (required for stage 2; with stage 1 it "
+                   "fine-tunes the action expert only)")
     p.add_argument("--steps", type=int, help="optimiser steps (default: train.steps of the config)")
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
     p.add_argument("--config", help="YAML overriding config fields by section (model:, data:, train:)")

@@ -76,11 +76,13 @@ def step_generator(seed: int, step: int, rank: int) -> torch.Generator:
 
 
 # ---- parameter sets -------------------------------------------------------------------------
-def param_sets(model: ScoutVLA, stage: int, lora: bool, ki: bool, lm_adapter: bool) -> dict[str, dict]:
-    """For each step kind: {group name: [param names]}; groups differ in learning-rate multiplier."""
+def param_sets(model: ScoutVLA, stage: int, lora: bool, ki: bool, lm_adapter: bool,
+               action_only: bool = False) -> dict[str, dict]:
+    """For each step kind: {group name: [param names]}; groups differ in learning-rate multiplier.
+    ``action_only``: stage 1 from a checkpoint (sim-to-real) trains the action expert alone."""
     names = [n for n, _ in model.named_parameters()]
     if stage == 1:
-        return {"all": {"base": names}}
+        return {"all": {"base": [n for n in names if is_action_param(n)] if action_only else names}}
     action = [n for n in names if is_action_param(n)]
     adapter = [n for n in names if is_adapter_param(n)] if lm_adapter else []
     if lora:
@@ -266,7 +268,8 @@ def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | P
             dist.broadcast(p.data, 0)
     model.to(device)
 
-    sets = param_sets(model, tc.stage, tc.lora, tc.knowledge_insulation, cfg.model.lm_adapter)
+    sets = param_sets(model, tc.stage, tc.lora, tc.knowledge_insulation, cfg.model.lm_adapter,
+                      action_only=tc.stage == 1 and init is not None)
     params = dict(model.named_parameters())
     peak = tc.lr if tc.stage == 1 else tc.stage2_lr
     mult = {"base": 1.0, "shared": 1.0, "adapter": tc.lm_adapter_lr_mult}

@@ -45,6 +45,7 @@ class RunStats:
     question_categories: dict[str, int] = field(default_factory=dict)
     splits: dict[str, int] = field(default_factory=dict)
     path_lengths_m: list[float] = field(default_factory=list)
+    path_lengths_by_domain: dict[str, list[float]] = field(default_factory=dict)   # "sim" | "real"
 
     def answer_lengths(self, which: str) -> list[int]:
         answers = self.qa_answers if which == "qa" else self.vqa_answers
@@ -94,6 +95,7 @@ def collect(run: str | os.PathLike) -> RunStats:
         if "path_length_m" in e:
             try:
                 st.path_lengths_m.append(float(e["path_length_m"]))
+                st.path_lengths_by_domain.setdefault(e.get("domain", "sim"), []).append(st.path_lengths_m[-1])
             except (TypeError, ValueError):
                 raise ExportError(f"{mpath}: episodes[{i}].path_length_m: not a number ({e['path_length_m']!r})") from None
         for j, qa in enumerate(e.get("qa") or []):
@@ -170,6 +172,9 @@ def markdown(st: RunStats) -> str:
           [(k, f"{v} ({100 * v / n:.1f}%)") for k, v in st.environments.items()])
     table("(f) Trajectory length (m)", ("length (m)", "episodes"), _traj_bins(st.path_lengths_m),
           _summary(st.path_lengths_m))
+    if len(st.path_lengths_by_domain) > 1 or "real" in st.path_lengths_by_domain:
+        table("(f) Trajectory length by domain (m)", ("domain", "episodes: mean, median, range"),
+              [(d, _summary(v)) for d, v in sorted(st.path_lengths_by_domain.items())])
     table("(g) Episodes per target category", ("target category", "episodes (share)"),
           [(k, f"{v} ({100 * v / n:.1f}%)") for k, v in st.target_categories.items()])
     nq = max(1, len(st.qa_answers))
@@ -244,7 +249,16 @@ def draw(st: RunStats, path: Path) -> None:
     if st.path_lengths_m:
         x = np.asarray(st.path_lengths_m)
         nb = min(30, max(5, int(np.sqrt(len(x)) * 2)))
-        ax.hist(x, bins=nb, color=green, edgecolor="white")
+        doms = sorted(st.path_lengths_by_domain)
+        if len(doms) > 1 or doms == ["real"]:   # the paper's Fig. 5f/g: real and simulated side by side
+            colours = {"sim": green, "real": orange}
+            ax.hist([st.path_lengths_by_domain[d] for d in doms], bins=np.histogram_bin_edges(x, nb),
+                    color=[colours.get(d, purple) for d in doms], edgecolor="white",
+                    label=[f"{d} (n={len(st.path_lengths_by_domain[d])}, mean "
+                           f"{np.mean(st.path_lengths_by_domain[d]):.1f} m)" for d in doms])
+            ax.legend(loc="upper left", fontsize=9)
+        else:
+            ax.hist(x, bins=nb, color=green, edgecolor="white")
         ax.axvline(x.mean(), color="black", ls="--", lw=1)
         ax.text(0.97, 0.95, f"n={len(x)}\nmean {x.mean():.1f} m (dashed)\nmedian {np.median(x):.1f} m",
                 transform=ax.transAxes, **note)

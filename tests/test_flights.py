@@ -1,0 +1,244 @@
+"""Real flights: conventions, the parsers, import of fixtures flown in the simulation, bad input,
+resumption, and stage-1 fine-tuning from a checkpoint on the imported run."""
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.flights import fixtures
+from pipeline.flights.config import FlightsError, load_flights
+from pipeline.flights.importer import import_flights, poses_of, unit_id
+from pipeline.flights.srt import parse_srt
+from pipeline.flights.telemetry import (FlightError, compass_to_yaw, geodetic_to_enu, ned_to_enu, ned_yaw_to_yaw,
+                                        quat_to_yaw_pitch)
+from pipeline.run_folder import QA, TRAJECTORIES, RunFolder
+from pipeline.verify import verify_run
+
+# How close an import must come to the simulated poses it was written from (metres; degrees),
+# per format, given the quantisation and noise ``pipeline.flights.fixtures`` puts into each log:
+# mean and max position error, max yaw and gimbal pitch error (None: the log has no attitude and the
+# camera is aimed at the target, so yaw follows the 11 m quantised GPS: not compared).
+TOLERANCE = {"srt_frame": (0.6, 1.5, 0.5, 0.5),      # 0.3 m GPS noise, the home point one noisy fix
+             "srt_second": (5.0, 10.0, None, None),  # 4-decimal GPS (11 m x 7.5 m here), 1 Hz
+             "ulog": (0.15, 0.3, 0.1, 0.1),          # 5 cm noise at 50 Hz
+             "csv": (0.4, 0.8, 0.1, 0.1)}            # 0.2 m noise at 10 Hz
+
+
+def test_yaw_and_frame_conventions():
+    # compass: north (0) is +y, i.e. 90 degrees CCW from east; east (90) is +x; west (270) is 180
+    assert compass_to_yaw(0.0) == pytest.approx(math.pi / 2)
+    assert compass_to_yaw(90.0) == pytest.approx(0.0)
+    assert abs(compass_to_yaw(270.0)) == pytest.approx(math.pi)
+    assert compass_to_yaw(-110.4) == pytest.approx(math.radians(200.4 - 360))
+    assert ned_yaw_to_yaw(math.pi / 2) == pytest.approx(0.0)           # NED yaw 90 deg: facing east
+    assert ned_to_enu([[1.0, 2.0, -3.0]]).tolist() == [[2.0, 1.0, 3.0]]  # north 1, east 2, 3 up
+    yaw, pitch = quat_to_yaw_pitch(fixtures._quat(math.pi / 2, math.radians(-20)))
+    assert yaw[0] == pytest.approx(0.0, abs=1e-9) and pitch[0] == pytest.approx(math.radians(-20))
+    e = geodetic_to_enu([47.0 + 1e-4], [8.0], [5.0], 47.0, 8.0)[0]      # 1e-4 degrees north: ~11.1 m
+    assert e[0] == pytest.approx(0.0, abs=1e-6) and e[1] == pytest.approx(11.12, abs=0.02)
+    assert e[2] == pytest.approx(5.0, abs=0.01)
+
+
+def test_srt_parses_by_name_tolerantly(tmp_path):
+    p = tmp_path / "a.SRT"
+    p.write_text(
+        "1\n00:00:00,000 --> 00:00:00,033\n<font size=\"28\">SrtCnt : 1, DiffTime : 33ms\n2024-01-01 10:00:00.000\n"
+        "[iso : 100] [latitude : 0.000000] [longtitude : 0.000000] [rel_alt: 1.0 abs_alt: 400.0]</font>\n\n"
+        "2\n00:00:00,033 --> 00:00:00,066\n<font size=\"28\">SrtCnt : 2, DiffTime : 33ms\n2024-01-01 10:00:00.033\n"
+        "[focal_len : 240] [longtitude : 8.500000] [latitude:47.400000] [rel_alt : 12.5 abs_alt: 412.0]"
+        " [iso: 100]</font>\n")
+    tel = parse_srt(p)
+    assert tel.parser == "srt/per-frame" and len(tel) == 1 and tel.notes["cues_before_gps_lock"] == 1
+    assert tel.lat[0] == 47.4 and tel.lon[0] == 8.5 and tel.up[0] == 12.5
+    assert tel.focal_35mm == 24.0 and tel.yaw is None            # x10 scale undone; no gb_yaw: aimed at target
+    p.write_text("1\n00:00:00,000 --> 00:00:01,000\nHOME(8.5000,47.4000) 2016.09.04 15:00:00\n"
+                 "GPS(8.5001,47.4001,16) BAROMETER:3.4\nISO:100 Shutter:500 EV:0 Fnum:2.8\n")
+    tel = parse_srt(p)
+    assert tel.parser == "srt/per-second" and tel.home == (47.4, 8.5) and tel.up[0] == 3.4
+    p.write_text("1\n00:00:00,000 --> 00:00:01,000\nHOME(8.5000,47.4000) 2016.09.04 15:00:00\n"
+                 "GPS(8.5001,47.4001,16)\n")
+    with pytest.raises(FlightError, match=r"a.SRT: cue 1 \(00:00:00.000\): missing field 'barometer'"):
+        parse_srt(p)
+
+
+def test_flights_file_errors_name_file_and_field(tmp_path):
+    (tmp_path / "v.mp4").write_bytes(b"")
+    p = tmp_path / "f.yaml"
+    p.write_text("flights:\n  - {id: a, video: v.mp4, telemetry: missing.srt, format: srt, target: {category: car, lat: 1, lon: 2}}\n")
+    with pytest.raises(FlightsError, match=r"f.yaml: flights\[0\].telemetry: no such file 'missing.srt'"):
+        load_flights(p)
+    p.write_text("flights:\n  - {id: a, video: v.mp4, telemetry: v.mp4, format: kml, target: {category: car, lat: 1, lon: 2}}\n")
+    with pytest.raises(FlightsError, match=r"flights\[0\].format: must be one of srt, ulog, csv"):
+        load_flights(p)
+    p.write_text("flights:\n  - {id: a, video: v.mp4, telemetry: v.mp4, format: csv, target: {category: car, lat: north}}\n")
+    with pytest.raises(FlightsError, match=r"flights\[0\].target.lat: expected a number"):
+        load_flights(p)
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return fixtures.simulate()
+
+
+@pytest.fixture(scope="module")
+def imported(sim, tmp_path_factory):
+    root = tmp_path_factory.mktemp("flights")
+    written = {k.replace("-", "_"): fixtures.write_flight(sim, root / "in", k) for k in fixtures.FORMATS}
+    ff = fixtures.flights_yaml(sim, written, root / "in")
+    summary = import_flights(load_flights(ff), root / "run", progress=False)
+    return root, written, summary
+
+
+def test_each_format_gives_back_the_simulated_poses(sim, imported):
+    root, written, summary = imported
+    assert summary.count("imported") == 4, summary.table()
+    folder = RunFolder(root / "run")
+    for fid, w in written.items():
+        got = np.array([[p.x, p.y, p.z, p.yaw, p.pitch] for p in poses_of(folder, fid)])
+        got = got[:-3]          # the hover frames the stop labelling appends
+        t = w.trim_in_s + np.arange(len(got)) / 10.0
+        want = sim.pose_at(t)
+        want[:, :2] -= w.home_xy
+        err = np.linalg.norm(got[:, :3] - want[:, :3], axis=1)
+        mean_m, max_m, yaw_deg, pitch_deg = TOLERANCE[fid]
+        assert err.mean() < mean_m and err.max() < max_m, (fid, err.mean(), err.max())
+        if yaw_deg is not None:
+            dyaw = np.degrees(np.abs((got[:, 3] - want[:, 3] + np.pi) % (2 * np.pi) - np.pi))
+            assert dyaw.max() < yaw_deg and np.degrees(np.abs(got[:, 4] - want[:, 4])).max() < pitch_deg, fid
+
+
+def test_episodes_are_published_like_simulated_ones(imported):
+    root, written, _ = imported
+    problems, summary = verify_run(root / "run")
+    assert not problems, problems
+    m = json.loads((root / "run" / "manifest.json").read_text())
+    assert m["domains"] == {"real": 4}
+    by_flight = {e["flight"]: e for e in m["episodes"]}
+    e = by_flight["srt_frame"]
+    assert e["domain"] == "real" and e["qa"][0]["answer"] == "red"
+    prov = e["provenance"]
+    from pipeline.files import sha256_file
+    assert prov["sources"][1]["sha256"] == sha256_file(written["srt_frame"].telemetry)
+    assert prov["parser"] == "srt/per-frame" and prov["trim_in_s"] == 1.0 and prov["offset_s"] == 0.0
+    assert e["camera"]["source"] == "SRT focal_len" and e["camera"]["source_hfov_deg"] == pytest.approx(73.74, abs=0.01)
+    assert by_flight["ulog"]["provenance"]["offset_s"] == 5.0
+    assert by_flight["srt_second"]["provenance"]["attitude"].startswith("aimed at the target")
+    # the stop flag and the actions are those of the simulated labelling: ramp to 1, hover at the end
+    from pipeline.shards import ShardReader
+    with ShardReader(root / "run" / m["shards"][0]["path"]) as r:
+        ep = r.episode(e["id"], images=False)
+    assert ep.actions[-4:, 6].tolist() == [1.0] * 4 and ep.actions[0, 6] == 0.0
+    assert np.allclose(ep.commands[-3:], 0.0)
+
+
+def test_rerun_skips_unchanged_flights_and_reimports_a_changed_one(imported):
+    root, written, _ = imported
+    ff_path = root / "in" / "flights.yaml"
+    s = import_flights(load_flights(ff_path), root / "run", progress=False)
+    assert (s.count("skipped"), s.count("imported"), s.count("failed")) == (4, 0, 0)
+    text = ff_path.read_text()
+    ff_path.write_text(text.replace("trim_out_s: 0.0", "trim_out_s: 4.0", 1))
+    try:
+        s = import_flights(load_flights(ff_path), root / "run", progress=False)
+        assert (s.count("skipped"), s.count("imported")) == (3, 1)
+    finally:
+        ff_path.write_text(text)
+        import_flights(load_flights(ff_path), root / "run", progress=False)
+
+
+def _bad_copy(root: Path, written, fid: str, name: str, mutate) -> Path:
+    """A flights file with one flight whose input ``mutate`` damaged."""
+    import yaml
+    d = root / f"bad-{name}"
+    shutil.copytree(root / "in", d)
+    data = yaml.safe_load((d / "flights.yaml").read_text())
+    flight = next(f for f in data["flights"] if f["id"] == fid)
+    data["flights"] = [flight]
+    mutate(d, flight)
+    (d / "flights.yaml").write_text(yaml.safe_dump(data))
+    return d / "flights.yaml"
+
+
+def _drop_cues(path: Path, keep) -> None:
+    blocks = path.read_text().strip().split("\n\n")
+    path.write_text("\n\n".join(b for i, b in enumerate(blocks) if keep(i)) + "\n")
+
+
+def _edit_csv(path: Path, row: int, col: int, value: str) -> None:
+    lines = path.read_text().splitlines()
+    cells = lines[row].split(",")
+    cells[col] = value
+    lines[row] = ",".join(cells)
+    path.write_text("\n".join(lines) + "\n")
+
+
+BAD = {
+    # name: (flight, mutate, what the one message must name)
+    "gap": ("srt_frame", lambda d, f: _drop_cues(d / "flight_frame.SRT", lambda i: not 40 <= i < 70),
+            [r"flight_frame.SRT: cue 40 \(00:00:02.600\) to cue 71 \(00:00:04.667\): telemetry gap of 2.067 s",
+             "max_gap_s"]),
+    "jump": ("csv", lambda d, f: _edit_csv(d / "flight.csv", 20, 1, "47.39900"),
+             [r"flight.csv: row 21 \(00:00:01.900\): position: jumps", "max_speed_mps"]),
+    "duration": ("srt_second", lambda d, f: _drop_cues(d / "flight_second.SRT", lambda i: i < 3),
+                 [r"flight_second.SRT: duration: the SRT lasts 3.000 s, the video .*flight.mp4 6.000 s"]),
+    "before_lock": ("srt_frame", lambda d, f: f.update(trim_in_s=0.0),
+                    [r"flight_frame.SRT: cue 8 \(00:00:00.467\): latitude/longitude: 0, 0 fix \(before GPS lock\)",
+                     "trim_in_s to at least 0.533"]),
+    "truncated_video": ("csv", lambda d, f: (d / "flight.mp4").write_bytes((d / "flight.mp4").read_bytes()[:4000]),
+                        [r"flight.mp4: (unreadable video|video ends at|video unreadable at)"]),
+    "missing_field": ("csv", lambda d, f: _edit_csv(d / "flight.csv", 5, 4, ""),
+                      [r"flight.csv: row 6: missing field 'heading_deg'"]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_input_is_reported_and_the_flight_skipped(imported, case):
+    root, written, _ = imported
+    fid, mutate, patterns = BAD[case]
+    ff = _bad_copy(root, written, fid, case, mutate)
+    out = root / f"run-{case}"
+    s = import_flights(load_flights(ff), out, progress=False)
+    assert s.count("failed") == 1 and s.count("imported") == 0, s.table()
+    msg = s.reports[0].message
+    import re
+    for pat in patterns:
+        assert re.search(pat, msg), (case, msg)
+    folder = RunFolder(out)
+    assert folder.record(QA, unit_id(fid)) is None and folder.record(TRAJECTORIES, unit_id(fid)) is None
+    assert not (out / "manifest.json").exists()
+
+
+def test_cli_import_and_summary(imported, tmp_path):
+    from tests.conftest import fgeqa
+    root, _, _ = imported
+    r = fgeqa("import", "flights", str(root / "in" / "flights.yaml"), "--out", str(tmp_path / "run"), "--quiet")
+    assert "flights: 4 imported, 0 skipped (unchanged), 0 failed" in r.stdout
+    r = fgeqa("verify", str(tmp_path / "run"))
+    assert "4 episodes" in r.stdout and "OK" in r.stdout
+
+
+def test_stage1_init_trains_the_action_expert_only(imported, tmp_path):
+    """Sim-to-real: a checkpoint trained on simulated episodes, fine-tuned on the real run."""
+    import yaml
+    from safetensors.torch import load_file
+
+    from tests.conftest import fgeqa
+    from tests.synthetic_run import make_run
+    from train.config import tiny_config
+    from train.model import is_action_param
+    root, _, _ = imported
+    sim_run = make_run(tmp_path / "sim", n_episodes=4, frames=16)
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(yaml.safe_dump(json.loads(json.dumps(tiny_config(steps=2, save_every=2).to_dict()))))
+    fgeqa("train", str(sim_run), "--stage", "1", "--out", str(tmp_path / "sim-ckpt"), "--config", str(cfg), "--quiet")
+    fgeqa("train", str(root / "run"), "--stage", "1", "--init", str(tmp_path / "sim-ckpt"), "--out",
+          str(tmp_path / "real-ckpt"), "--config", str(cfg), "--quiet")
+    a = load_file(str(tmp_path / "sim-ckpt" / "model.safetensors"))
+    b = load_file(str(tmp_path / "real-ckpt" / "model.safetensors"))
+    changed = {n for n in a if not np.array_equal(a[n].numpy(), b[n].numpy())}
+    assert changed and all(is_action_param(n) for n in changed), sorted(changed)[:5]
