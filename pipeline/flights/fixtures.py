@@ -257,3 +257,22 @@ def flights_yaml(sim: SimFlight, written: dict[str, WrittenFlight], folder: Path
     p.write_text(yaml.safe_dump({"name": "fixture-flights", "frames": {"width": 96, "height": 96},
                                  "splits": {"val": 0.0, "test": 0.0}, "flights": flights}, sort_keys=False))
     return p
+
+
+def main(argv=None) -> int:
+    """``python -m pipeline.flights.fixtures OUT``: one simulated flight in every format, and its
+    flights file (the README's worked example)."""
+    import argparse
+    ap = argparse.ArgumentParser(prog="python -m pipeline.flights.fixtures", description=main.__doc__)
+    ap.add_argument("out", help="folder for the MP4, the four logs and flights.yaml")
+    ap.add_argument("--spec", default="manifests/smoke.yaml", help="the dataset spec whose first target is flown to")
+    args = ap.parse_args(argv)
+    sim = simulate(args.spec)
+    out = Path(args.out)
+    written = {k.replace("-", "_"): write_flight(sim, out, k) for k in FORMATS}
+    print(flights_yaml(sim, written, out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
