@@ -242,3 +242,37 @@ def test_stage1_init_trains_the_action_expert_only(imported, tmp_path):
     b = load_file(str(tmp_path / "real-ckpt" / "model.safetensors"))
     changed = {n for n in a if not np.array_equal(a[n].numpy(), b[n].numpy())}
     assert changed and all(is_action_param(n) for n in changed), sorted(changed)[:5]
+
+    # open loop on the real episodes: the stage-1 model against the pilot, then a stage-2 one answering
+    fgeqa("eval", str(root / "run"), "--policy", str(tmp_path / "real-ckpt"), "--open-loop", "--split", "all",
+          "--domain", "real", "--every", "5", "--out", str(tmp_path / "ol1"), "--quiet")
+    m1 = json.loads((tmp_path / "ol1" / "open_loop.json").read_text())
+    assert m1["episodes"] == 4 and m1["qa"] is None
+    assert all(np.isfinite(v) for v in m1["action"].values()) and m1["action"]["translation_m"] > 0
+    fgeqa("train", str(root / "run"), "--stage", "2", "--init", str(tmp_path / "real-ckpt"), "--out",
+          str(tmp_path / "real-ckpt2"), "--config", str(cfg), "--quiet")
+    r = fgeqa("eval", str(root / "run"), "--policy", str(tmp_path / "real-ckpt2"), "--open-loop", "--split", "all",
+              "--every", "10", "--out", str(tmp_path / "ol2"), "--quiet")
+    m2 = json.loads((tmp_path / "ol2" / "open_loop.json").read_text())
+    assert m2["qa"]["items"] == 4 and len(m2["answers"]) == 4 and 1.0 <= m2["qa"]["qas"] <= 5.0
+    assert "QA on terminal frames: 4 items" in r.stdout
+
+
+def test_mixed_run_publishes_real_beside_simulated(smoke_run, imported, tmp_path):
+    """Flights imported into a simulated run: one manifest, both domains, and a rerun of the spec keeps them."""
+    from tests.conftest import fgeqa
+    root, _, _ = imported
+    run = tmp_path / "mixed"
+    shutil.copytree(smoke_run, run)
+    sim_eps = len(json.loads((run / "manifest.json").read_text())["episodes"])
+    fgeqa("import", "flights", str(root / "in" / "flights.yaml"), "--out", str(run), "--quiet")
+    m = json.loads((run / "manifest.json").read_text())
+    assert m["domains"] == {"real": 4, "sim": sim_eps}
+    real = [e for e in m["episodes"] if e["domain"] == "real"]
+    assert {e["camera"]["width"] for e in real} == {m["camera"]["width"]}   # frames at the run's camera size
+    assert not verify_run(run)[0]
+    fgeqa("run", str(run / "spec.yaml"), "--out", str(run), "--quiet")
+    assert json.loads((run / "manifest.json").read_text())["domains"] == {"real": 4, "sim": sim_eps}
+    r = fgeqa("stats", str(run), "--out", str(tmp_path / "stats.png"))
+    assert "(f) Trajectory length by domain" in r.stdout and "| real | n = 4" in r.stdout
+    fgeqa("export", "lerobot", str(run), str(tmp_path / "lr"), "--quiet")

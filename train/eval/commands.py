@@ -49,6 +49,12 @@ def register(subparsers) -> None:
                    help="torch CPU threads for checkpoint policies (default 1: a batch of one is fastest so)")
     p.add_argument("--plots", type=int, default=4, help="items in the trajectory plot (default 4)")
     p.add_argument("--gif", type=int, default=2, help="items in the rollout GIF (default 2; 0 = none)")
+    p.add_argument("--open-loop", action="store_true",
+                   help="no simulator (real flights): compare one CKPT_DIR's actions with the recorded ones frame by "
+                        "frame, and answer each kept QA on the terminal frame (train/eval/open_loop.py)")
+    p.add_argument("--domain", choices=("", "real", "sim"), default="",
+                   help="(open loop) only episodes of this domain (default: all)")
+    p.add_argument("--every", type=int, default=1, help="(open loop) every N-th frame (default 1)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_eval)
 
@@ -75,6 +81,8 @@ def run_eval(args) -> int:
     texts = policy_values(args.policy)
     if not texts:
         raise UserError("--policy: no policy given")
+    if args.open_loop:
+        return _run_open_loop(args, texts)
     if any(split_policy(t)[1] not in BASELINES for t in texts):
         import torch
         torch.set_num_threads(args.threads)
@@ -89,4 +97,24 @@ def run_eval(args) -> int:
     out = write_report(result, args.out)
     print(table1(result.metrics))
     print(f"fgeqa eval: reports in {out}")
+    return 0
+
+
+def _run_open_loop(args, texts: list[str]) -> int:
+    from pathlib import Path
+
+    from pipeline.errors import UserError
+    from pipeline.manifest import ManifestError
+
+    from .open_loop import open_loop, report, write
+    if len(texts) != 1 or not Path(texts[0]).is_dir():
+        raise UserError("--policy: --open-loop takes one checkpoint folder (a `fgeqa train` output)")
+    try:
+        metrics = open_loop(args.run, texts[0], split=args.split, domain=args.domain, every=args.every,
+                            device=args.device, progress=not args.quiet)
+    except (ManifestError, ValueError) as e:
+        raise UserError(f"{args.run}: {e}") from None
+    out = write(metrics, args.out)
+    print(report(metrics))
+    print(f"fgeqa eval --open-loop: reports in {out}")
     return 0
