@@ -8,24 +8,13 @@ frames (10 Hz) and source frames decoded per second of import, per format.
 """
 from __future__ import annotations
 
-import platform
-import subprocess
 import tempfile
 import time
 from pathlib import Path
 
 from pipeline.geometry import Camera
 
-
-def cpu_name() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-        for line in out.splitlines():
-            if line.startswith("Model name"):
-                return line.split(":", 1)[1].strip()
-    except (OSError, subprocess.CalledProcessError):
-        pass
-    return platform.processor() or "unknown CPU"
+from .legibility import cpu_model
 
 
 def main() -> str:
@@ -52,7 +41,7 @@ def main() -> str:
             r = s.reports[0]
             src = int(round((len(sim.poses) / sim.fps - flight["trim_in_s"]) * sim.fps))
             rows.append((flight["id"], r.status, r.frames, src, dt))
-    lines = [f"Machine: {cpu_name()}, `python -m bench flights` (one process, nice 19, other jobs running).",
+    lines = [f"Machine: {cpu_model()}, `python -m bench flights` (one process, nice 19, other jobs running).",
              f"Fixture: a {len(sim.poses) / sim.fps:.1f} s simulated flight, 640x360 H.264 at 30 fps, imported to "
              f"224x224 at 10 Hz.", "",
              "| telemetry | status | output frames | source frames | import s | output frames/s | source frames/s |",

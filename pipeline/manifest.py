@@ -12,7 +12,13 @@ Schema (format ``fgeqa-manifest/1``)::
                     "target", "target_category", "start", "yaw_offset_deg", "perturbed": bool,
                     "frames", "fps", "path_length_m", "endpoint", "endpoint_reviewer",
                     "qa": [{"id", "category", "question", "answer", "reasoning", "evidence",
-                            "reviewer"}]}],
+                            "reviewer"}],
+                    "domain": "sim"|"real",
+                    # real flights only (``pipeline.flights``): "flight", "camera" {width, height,
+                    # fov_deg, K, source, source_hfov_deg, source_size}, "provenance" {sources
+                    # [{role, path, sha256}], parser, offset_s, trim_in_s, trim_out_s, ...}
+                    }],
+      "domains": {domain: episodes},
       "generic_vqa": {"path", "sha256", "samples", "dropped": {reason: n}} | null,
       "splits": {target: split},
       "split_groups": {physical target: [targets]},   # copies of a user scene's target: one split

@@ -383,17 +383,22 @@ def spec_from_manifest(manifest: dict) -> Spec:
     return spec_from_dict(manifest["spec"], base_dir=manifest.get("spec_dir", "."), source="manifest.json: spec")
 
 
-def load_spec(path: str | Path) -> Spec:
-    p = Path(path)
+def read_yaml_mapping(p: Path, error: type[Exception], what: str) -> dict:
+    """A YAML file of fields (a spec, a flights file): ``error`` names the file otherwise."""
     if not p.is_file():
-        raise SpecError(f"{p}: no such spec file")
+        raise error(f"{p}: no such {what} file")
     try:
         data = yaml.safe_load(p.read_text())
     except yaml.YAMLError as e:
-        raise SpecError(f"{p}: not valid YAML ({e})") from None
+        raise error(f"{p}: not valid YAML ({e})") from None
     if data is not None and not isinstance(data, dict):
-        raise SpecError(f"{p}: the spec must be a mapping of fields")
-    return spec_from_dict(data or {}, base_dir=str(p.parent.resolve()), source=str(p))
+        raise error(f"{p}: the {what} must be a mapping of fields")
+    return data or {}
+
+
+def load_spec(path: str | Path) -> Spec:
+    p = Path(path)
+    return spec_from_dict(read_yaml_mapping(p, SpecError, "spec"), base_dir=str(p.parent.resolve()), source=str(p))
 
 
 def schema_markdown() -> str:

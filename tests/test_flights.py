@@ -276,3 +276,50 @@ def test_mixed_run_publishes_real_beside_simulated(smoke_run, imported, tmp_path
     r = fgeqa("stats", str(run), "--out", str(tmp_path / "stats.png"))
     assert "(f) Trajectory length by domain" in r.stdout and "| real | n = 4" in r.stdout
     fgeqa("export", "lerobot", str(run), str(tmp_path / "lr"), "--quiet")
+
+
+def test_vlm_makes_qa_on_the_terminal_frame_and_checks_the_initial_one(imported, tmp_path):
+    """No pilot's sheet: the VLM backend (a real HTTP server on loopback) writes QA from the terminal
+    frame, and its counterfactual on the initial frame drops the QA that frame already answers."""
+    import yaml
+
+    from annotators.client import encode_image
+    from annotators.config import AnnotatorConfig
+    from pipeline.flights.align import align, decode_frames, probe_video
+    from pipeline.flights.csv import parse_csv
+    from pipeline.shards import decode_jpeg, encode_jpeg
+    from tests.vlm_server import VLMServer
+    root, written, _ = imported
+    d = tmp_path / "in"
+    shutil.copytree(root / "in", d)
+    data = yaml.safe_load((d / "flights.yaml").read_text())
+    data["flights"] = [dict(next(f for f in data["flights"] if f["id"] == "csv"), qa=[])]
+    ff = load_flights_from(d, data)
+    f = ff.flights[0]
+    info = probe_video(ff.path(f.video))
+    al = align(parse_csv(ff.path(f.telemetry)), f, ff.frames, ff.checks, info)
+    frames = decode_frames(ff.path(f.video), al.times, ff.frames, info)
+    as_stored = [decode_jpeg(encode_jpeg(frames[i])) for i in (0, -1)]   # the views the stages hand over
+    colour, wheels = "What colour is the car?", "How many wheels are visible?"
+    with VLMServer() as srv:
+        q = AnnotatorConfig().jpeg_quality
+        srv.register(encode_image(as_stored[1], q), qa=[
+            {"category": "Attribute Recognition", "question": colour, "answer": "red", "reasoning": "paint"},
+            {"category": "Object Counting", "question": wheels, "answer": "two", "reasoning": "side view"}],
+            answers={colour: "red", wheels: "two"})
+        srv.register(encode_image(as_stored[0], q), answers={wheels: "two"})
+        data.update(qa_generation="vlm", counterfactual="vlm",
+                    vlm={"backend": "vlm", "model": "test-vl", "endpoint": srv.endpoint})
+        s = import_flights(load_flights_from(d, data), tmp_path / "run", progress=False)
+        assert s.count("imported") == 1, s.table()
+    rec = RunFolder(tmp_path / "run").record(QA, unit_id("csv"))
+    assert rec["summary"]["dropped"] == {"answerable_from_initial_view": 1}
+    m = json.loads((tmp_path / "run" / "manifest.json").read_text())
+    (qa,) = m["episodes"][0]["qa"]
+    assert (qa["question"], qa["answer"], qa["reviewer"]) == (colour, "red", "vlm:test-vl")
+
+
+def load_flights_from(folder: Path, data: dict):
+    import yaml
+    (folder / "flights.yaml").write_text(yaml.safe_dump(data))
+    return load_flights(folder / "flights.yaml")

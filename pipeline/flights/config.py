@@ -26,13 +26,13 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
+from annotators.config import AnnotatorConfig
 
-from ..spec import GenericVQASpec, SpecError, SplitSpec, _build
+from ..spec import GenericVQASpec, SpecError, SplitSpec, _build, read_yaml_mapping
 from ..world.scene import CATEGORIES, MAX_ANSWER_CHARS
 
 FORMATS = ("srt", "ulog", "csv")
-ANNOTATORS = ("none", "ocr")
+ANNOTATORS = ("none", "vlm", "ocr")
 ALTITUDES = ("auto", "relative", "barometer", "absolute")
 ID_RE = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 
@@ -111,8 +111,9 @@ class FlightsFile:
     frames: FramesSpec = field(default_factory=FramesSpec)
     checks: CheckSpec = field(default_factory=CheckSpec)
     splits: SplitSpec = field(default_factory=SplitSpec)    # by flight target, as the spec's
-    qa_generation: str = "none"                     # flights without a pilot's sheet: "none" or "ocr" (text read off the terminal frame)
-    counterfactual: str = "none"                    # "ocr": drop a QA whose answer the OCR reader finds in the initial frame
+    qa_generation: str = "none"                     # flights without a pilot's sheet: "none", "vlm" (the VLM on the terminal frame) or "ocr" (the text read at its centre)
+    counterfactual: str = "none"                    # "vlm" | "ocr": drop a QA the initial frame already answers (ocr: Text Recognition only)
+    vlm: AnnotatorConfig = field(default_factory=AnnotatorConfig)   # the VLM for "vlm" above: backend vlm, model, endpoint
     episodes_per_shard: int = 64
     generic_vqa: GenericVQASpec = field(default_factory=GenericVQASpec)  # the generic VQA stage 2 mixes in
     flights: tuple[FlightSpec, ...] = ()
@@ -134,6 +135,9 @@ def _check(ff: FlightsFile) -> None:
     need(ff.checks.max_gap_s > 0 and ff.checks.max_speed_mps > 0, "checks", "thresholds must be positive")
     for name in ("qa_generation", "counterfactual"):
         need(getattr(ff, name) in ANNOTATORS, name, f"must be one of {', '.join(ANNOTATORS)}")
+    if "vlm" in (ff.qa_generation, ff.counterfactual):
+        need(ff.vlm.backend == "vlm", "vlm.backend", "must be vlm (with model and endpoint) when qa_generation or "
+                                                     "counterfactual is vlm: real frames have no oracle")
     need(ff.episodes_per_shard >= 1, "episodes_per_shard", "must be at least 1")
     g = ff.generic_vqa
     if g.json:
@@ -183,12 +187,4 @@ def flights_from_dict(data: dict, base_dir: str, source: str) -> FlightsFile:
 
 def load_flights(path: str | Path) -> FlightsFile:
     p = Path(path)
-    if not p.is_file():
-        raise FlightsError(f"{p}: no such flights file")
-    try:
-        data = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as e:
-        raise FlightsError(f"{p}: not valid YAML ({e})") from None
-    if not isinstance(data, dict):
-        raise FlightsError(f"{p}: the flights file must be a mapping of fields")
-    return flights_from_dict(data, str(p.parent.resolve()), str(p))
+    return flights_from_dict(read_yaml_mapping(p, FlightsError, "flights"), str(p.parent.resolve()), str(p))

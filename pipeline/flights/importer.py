@@ -6,9 +6,8 @@ A flight ``ID`` is the unit ``real-ID/t0`` (its one "target"), with
 - stage 3: its terminal frame as the one selected endpoint ``real-ID/t0/c00``, reviewed by the pilot;
 - stage 4: the episode ``real-ID/t0/start0/e00`` in the unit's MCAP, with ``domain: real``, the
   camera's intrinsics and the provenance (sha256 of each source, the parser, offset and trim);
-- stage 5: the QA from the pilot's sheet (or read off the terminal frame by the OCR backend), the
-  counterfactual on the initial frame, and the reviewers' QA decisions applied as stage 5 applies
-  them.
+- stage 5: the QA from the pilot's sheet or a backend on the terminal frame, the counterfactual on
+  the initial frame (``curation``), and the reviewers' QA decisions applied as stage 5 applies them.
 
 So ``fgeqa review qa|episodes``, publish, ``verify``, ``export`` and ``train`` read a real flight
 as they read a simulated target. The stage-5 record is written last: it marks the flight imported,
@@ -37,9 +36,10 @@ from ..shards import Episode, ShardWriter
 from ..spec import CameraSpec, EnvironmentSpec, OutputSpec, ScenePlan, Spec
 from ..stage import CODE_VERSION, RunContext, Unit, source_digest
 from ..trajectory import HOVER_FRAMES, label_stop
-from ..views import pose_to_list, save_view
+from ..views import load_view, pose_to_list, save_view
 from .align import align, decode_frames, output_camera, probe_video, source_hfov_deg
 from .config import FlightsFile, FlightSpec
+from .curation import Curators
 from .telemetry import FlightError
 
 DOMAIN = "real"
@@ -102,7 +102,8 @@ class ImportSummary:
 def _flight_key(ff: FlightsFile, f: FlightSpec, hashes: dict, decisions_digest: str) -> str:
     return hashlib.sha256(json.dumps([CODE_VERSION, source_digest(CODE), dataclasses.asdict(f),
                                       dataclasses.asdict(ff.frames), dataclasses.asdict(ff.checks),
-                                      ff.qa_generation, ff.counterfactual, hashes, decisions_digest],
+                                      ff.qa_generation, ff.counterfactual, ff.vlm.identity(), hashes,
+                                      decisions_digest],
                                      sort_keys=True).encode()).hexdigest()
 
 
@@ -112,40 +113,8 @@ def _withdraw(folder: RunFolder, uid: str) -> None:
         folder.record_path(stage, uid).unlink(missing_ok=True)
 
 
-def _pilot_qa(f: FlightSpec, uid: str):
-    from annotators.base import QA as QAItem
-    return [QAItem(id=f"{uid}/c00/q{j}", category=q.category, question=q.question, answer=q.answer,
-                   reasoning=q.reasoning or "the pilot's sheet", evidence="") for j, q in enumerate(f.qa)]
-
-
-def _ocr_qa(rgb: np.ndarray, f: FlightSpec, uid: str, max_chars: int):
-    """A Text Recognition QA from the text the OCR reader finds at the terminal frame's centre."""
-    from annotators import ocr
-    from annotators.base import QA as QAItem
-    line = ocr.central_line(ocr.text_lines(ocr.read_text(rgb)), rgb.shape)
-    if line is None or not line.text.strip() or len(line.text.strip()) > max_chars:
-        return []
-    return [QAItem(id=f"{uid}/c00/ocr0", category="Text Recognition",
-                   question=f"What does the text on the {f.target.category} say?", answer=line.text.strip(),
-                   reasoning="read by the OCR backend on the terminal frame", evidence="text")]
-
-
-def _counterfactual(kind: str, rgb: np.ndarray, qa) -> dict:
-    """Whether the initial frame already answers the QA (then refining the view was not needed)."""
-    if kind == "none":
-        return {"ok": False, "failed": False, "reason": "not checked (counterfactual: none)", "source": "none"}
-    from annotators import ocr
-    if qa.category != "Text Recognition":
-        return {"ok": False, "failed": False, "reason": "the OCR backend judges Text Recognition only", "source": "ocr"}
-    readings = ocr.read_text(rgb)
-    hit = ocr.reads_answer(readings, qa.answer)
-    return {"ok": bool(hit), "failed": False, "source": "ocr",
-            "reason": "the answer is legible in the initial frame" if hit else "not legible in the initial frame",
-            "checks": {"reader": bool(hit), "read": " ".join(r.text for r in readings)[:200]}}
-
-
 def import_flight(ff: FlightsFile, f: FlightSpec, folder: RunFolder, key: str, hashes: dict, qa_decisions,
-                  max_answer_chars: int) -> int:
+                  curators: Curators, max_answer_chars: int) -> int:
     """Write one flight's unit; returns its frame count. Raises FlightError before any record."""
     uid = unit_id(f.id)
     t0 = time.perf_counter()
@@ -191,33 +160,31 @@ def import_flight(ff: FlightsFile, f: FlightSpec, folder: RunFolder, key: str, h
         w.write_episode(Episode(meta=meta, frames=images, states=states, commands=cmds, actions=acts))
     traj_sha = trajectory_hash(states, cmds, acts)
 
-    # -- QA: the pilot's sheet, else the OCR reader on the terminal frame; then the filters -----------
-    generated = _pilot_qa(f, uid) if f.qa else (_ocr_qa(images[-1], f, uid, max_answer_chars)
-                                                if ff.qa_generation == "ocr" else [])
-    source = "pilot" if f.qa else ff.qa_generation
-    kept, gen_rec, dropped = [], [], {}
+    # -- QA (pilot's sheet, VLM or OCR on the terminal frame), the reviewers' decisions, the counterfactual
+    terminal = curators.view(load_view(folder.path(ENDPOINTS, end_rel)), poses[-1], cam, f, end_id)
+    initial = curators.view(load_view(folder.path(INITIAL_VIEWS, start_rel)), poses[0], cam, f, start_id)
+    generated, source = curators.generate(f, terminal, uid, max_answer_chars)
+    kept, gen_rec, dropped, survivors = [], [], {}, []
     for qa in generated:
         content = content_hash(qa.question, qa.answer)
         filters = {"self_consistency": {"ok": True, "failed": False, "source": source,
-                                        "reason": "the pilot's own answer" if f.qa else "read off the terminal frame"}}
+                                        "reason": "the pilot's own answer" if f.qa else "made from the terminal frame"}}
         d = qa_decisions.get(qa.id, content)
-        reviewer = source
-        if d is not None:
-            filters["human"] = dict(d)
-            reviewer = ",".join(d.get("reviewers", [])) or "human"
-        else:
-            filters["human"] = {"decision": "auto"}
+        filters["human"] = dict(d) if d is not None else {"decision": "auto"}
         gen_rec.append({"endpoint": end_id, "id": qa.id, "category": qa.category, "question": qa.question,
                         "answer": qa.answer, "reasoning": qa.reasoning, "filters": dict(filters), "content": content})
         if d is not None and d["decision"] == "reject":
             dropped["rejected_by_reviewer"] = dropped.get("rejected_by_reviewer", 0) + 1
             continue
-        answer = d["answer"] if d is not None and d["decision"] == "correct" and d.get("answer") else qa.answer
-        cf = _counterfactual(ff.counterfactual, images[0], dataclasses.replace(qa, answer=answer))
+        if d is not None and d["decision"] == "correct" and d.get("answer"):
+            qa = dataclasses.replace(qa, answer=d["answer"])
+        reviewer = (",".join(d.get("reviewers", [])) or "human") if d is not None else source
+        survivors.append((qa, filters, reviewer))
+    for (qa, filters, reviewer), cf in zip(survivors, curators.counterfactual(f, initial, [q for q, _, _ in survivors])):
         if cf["ok"]:
             dropped["answerable_from_initial_view"] = dropped.get("answerable_from_initial_view", 0) + 1
             continue
-        kept.append({"id": qa.id, "category": qa.category, "question": qa.question, "answer": answer,
+        kept.append({"id": qa.id, "category": qa.category, "question": qa.question, "answer": qa.answer,
                      "reasoning": qa.reasoning, "evidence": qa.evidence, "reviewer": reviewer,
                      "filters": dict(filters, counterfactual=cf)})
 
@@ -286,26 +253,30 @@ def import_flights(ff: FlightsFile, out: str | Path, progress: bool = True, publ
             c = load_spec(folder.spec_path).camera
             ff = dataclasses.replace(ff, frames=dataclasses.replace(ff.frames, width=c.width, height=c.height))
         qa_decisions = load(folder.root, "qa")
-        bar = tqdm(ff.flights, desc="import flights", unit="flight", disable=not progress)
-        for f in bar:
-            uid = unit_id(f.id)
-            t0 = time.perf_counter()
-            hashes = {"video": sha256_file(ff.path(f.video)), "telemetry": sha256_file(ff.path(f.telemetry))}
-            key = _flight_key(ff, f, hashes, qa_decisions.digest(uid))
-            rec = folder.record(QA, uid)
-            if rec is not None and rec.get("key") == key and all(
-                    (folder.record(s, uid) or {}).get("key") == key for s in (INITIAL_VIEWS, ENDPOINTS, TRAJECTORIES)):
-                summary.reports.append(FlightReport(f.id, "skipped", sum(e["frames"] for e in folder.record(
-                    TRAJECTORIES, uid)["episodes"]), 0.0, "unchanged since the last import"))
-                continue
-            _withdraw(folder, uid)
-            try:
-                n = import_flight(ff, f, folder, key, hashes, qa_decisions, MAX_ANSWER_CHARS)
-            except FlightError as e:
+        curators = Curators(ff, folder.cache_path)
+        try:
+            bar = tqdm(ff.flights, desc="import flights", unit="flight", disable=not progress)
+            for f in bar:
+                uid = unit_id(f.id)
+                t0 = time.perf_counter()
+                hashes = {"video": sha256_file(ff.path(f.video)), "telemetry": sha256_file(ff.path(f.telemetry))}
+                key = _flight_key(ff, f, hashes, qa_decisions.digest(uid))
+                rec = folder.record(QA, uid)
+                if rec is not None and rec.get("key") == key and all(
+                        (folder.record(s, uid) or {}).get("key") == key for s in (INITIAL_VIEWS, ENDPOINTS, TRAJECTORIES)):
+                    summary.reports.append(FlightReport(f.id, "skipped", sum(e["frames"] for e in folder.record(
+                        TRAJECTORIES, uid)["episodes"]), 0.0, "unchanged since the last import"))
+                    continue
                 _withdraw(folder, uid)
-                summary.reports.append(FlightReport(f.id, "failed", 0, time.perf_counter() - t0, str(e)))
-                continue
-            summary.reports.append(FlightReport(f.id, "imported", n, time.perf_counter() - t0))
+                try:
+                    n = import_flight(ff, f, folder, key, hashes, qa_decisions, curators, MAX_ANSWER_CHARS)
+                except FlightError as e:
+                    _withdraw(folder, uid)
+                    summary.reports.append(FlightReport(f.id, "failed", 0, time.perf_counter() - t0, str(e)))
+                    continue
+                summary.reports.append(FlightReport(f.id, "imported", n, time.perf_counter() - t0))
+        finally:
+            curators.close()
         write_atomic(folder.root / FLIGHTS_COPY, _flights_yaml(ff))
         if publish_run:
             units = real_units(folder)
