@@ -41,7 +41,9 @@ absent and the automated default stands for them):
 
 - endpoints: ``{candidate_id: {"decision": "accept"|"reject", "reviewers": [...]}}``
 - qa:        ``{qa_id: {"decision": "accept"|"reject"|"correct", "answer": str, "reason": str, "reviewers": [...]}}``
-- episodes:  ``{episode_id: {"decision": "accept"|"defective", "reason": str, "reviewers": [...]}}``
+- episodes:  ``{episode_id: {"decision": "accept"|"defective"|"terminal", "reason": str, "frame": int,
+  "reviewers": [...]}}`` (``terminal``: a real flight's episode ends at ``frame`` instead, which
+  ``fgeqa import flights`` applies; it judged the flight as the pilot's trim gives it)
 
 and, for its provenance key, ``digest`` of the decisions about one unit's items.
 """
@@ -64,7 +66,7 @@ from .run_folder import RunFolder
 DECISIONS = {
     "endpoints": ("accept", "reject"),
     "qa": ("accept", "reject", "correct"),
-    "episodes": ("accept", "defective"),
+    "episodes": ("accept", "defective", "terminal"),   # terminal: a real flight's terminal frame moved
 }
 QA_REASONS = ("awkward phrasing", "subjective", "occluded evidence", "wrong answer", "not fine-grained")
 EPISODE_REASONS = ("collision seen", "target lost", "bad render")
@@ -312,6 +314,8 @@ def load_quorum(run_dir: Path, kind: str) -> Quorum:
 def _vote(kind: str, e: dict) -> tuple:
     if kind == "qa" and e["decision"] == "correct":
         return ("correct", e.get("answer", ""))
+    if kind == "episodes" and e["decision"] == "terminal":
+        return ("terminal", int(e.get("frame", -1)))
     return (e["decision"],)
 
 
@@ -333,6 +337,8 @@ def decide_item(kind: str, votes: dict[str, dict], quorum: Quorum) -> dict | Non
         out["reason"] = "; ".join(reasons)
     if kind == "qa":
         out["answer"] = top[1] if top[0] == "correct" else ""
+    if kind == "episodes" and top[0] == "terminal":
+        out["frame"] = top[1]
     return out
 
 
@@ -376,7 +382,10 @@ def unit_of(item_id: str) -> str:
 
 
 def _vote_key(e: dict) -> dict:
-    return {k: e.get(k, "") for k in ("decision", "answer", "reason", "content")}
+    key = {k: e.get(k, "") for k in ("decision", "answer", "reason", "content")}
+    if "frame" in e:      # only a moved terminal frame has one (older digests stay as they were)
+        key["frame"] = e["frame"]
+    return key
 
 
 class Decisions:

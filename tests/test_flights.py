@@ -323,3 +323,40 @@ def load_flights_from(folder: Path, data: dict):
     import yaml
     (folder / "flights.yaml").write_text(yaml.safe_dump(data))
     return load_flights(folder / "flights.yaml")
+
+
+def test_review_moves_the_terminal_frame_of_a_real_episode(imported, tmp_path):
+    """``t`` on the episode screen (and a CSV ``terminal`` row) moves the terminal frame; the next
+    import ends the episode there, the decision still applies (it judged the pilot's flight), and
+    a simulated-style episode id is refused."""
+    from annotators.review.batch import import_csv
+    from annotators.review.episodes import EpisodeScreen
+    from annotators.review.items import RunData
+    from pipeline.decisions import ReviewLog, stale_decisions
+    from pipeline.errors import UserError
+    root, _, _ = imported
+    run = tmp_path / "run"
+    shutil.copytree(root / "run", run)
+    ff = load_flights(root / "in" / "flights.yaml")
+    eid = f"{unit_id('ulog')}/start0/e00"
+    before = {e["id"]: e for e in json.loads((run / "manifest.json").read_text())["episodes"]}[eid]
+    s = EpisodeScreen(RunData(run, "episodes"), ReviewLog(run, "episodes"), "eve", "halfblock")
+    s.pos = next(i for i, it in enumerate(s.items) if it["id"] == eid)
+    for key in ("t", "4", "0", "enter"):
+        s.handle(key)
+    out = import_flights(ff, run, progress=False)
+    assert (out.count("imported"), out.count("skipped")) == (1, 3), out.table()
+    after = {e["id"]: e for e in json.loads((run / "manifest.json").read_text())["episodes"]}[eid]
+    assert (before["frames"], after["frames"]) == (63, 41 + 3)
+    assert after["provenance"]["terminal_moved"] == {"frame": 40, "by": ["eve"]}
+    assert after["episode_reviewer"] == "eve" and not stale_decisions(run)
+    assert not verify_run(run)[0]
+    bad = tmp_path / "bad.csv"
+    bad.write_text(f"item,decision,frame\n{eid},terminal,x\n")
+    with pytest.raises(UserError, match="line 2: terminal moves a real flight's terminal frame"):
+        import_csv(run, "episodes", "eve", bad, {eid}, 32)
+    bad.write_text(f"item,decision,frame\n{eid},terminal,500\n")
+    import_csv(run, "episodes", "eve", bad, {eid}, 32)    # eve's latest decision: beyond the flight's end
+    out = import_flights(ff, run, progress=False)
+    (failed,) = [r for r in out.reports if r.status == "failed"]
+    assert "episodes.jsonl: real-ulog/t0/start0/e00: field 'frame': terminal frame 500 is outside" in failed.message

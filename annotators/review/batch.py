@@ -3,7 +3,8 @@
 Import: a CSV with a header row ``item,decision[,note|answer|reason]`` (or no header, the same
 columns by position). Per kind the decisions are those of ``pipeline.decisions.DECISIONS``; the
 third column is the corrected answer for a QA ``correct`` (at most the run's
-``qa.max_answer_chars``), the reason for a QA ``reject`` or
+``qa.max_answer_chars``), the new terminal frame's index for an episode ``terminal`` (a real
+flight's: ``fgeqa import flights`` then ends its episode there), the reason for a QA ``reject`` or
 an episode ``defective``, and a free note otherwise. An import is all or nothing: a row naming an
 item the run does not have, with an invalid decision, or a correction without a valid answer makes
 the whole file refused (each such row reported with its line number, nothing logged, a non-zero
@@ -24,6 +25,7 @@ from pathlib import Path
 from pipeline.files import write_atomic
 
 from pipeline.decisions import DECISIONS, ReviewLog, aggregate
+from pipeline.flights import SCENE_PREFIX as REAL_PREFIX
 
 
 def _user_error(msg: str):
@@ -74,6 +76,12 @@ def import_csv(run_dir: Path, kind: str, reviewer: str, path: Path, known: set[s
                 skip(f"a correction needs an answer of 1..{max_answer_chars} characters")
                 continue
             e["answer"] = extra
+        elif kind == "episodes" and decision == "terminal":
+            if not item.startswith(REAL_PREFIX) or not extra.isdigit() or int(extra) < 1:
+                skip("terminal moves a real flight's terminal frame: the third column is the new terminal "
+                     "frame's index (1 or more), and only real episodes have one to move")
+                continue
+            e["frame"] = int(extra)
         elif (kind == "qa" and decision == "reject") or (kind == "episodes" and decision == "defective"):
             e["reason"] = extra
         elif extra:

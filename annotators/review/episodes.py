@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.decisions import EPISODE_REASONS
+from pipeline.flights import SCENE_PREFIX as REAL_PREFIX
 from pipeline.files import write_atomic
 
 from .screen import Canvas, ItemReviewScreen
@@ -87,6 +88,7 @@ class EpisodeScreen(ItemReviewScreen):
     def __init__(self, data, log, reviewer, mode):
         super().__init__(data, log, reviewer, mode, data.episode_items())
         self.choosing = False
+        self.typing = None      # the new terminal frame being typed (a real flight's episode)
         self._readers = {}
 
     @functools.lru_cache(maxsize=8)
@@ -150,18 +152,23 @@ class EpisodeScreen(ItemReviewScreen):
         if self.choosing:
             lines.append(("defective because: " + "  ".join(f"{i + 1} {r}" for i, r in enumerate(EPISODE_REASONS))
                           + "   (Esc cancels)", "cur"))
+        if self.typing is not None:
+            lines.append((f"new terminal frame (1..{meta.get('frames', 0) - 4}): {self.typing}▌   (Enter saves, Esc "
+                          f"cancels)", "cur"))
         for text, style in lines:
             if y >= y0 + plot_rows:
                 break
             y += cv.wrap(y, x, text, w, 2, style) if text else 1
 
     def footer(self):
-        return "a accept · d defective… · u undo · n/p next/prev · s skip · ? help · q quit"
+        return "a accept · d defective… · t terminal frame… (real) · u undo · n/p next/prev · s skip · ? help · q quit"
 
     def help_lines(self):
         return [("a", "accept: the episode stays in the dataset"),
                 ("d", "defective; then a number picks why: " + ", ".join(
                     f"{i + 1} {r}" for i, r in enumerate(EPISODE_REASONS)) + " (it leaves the manifest on the next run)"),
+                ("t", "a real flight's episode: type the frame that should end it (the pilot went on too long); "
+                      "the next `fgeqa import flights` ends the episode there"),
                 ("plot", "top-down: green start, blue square endpoint, red X and orange path after the perturbation, "
                          "pink star the target, arrows the camera heading")]
 
@@ -170,6 +177,25 @@ class EpisodeScreen(ItemReviewScreen):
         if self.choosing:
             if self.pick_reason(key, EPISODE_REASONS, "defective"):
                 self.choosing = False
+            return True
+        if self.typing is not None:
+            if key == "enter" and self.typing:
+                self.log.decide(self.reviewer, [{"item": it["id"], "decision": "terminal", "frame": int(self.typing)}])
+                self.message = f"terminal frame moved to {self.typing}"
+                self.typing = None
+                self.advance()
+            elif key == "esc":
+                self.typing = None
+            elif key == "backspace":
+                self.typing = self.typing[:-1]
+            elif len(key) == 1 and key.isdigit() and len(self.typing) < 5:
+                self.typing += key
+            return True
+        if key == "t":
+            if it["id"].startswith(REAL_PREFIX):
+                self.typing = ""
+            else:
+                self.message = "only a real flight's terminal frame can move (a simulated one is the endpoint's)"
             return True
         if key == "a":
             self.log.decide(self.reviewer, [{"item": it["id"], "decision": "accept"}])

@@ -8,3 +8,5 @@ layout the five stages write (``importer``), so review, publish, export and trai
 episodes as they read simulated ones. ``fixtures`` makes such flights from the project's own
 simulation, for tests, the README's example and the import benchmark.
 """
+
+SCENE_PREFIX = "real-"     # a flight ID is the unit "real-ID/t0": its items' ids start with this

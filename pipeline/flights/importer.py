@@ -43,7 +43,7 @@ from .curation import Curators
 from .telemetry import FlightError
 
 DOMAIN = "real"
-SCENE_PREFIX = "real-"
+from . import SCENE_PREFIX
 FLIGHTS_COPY = "flights.yaml"     # the flights file as imported, in the run folder
 CODE = ("pipeline.flights", "pipeline.trajectory", "pipeline.shards", "pipeline.geometry")
 
@@ -99,7 +99,7 @@ class ImportSummary:
         return "\n".join(lines)
 
 
-def _flight_key(ff: FlightsFile, f: FlightSpec, hashes: dict, decisions_digest: str) -> str:
+def _flight_key(ff: FlightsFile, f: FlightSpec, hashes: dict, decisions_digest: list) -> str:
     return hashlib.sha256(json.dumps([CODE_VERSION, source_digest(CODE), dataclasses.asdict(f),
                                       dataclasses.asdict(ff.frames), dataclasses.asdict(ff.checks),
                                       ff.qa_generation, ff.counterfactual, ff.vlm.identity(), hashes,
@@ -113,26 +113,41 @@ def _withdraw(folder: RunFolder, uid: str) -> None:
         folder.record_path(stage, uid).unlink(missing_ok=True)
 
 
-def import_flight(ff: FlightsFile, f: FlightSpec, folder: RunFolder, key: str, hashes: dict, qa_decisions,
+def _labelled(poses: list[Pose]):
+    """States, commands and actions as the simulated episodes label them (stop ramp, then hover)."""
+    cmds, acts = label_stop(list(poses))
+    poses = list(poses) + [poses[-1]] * HOVER_FRAMES
+    return poses, np.array([p.state() for p in poses]), cmds, acts
+
+
+def import_flight(ff: FlightsFile, f: FlightSpec, folder: RunFolder, key: str, hashes: dict, decisions: dict,
                   curators: Curators, max_answer_chars: int) -> int:
     """Write one flight's unit; returns its frame count. Raises FlightError before any record."""
+    from ..stages.trajectories import trajectory_hash
     uid = unit_id(f.id)
+    start_id, end_id = f"{uid}/start0", f"{uid}/c00"
+    eid = f"{start_id}/e00"
     t0 = time.perf_counter()
     info = probe_video(ff.path(f.video))
     tel = parsers()[f.format](ff.path(f.telemetry), f.altitude)
     al = align(tel, f, ff.frames, ff.checks, info)
-    images = decode_frames(ff.path(f.video), al.times, ff.frames, info)
+    poses, states, cmds, acts = _labelled(al.poses)
+    # what a reviewer of the episode judges: the flight as the pilot's trim gives it
+    judged = trajectory_hash(states, cmds, acts)
+    moved = decisions["episodes"].get(eid, judged)
+    times = al.times
+    if moved is not None and moved["decision"] == "terminal":
+        k = int(moved["frame"])
+        if not 1 <= k < len(al.poses):
+            raise FlightError(f"{folder.review_log('episodes')}: {eid}: field 'frame': terminal frame {k} is outside "
+                              f"the flight's frames 1..{len(al.poses) - 1} (decided by {', '.join(moved['reviewers'])})")
+        times = al.times[:k + 1]
+        poses, states, cmds, acts = _labelled(al.poses[:k + 1])
+    images = decode_frames(ff.path(f.video), times, ff.frames, info)
+    images += [images[-1]] * HOVER_FRAMES
     hfov, cam_source = source_hfov_deg(f, tel, info)
     cam = output_camera(hfov, info, ff.frames)
-    poses = list(al.poses)
-    cmds, acts = label_stop(poses)          # the simulated episodes' labelling: stop ramp, then hover
-    poses += [poses[-1]] * HOVER_FRAMES
-    images += [images[-1]] * HOVER_FRAMES
-    states = np.array([p.state() for p in poses])
-    from ..stages.trajectories import trajectory_hash
     path_len = float(np.linalg.norm(np.diff(states[:, :3], axis=0), axis=1).sum())
-    start_id, end_id = f"{uid}/start0", f"{uid}/c00"
-    eid = f"{start_id}/e00"
     dist = float(np.linalg.norm(al.target - poses[-1].position))
     d0 = float(np.linalg.norm(al.target - poses[0].position))
     camera_meta = {"width": cam.width, "height": cam.height, "fov_deg": round(cam.fov_deg, 6),
@@ -141,7 +156,9 @@ def import_flight(ff: FlightsFile, f: FlightSpec, folder: RunFolder, key: str, h
     provenance = {"sources": [{"role": "video", "path": f.video, "sha256": hashes["video"]},
                               {"role": "telemetry", "path": f.telemetry, "sha256": hashes["telemetry"]}],
                   "parser": tel.parser, "offset_s": f.offset_s, "trim_in_s": f.trim_in_s,
-                  "trim_out_s": round(float(al.times[-1]), 6), "altitude": tel.altitude_source,
+                  "trim_out_s": round(float(times[-1]), 6),
+                  "terminal_moved": {"frame": int(moved["frame"]), "by": moved["reviewers"]}
+                  if moved is not None and moved["decision"] == "terminal" else None, "altitude": tel.altitude_source,
                   "attitude": al.attitude, "video_fps": info.fps, "telemetry": tel.notes,
                   "home": list(tel.home) if tel.home else None}
     meta = {"id": eid, "scene": uid.split("/")[0], "environment": f.environment, "target": uid,
@@ -158,7 +175,6 @@ def import_flight(ff: FlightsFile, f: FlightSpec, folder: RunFolder, key: str, h
     mcap = folder.path(TRAJECTORIES, mcap_rel)
     with ShardWriter(mcap, cam, ff.frames.fps) as w:
         w.write_episode(Episode(meta=meta, frames=images, states=states, commands=cmds, actions=acts))
-    traj_sha = trajectory_hash(states, cmds, acts)
 
     # -- QA (pilot's sheet, VLM or OCR on the terminal frame), the reviewers' decisions, the counterfactual
     terminal = curators.view(load_view(folder.path(ENDPOINTS, end_rel)), poses[-1], cam, f, end_id)
@@ -169,7 +185,7 @@ def import_flight(ff: FlightsFile, f: FlightSpec, folder: RunFolder, key: str, h
         content = content_hash(qa.question, qa.answer)
         filters = {"self_consistency": {"ok": True, "failed": False, "source": source,
                                         "reason": "the pilot's own answer" if f.qa else "made from the terminal frame"}}
-        d = qa_decisions.get(qa.id, content)
+        d = decisions["qa"].get(qa.id, content)
         filters["human"] = dict(d) if d is not None else {"decision": "auto"}
         gen_rec.append({"endpoint": end_id, "id": qa.id, "category": qa.category, "question": qa.question,
                         "answer": qa.answer, "reasoning": qa.reasoning, "filters": dict(filters), "content": content})
@@ -189,7 +205,7 @@ def import_flight(ff: FlightsFile, f: FlightSpec, folder: RunFolder, key: str, h
                      "filters": dict(filters, counterfactual=cf)})
 
     frames = len(images)
-    episode = dict(meta, frames=frames, trajectory_sha256=traj_sha)
+    episode = dict(meta, frames=frames, trajectory_sha256=judged)
     common = {"unit": uid, "domain": DOMAIN, "environment": f.environment, "flight": f.id}
     start_view = {"id": start_id, "pose": pose_to_list(poses[0]), "image": start_rel, "yaw_offset_deg": 0.0,
                   "evidence": {"distance": round(d0, 6)}}
@@ -252,7 +268,7 @@ def import_flights(ff: FlightsFile, out: str | Path, progress: bool = True, publ
             from ..spec import load_spec
             c = load_spec(folder.spec_path).camera
             ff = dataclasses.replace(ff, frames=dataclasses.replace(ff.frames, width=c.width, height=c.height))
-        qa_decisions = load(folder.root, "qa")
+        decisions = {kind: load(folder.root, kind) for kind in ("qa", "episodes")}
         curators = Curators(ff, folder.cache_path)
         try:
             bar = tqdm(ff.flights, desc="import flights", unit="flight", disable=not progress)
@@ -260,7 +276,7 @@ def import_flights(ff: FlightsFile, out: str | Path, progress: bool = True, publ
                 uid = unit_id(f.id)
                 t0 = time.perf_counter()
                 hashes = {"video": sha256_file(ff.path(f.video)), "telemetry": sha256_file(ff.path(f.telemetry))}
-                key = _flight_key(ff, f, hashes, qa_decisions.digest(uid))
+                key = _flight_key(ff, f, hashes, [decisions[k].digest(uid) for k in sorted(decisions)])
                 rec = folder.record(QA, uid)
                 if rec is not None and rec.get("key") == key and all(
                         (folder.record(s, uid) or {}).get("key") == key for s in (INITIAL_VIEWS, ENDPOINTS, TRAJECTORIES)):
@@ -269,7 +285,7 @@ def import_flights(ff: FlightsFile, out: str | Path, progress: bool = True, publ
                     continue
                 _withdraw(folder, uid)
                 try:
-                    n = import_flight(ff, f, folder, key, hashes, qa_decisions, curators, MAX_ANSWER_CHARS)
+                    n = import_flight(ff, f, folder, key, hashes, decisions, curators, MAX_ANSWER_CHARS)
                 except FlightError as e:
                     _withdraw(folder, uid)
                     summary.reports.append(FlightReport(f.id, "failed", 0, time.perf_counter() - t0, str(e)))
