@@ -81,7 +81,7 @@ class Publish(Step):
 
     def run(self, ctx: RunContext, units):
         t0 = time.perf_counter()
-        from .flights.importer import real_units   # flights imported into this run publish with it
+        from .flights.units import real_units   # flights imported into this run publish with it
         known = {u.id for u in units}
         units = list(units) + [u for u in real_units(ctx.folder) if u.id not in known]
         pub = publish(ctx, units, self)

@@ -12,7 +12,8 @@ import pytest
 
 from pipeline.flights import fixtures
 from pipeline.flights.config import FlightsError, load_flights
-from pipeline.flights.importer import import_flights, poses_of, unit_id
+from pipeline.flights.importer import import_flights, poses_of
+from pipeline.flights.units import unit_id
 from pipeline.flights.srt import parse_srt
 from pipeline.flights.telemetry import (FlightError, compass_to_yaw, geodetic_to_enu, ned_to_enu, ned_yaw_to_yaw,
                                         quat_to_yaw_pitch)

@@ -33,17 +33,17 @@ from ..files import sha256_file, write_atomic, write_json_atomic
 from ..geometry import Pose
 from ..run_folder import ENDPOINTS, INITIAL_VIEWS, QA, STAGE_FOLDERS, TRAJECTORIES, RunFolder
 from ..shards import Episode, ShardWriter
-from ..spec import CameraSpec, EnvironmentSpec, OutputSpec, ScenePlan, Spec
-from ..stage import CODE_VERSION, RunContext, Unit, source_digest
+from ..spec import CameraSpec, EnvironmentSpec, OutputSpec, Spec
+from ..stage import CODE_VERSION, RunContext, source_digest
 from ..trajectory import HOVER_FRAMES, label_stop
 from ..views import load_view, pose_to_list, save_view
 from .align import align, decode_frames, output_camera, probe_video, source_hfov_deg
 from .config import FlightsFile, FlightSpec
 from .curation import Curators
+from .units import DOMAIN, real_units, unit_id
+from . import SCENE_PREFIX
 from .telemetry import FlightError
 
-DOMAIN = "real"
-from . import SCENE_PREFIX
 FLIGHTS_COPY = "flights.yaml"     # the flights file as imported, in the run folder
 CODE = ("pipeline.flights", "pipeline.trajectory", "pipeline.shards", "pipeline.geometry")
 
@@ -53,24 +53,6 @@ def parsers():
     from .srt import parse_srt
     from .ulog import parse_ulog
     return {"srt": parse_srt, "ulog": parse_ulog, "csv": parse_csv}
-
-
-def unit_id(flight_id: str) -> str:
-    return f"{SCENE_PREFIX}{flight_id}/t0"
-
-
-def make_unit(uid: str, environment: str = DOMAIN) -> Unit:
-    return Unit(uid, ScenePlan(id=uid.split("/")[0], environment=environment, seed=0, n_targets=1), 0)
-
-
-def real_units(folder: RunFolder) -> list[Unit]:
-    """The imported flights of a run folder (publish adds them to a simulated run's targets)."""
-    out = []
-    for uid in folder.units(QA):
-        rec = folder.record(QA, uid) or {}
-        if rec.get("domain") == DOMAIN:
-            out.append(make_unit(uid, rec.get("environment", DOMAIN)))
-    return out
 
 
 @dataclass
