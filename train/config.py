@@ -49,8 +49,12 @@ class DataConfig:
     state_frame: str = "world"        # "world", or "start": relative to the episode's start pose
     val_split: str = "val"
     perturbed: bool = True            # action samples include the perturbed (recovery) episodes
+    target_share: float = 1.0         # train on this share of the train split's targets (the
+                                      # learning curve's sizes), chosen by train.data.target_subset
 
     def __post_init__(self):
+        if not 0 < self.target_share <= 1:
+            raise ValueError(f"field 'target_share' must be in (0, 1], got {self.target_share}")
         if self.state_frame not in ("world", "start"):
             raise ValueError(f"field 'state_frame' must be 'world' or 'start', got {self.state_frame!r}")
 

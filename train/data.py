@@ -149,6 +149,14 @@ class _Questions:
         return (torch.tensor([self._ids[t][0] for t in texts]), torch.tensor([self._ids[t][1] for t in texts]))
 
 
+def target_subset(episodes: list, share: float, seed: int) -> list:
+    """The episodes of ``share`` of their targets: targets ordered by a hash of (seed, target id),
+    so a smaller share's targets are always among a larger share's."""
+    targets = sorted({e.meta["target"] for e in episodes}, key=lambda t: derive_seed(seed, "target_share", t))
+    keep = set(targets[:max(1, round(share * len(targets)))])
+    return [e for e in episodes if e.meta["target"] in keep]
+
+
 class ActionDataset:
     """Action samples, one per frame; ``batch(keys)`` assembles a step's samples at once."""
 
