@@ -246,14 +246,16 @@ def test_stage1_init_trains_the_action_expert_only(imported, tmp_path):
 
     # open loop on the real episodes: the stage-1 model against the pilot, then a stage-2 one answering
     fgeqa("eval", str(root / "run"), "--policy", str(tmp_path / "real-ckpt"), "--open-loop", "--split", "all",
-          "--domain", "real", "--every", "5", "--out", str(tmp_path / "ol1"), "--quiet")
+          "--domain", "real", "--frames", "4", "--out", str(tmp_path / "ol1"), "--quiet")
     m1 = json.loads((tmp_path / "ol1" / "open_loop.json").read_text())
     assert m1["episodes"] == 4 and m1["qa"] is None
-    assert all(np.isfinite(v) for v in m1["action"].values()) and m1["action"]["translation_m"] > 0
+    steps = m1["action"]["per_step"]
+    assert m1["action"]["frames"] == 16 and steps and all(np.isfinite(r["position_m"]) and r["position_m"] > 0
+                                                          for r in steps)
     fgeqa("train", str(root / "run"), "--stage", "2", "--init", str(tmp_path / "real-ckpt"), "--out",
           str(tmp_path / "real-ckpt2"), "--config", str(cfg), "--quiet")
     r = fgeqa("eval", str(root / "run"), "--policy", str(tmp_path / "real-ckpt2"), "--open-loop", "--split", "all",
-              "--every", "10", "--out", str(tmp_path / "ol2"), "--quiet")
+              "--frames", "2", "--out", str(tmp_path / "ol2"), "--quiet")
     m2 = json.loads((tmp_path / "ol2" / "open_loop.json").read_text())
     assert m2["qa"]["items"] == 4 and len(m2["answers"]) == 4 and 1.0 <= m2["qa"]["qas"] <= 5.0
     assert "QA on terminal frames: 4 items" in r.stdout

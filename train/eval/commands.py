@@ -50,11 +50,11 @@ def register(subparsers) -> None:
     p.add_argument("--plots", type=int, default=4, help="items in the trajectory plot (default 4)")
     p.add_argument("--gif", type=int, default=2, help="items in the rollout GIF (default 2; 0 = none)")
     p.add_argument("--open-loop", action="store_true",
-                   help="no simulator (real flights): compare one CKPT_DIR's actions with the recorded ones frame by "
-                        "frame, and answer each kept QA on the terminal frame (train/eval/open_loop.py)")
+                   help="no simulator (real flights): compare one CKPT_DIR's chunks with the recorded commands, and "
+                        "answer each kept QA on the terminal frame (train/eval/open_loop.py)")
     p.add_argument("--domain", choices=("", "real", "sim"), default="",
                    help="(open loop) only episodes of this domain (default: all)")
-    p.add_argument("--every", type=int, default=1, help="(open loop) every N-th frame (default 1)")
+    p.add_argument("--frames", type=int, default=8, help="(open loop) frames per episode, spread evenly (default 8)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_eval)
 
@@ -106,12 +106,12 @@ def _run_open_loop(args, texts: list[str]) -> int:
     from pipeline.errors import UserError
     from pipeline.manifest import ManifestError
 
-    from .open_loop import open_loop, report, write
+    from .open_loop import evaluate_run, report, write
     if len(texts) != 1 or not Path(texts[0]).is_dir():
         raise UserError("--policy: --open-loop takes one checkpoint folder (a `fgeqa train` output)")
     try:
-        metrics = open_loop(args.run, texts[0], split=args.split, domain=args.domain, every=args.every,
-                            device=args.device, progress=not args.quiet)
+        metrics = evaluate_run(args.run, texts[0], split=args.split, domain=args.domain,
+                               frames_per_episode=max(1, args.frames), device=args.device)
     except (ManifestError, ValueError) as e:
         raise UserError(f"{args.run}: {e}") from None
     out = write(metrics, args.out)
