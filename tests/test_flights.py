@@ -363,3 +363,21 @@ def test_review_moves_the_terminal_frame_of_a_real_episode(imported, tmp_path):
     out = import_flights(ff, run, progress=False)
     (failed,) = [r for r in out.reports if r.status == "failed"]
     assert "episodes.jsonl: real-ulog/t0/start0/e00: field 'frame': terminal frame 500 is outside" in failed.message
+
+
+def test_real_lerobot_loads_the_export_of_a_real_run(imported, tmp_path):
+    """The export of imported flights, opened by lerobot itself (an interpreter of its own)."""
+    import os
+    import subprocess
+    py = os.environ.get("FGEQA_LEROBOT_PYTHON", "")
+    if not py or not Path(py).is_file():
+        pytest.skip("set FGEQA_LEROBOT_PYTHON to an interpreter with lerobot installed to run this check")
+    from tests.conftest import fgeqa
+    root, _, _ = imported
+    fgeqa("export", "lerobot", str(root / "run"), str(tmp_path / "lr"), "--quiet")
+    code = ("from lerobot.datasets.lerobot_dataset import LeRobotDataset as D; import sys; "
+            "d = D('local/fgeqa-real', root=sys.argv[1], video_backend='pyav'); x = d[len(d) - 1]; "
+            "print(d.num_episodes, d.num_frames, tuple(x['observation.images.fpv'].shape), tuple(x['action'].shape))")
+    r = subprocess.run([py, "-c", code, str(tmp_path / "lr")], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.split()[:2] == ["4", "242"] and "(7,)" in r.stdout
