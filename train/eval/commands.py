@@ -59,6 +59,12 @@ def register(subparsers) -> None:
                    help="torch CPU threads for checkpoint policies (default 1: a batch of one is fastest so)")
     p.add_argument("--plots", type=int, default=4, help="items in the trajectory plot (default 4)")
     p.add_argument("--gif", type=int, default=2, help="items in the rollout GIF (default 2; 0 = none)")
+    p.add_argument("--open-loop", action="store_true",
+                   help="no simulator (real flights): compare one CKPT_DIR's chunks with the recorded commands, and "
+                        "answer each kept QA on the terminal frame (train/eval/open_loop.py)")
+    p.add_argument("--domain", choices=("", "real", "sim"), default="",
+                   help="(open loop) only episodes of this domain (default: all)")
+    p.add_argument("--frames", type=int, default=8, help="(open loop) frames per episode, spread evenly (default 8)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_allow_failed(p)
     p.set_defaults(func=run_eval)
@@ -86,6 +92,8 @@ def run_eval(args) -> int:
     texts = policy_values(args.policy)
     if not texts:
         raise UserError("--policy: no policy given")
+    if args.open_loop:
+        return _run_open_loop(args, texts)
     if any(split_policy(t)[1] not in BASELINES for t in texts):
         import torch
         torch.set_num_threads(args.threads)
@@ -107,3 +115,23 @@ def run_eval(args) -> int:
     return finish(f"fgeqa eval: reports in {out}", lost["run_failed_items"],
                   f"{own}: rerun the same command to retry them (replies that succeeded come from the cache)"
                   if own else "", allow_failed=args.allow_failed)
+
+
+def _run_open_loop(args, texts: list[str]) -> int:
+    from pathlib import Path
+
+    from pipeline.errors import UserError
+    from pipeline.manifest import ManifestError
+
+    from .open_loop import evaluate_run, report, write
+    if len(texts) != 1 or not Path(texts[0]).is_dir():
+        raise UserError("--policy: --open-loop takes one checkpoint folder (a `fgeqa train` output)")
+    try:
+        metrics = evaluate_run(args.run, texts[0], split=args.split, domain=args.domain,
+                               frames_per_episode=max(1, args.frames), device=args.device)
+    except (ManifestError, ValueError) as e:
+        raise UserError(f"{args.run}: {e}") from None
+    out = write(metrics, args.out)
+    print(report(metrics))
+    print(f"fgeqa eval --open-loop: reports in {out}")
+    return 0
