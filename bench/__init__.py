@@ -17,3 +17,17 @@ def existing_run() -> tuple[Path, str] | None:
             p = Path(cand).resolve()
             return p, (str(p.relative_to(ROOT)) if p.is_relative_to(ROOT) else p.name)
     return None
+
+
+def cpu_model() -> str:
+    """``lscpu``'s model name: every timing says the CPU it ran on."""
+    import platform
+    import subprocess
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
+        for line in out.splitlines():
+            if line.startswith("Model name:"):
+                return line.split(":", 1)[1].strip()
+    except (OSError, subprocess.CalledProcessError):
+        pass
+    return platform.processor() or platform.machine() or "unknown CPU"

@@ -86,7 +86,7 @@ def main(run: str | os.PathLike | None = None) -> str | None:
         print(f"bench evidence: no run at {run} (build one with `make dataset`, or set FGEQA_BENCH_RUN); skipped",
               file=sys.stderr)
         return None
-    from bench.legibility import cpu_model
+    from bench import cpu_model
     run = run.resolve()
     m = measure(run)
     counts = m["counts"]

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from pipeline.geometry import Camera
 
-from .legibility import cpu_model
+from . import cpu_model
 
 SIZE, FPS = (192, 108), 15.0     # the tests' fixture; the renderer, not the import, limits a larger one here
 

@@ -21,11 +21,11 @@ from __future__ import annotations
 
 import csv
 import math
-import platform
-import subprocess
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+
+from bench import cpu_model
 
 import numpy as np
 
@@ -73,17 +73,6 @@ class View:
     elevation_deg: float
     distance_m: float
     rgb: np.ndarray
-
-
-def cpu_model() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-        for line in out.splitlines():
-            if line.startswith("Model name:"):
-                return line.split(":", 1)[1].strip()
-    except (OSError, subprocess.CalledProcessError):
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def _ground():

@@ -27,6 +27,8 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
+from bench import cpu_model
+
 ROOT = Path(__file__).resolve().parent.parent
 COMMAND = "python -m bench pipeline"
 REPEATS = 2
@@ -50,17 +52,6 @@ CALIBRATION = {
 }
 CHECK_SPEC = ROOT / "manifests" / "plan_check.yaml"
 PAPER_SPEC = ROOT / "manifests" / "paper_scale.yaml"
-
-
-def cpu_model() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
-        for line in out.splitlines():
-            if line.startswith("Model name:"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def fgeqa(*args, timeout: float = 3600) -> subprocess.CompletedProcess:
@@ -340,7 +331,7 @@ def default_run_section() -> list[str]:
         total = sum(s["wall_s"] for s in r["stages"])
         frames = sum(s["frames"] for s in m["shards"])
         done = all(s["skipped"] == 0 for s in r["stages"][:5])
-        from bench.legibility import cpu_model
+        from bench import cpu_model
         lines += ["", f"Full default run (`make dataset`, {r['workers']} workers, {cpu_model()}"
                       f"{'' if done else ', resumed: the last invocation skipped finished units'}): "
                       f"**{total / 60:.1f} min**, {len(m['episodes'])} episodes, {frames} frames.", "",

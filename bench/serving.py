@@ -51,7 +51,7 @@ def main() -> str:
     import torch
 
     from bench.eval import pick_run
-    from bench.legibility import cpu_model
+    from bench import cpu_model
     from pipeline.manifest import load_manifest
     from train.eval.baselines import CheckpointPolicy
     from train.eval.evaluate import EvalConfig, evaluate

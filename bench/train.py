@@ -12,29 +12,17 @@ from __future__ import annotations
 
 import csv
 import os
-import platform
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from bench import existing_run
+from bench import cpu_model, existing_run
 
 ROOT = Path(__file__).resolve().parents[1]
 BASELINE_COMMIT = "20cc021"
 EVIDENCE_CONFIG = ROOT / "train" / "configs" / "evidence_224.yaml"
-
-
-def cpu_name() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
-        for line in out.splitlines():
-            if line.startswith("Model name:"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def pick_run(tmp: Path) -> tuple[Path, str]:
@@ -120,7 +108,7 @@ def measure(device: str = "cpu", steps: int = 26, batch_size: int | None = None,
         big_rates, _ = train_new(manifest, tmp / "evidence_224", big, device, steps)
     tc = cfg.train
     threads = torch.get_num_threads()
-    dev = torch.cuda.get_device_name(0) if device.startswith("cuda") else f"{cpu_name()}, {threads} torch threads"
+    dev = torch.cuda.get_device_name(0) if device.startswith("cuda") else f"{cpu_model()}, {threads} torch threads"
     r = tc.action_per_language
     s2_step = (r * rates["action"]["step_s"] + rates["language"]["step_s"]) / (r + 1)
     lines = [
