@@ -31,7 +31,7 @@ bench: venv
 	$(BIN)/python -m bench
 
 train: venv
-	$(BIN)/fgeqa train $(RUN)/manifest.json --stage 1 --out runs/train-stage1
+	$(BIN)/fgeqa train $(RUN)/manifest.json --stage 1 --config train/configs/reference.yaml --out runs/train-stage1
 	$(BIN)/fgeqa train $(RUN)/manifest.json --stage 2 --init runs/train-stage1 --out runs/train-stage2
 
 eval: venv

@@ -71,9 +71,9 @@ def digest(p: Path) -> str:
     return hashlib.sha256(p.read_bytes()).hexdigest()
 
 
-def rerun(spec, run) -> str:
+def rerun(spec, run, status: int = 0) -> str:
     r = fgeqa("run", spec, "--out", run, "--workers", "1", "--quiet", check=False)
-    assert r.returncode == 0, r.stdout + r.stderr
+    assert r.returncode == status, r.stdout + r.stderr
     return r.stdout
 
 
@@ -172,7 +172,7 @@ def test_qa_review_reject_correct_undo_then_rerun(run):
     finish(ch)
     assert aggregate(run, "qa") == {f"{T0}/c02#rear_plate": {"decision": "reject", "answer": "", "reason": "wrong answer",
                                                              "reviewers": ["bob"]}}
-    table = rerun(spec, run)
+    table = rerun(spec, run, status=4)   # the rejected QA was the last one left: nothing is published
     assert stage_row(table, "QA + filters")[1:3] == ["1", "1"]
     assert digest(rec(run, "5_qa", T1)) == t1_qa
     r5 = json.loads(rec(run, "5_qa", T0).read_text())
