@@ -39,12 +39,21 @@ def pick_run(tmp: Path) -> tuple[Path, str]:
     return tmp / "run", "tiny depot run of the tests (96 px)"
 
 
+def bench_items(run: Path):
+    """The bench's flights: the run's manifest, the split flown (test where it has QA, else all)
+    and its config (the first ``EPISODES`` episodes, one seed, no plots)."""
+    from pipeline.manifest import load_manifest
+    from train.eval.evaluate import EvalConfig
+    m = load_manifest(run)
+    split = "test" if any(e["split"] == "test" and e.get("qa") for e in m["episodes"]) else "all"
+    return m, split, EvalConfig(split=split, seeds=1, episodes=EPISODES, plot_episodes=0, gif_episodes=0)
+
+
 def main() -> str:
     import torch
 
-    from pipeline.manifest import load_manifest
     from train.eval.baselines import CheckpointPolicy, RandomPolicy, load_policy
-    from train.eval.evaluate import EvalConfig, evaluate
+    from train.eval.evaluate import evaluate
 
     class Looking(RandomPolicy):
         name = "looking"
@@ -53,9 +62,7 @@ def main() -> str:
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as tmp:
         run, source = pick_run(Path(tmp))
-        m = load_manifest(run)
-        split = "test" if any(e["split"] == "test" and e.get("qa") for e in m["episodes"]) else "all"
-        cfg = EvalConfig(split=split, seeds=1, episodes=EPISODES, plot_episodes=0, gif_episodes=0)
+        m, split, cfg = bench_items(run)
         policies = [load_policy(n) for n in ("expert", "stay", "random")] + [Looking()]
         ckpt = os.environ.get("FGEQA_BENCH_CKPT") or (ROOT / "runs/train-stage2")
         if (Path(ckpt) / "config.json").is_file():

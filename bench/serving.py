@@ -22,7 +22,6 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMAND = "python -m bench serving"
-EPISODES = 8
 ROUNDS = 2
 
 
@@ -50,19 +49,16 @@ def _serve(ckpt: Path) -> tuple[subprocess.Popen, str]:
 def main() -> str:
     import torch
 
-    from bench.eval import pick_run
+    from bench.eval import EPISODES, bench_items, pick_run
     from bench import cpu_model
-    from pipeline.manifest import load_manifest
     from train.eval.baselines import CheckpointPolicy
-    from train.eval.evaluate import EvalConfig, evaluate
+    from train.eval.evaluate import evaluate
     from train.eval.remote import RemotePolicy
 
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as tmp:
         run, source = pick_run(Path(tmp))
-        m = load_manifest(run)
-        split = "test" if any(e["split"] == "test" and e.get("qa") for e in m["episodes"]) else "all"
-        cfg = EvalConfig(split=split, seeds=1, episodes=EPISODES, plot_episodes=0, gif_episodes=0)
+        m, split, cfg = bench_items(run)
         ckpt, ckpt_source = _checkpoint(run, Path(tmp))
         proc, url = _serve(ckpt)
         try:
