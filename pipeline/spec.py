@@ -368,14 +368,19 @@ def _check(spec: Spec) -> None:
     need(spec.output.fps > 0, "output.fps", "must be positive")
 
 
-def spec_from_dict(data: dict, base_dir: str = ".", source: str = "<spec>") -> Spec:
+def typed_from_dict(cls, data: dict, base_dir: str, source: str, check, error=SpecError):
+    """A typed file (a spec, a flights file) from its YAML mapping: built, given the folder its
+    relative paths start from, checked; a mistake is raised as ``error`` naming ``source``."""
     try:
-        spec = _build(Spec, data or {}, "")
-        spec = dataclasses.replace(spec, base_dir=str(base_dir))
-        _check(spec)
+        obj = dataclasses.replace(_build(cls, data or {}, ""), base_dir=str(base_dir))
+        check(obj)
     except SpecError as e:
-        raise SpecError(f"{source}: {e}") from None
-    return spec
+        raise error(f"{source}: {e}") from None
+    return obj
+
+
+def spec_from_dict(data: dict, base_dir: str = ".", source: str = "<spec>") -> Spec:
+    return typed_from_dict(Spec, data, base_dir, source, _check)
 
 
 def spec_from_manifest(manifest: dict) -> Spec:

@@ -21,14 +21,13 @@ Example::
 """
 from __future__ import annotations
 
-import dataclasses
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from annotators.config import AnnotatorConfig
 
-from ..spec import GenericVQASpec, SpecError, SplitSpec, _build, read_yaml_mapping
+from ..spec import GenericVQASpec, SpecError, SplitSpec, read_yaml_mapping, typed_from_dict
 from ..world.scene import CATEGORIES, MAX_ANSWER_CHARS
 
 FORMATS = ("srt", "ulog", "csv")
@@ -176,13 +175,7 @@ def _check(ff: FlightsFile) -> None:
 
 
 def flights_from_dict(data: dict, base_dir: str, source: str) -> FlightsFile:
-    try:
-        ff = _build(FlightsFile, data or {}, "")
-        ff = dataclasses.replace(ff, base_dir=str(base_dir))
-        _check(ff)
-    except SpecError as e:
-        raise FlightsError(f"{source}: {e}") from None
-    return ff
+    return typed_from_dict(FlightsFile, data, base_dir, source, _check, FlightsError)
 
 
 def load_flights(path: str | Path) -> FlightsFile:
