@@ -27,6 +27,7 @@ from .spec import PerturbationSpec, UAVSpec
 STOP_RAMP_FRAMES = 10
 HOVER_FRAMES = 3
 YAW_RECENTER_SHARE = 0.4   # the start's yaw offset is gone after this share of the flight
+AIM_SHARE = 0.4            # the camera turns from the target's centre to the endpoint's aim over this last share
 
 
 def min_jerk(tau: np.ndarray) -> np.ndarray:
@@ -95,43 +96,47 @@ def _look(pos: np.ndarray, centre: np.ndarray, uav: UAVSpec) -> tuple[float, flo
     return yaw, min(max(pitch, lo), hi)
 
 
-def _plan(start: Pose, end_pos: np.ndarray, centre: np.ndarray, uav: UAVSpec, fps: float,
-          variant: Variant, yaw_offset: float) -> list[Pose]:
-    """Sample a flight from ``start`` (whose yaw is off the line of sight by ``yaw_offset``)."""
-    p0 = start.position
-    fine = np.linspace(0.0, 1.0, 401)
-    # Duration from the limits: the peak rate of each channel over the min-jerk timing.
-    s = min_jerk(fine)
-    pts = _geometric_path(p0, end_pos, centre, s, variant)
+def _attitudes(pts: np.ndarray, tau: np.ndarray, start: Pose, end: Pose, centre: np.ndarray, uav: UAVSpec,
+               yaw_offset: float) -> tuple[np.ndarray, np.ndarray]:
+    """Yaw and gimbal pitch along positions ``pts`` at times ``tau``: the camera tracks the target's
+    centre, converging from the start's attitude over the first ``YAW_RECENTER_SHARE`` of the
+    flight and onto the endpoint's own aim (at its evidence part) over the last ``AIM_SHARE``, so
+    that the last step is flown within the gimbal and yaw rates like every other."""
     look = [_look(p, centre, uav) for p in pts]
     yaws = np.unwrap([y for y, _ in look])
     pitches = np.array([p for _, p in look])
-    decay = 1 - min_jerk(np.clip(fine / YAW_RECENTER_SHARE, 0, 1))
-    yaws = yaws + yaw_offset * decay
+    leave = 1 - min_jerk(np.clip(tau / YAW_RECENTER_SHARE, 0, 1))
+    arrive = min_jerk(np.clip((tau - (1 - AIM_SHARE)) / AIM_SHARE, 0, 1))
+    end_yaw, end_pitch = _look(end.position, centre, uav)
+    lo, hi = (math.radians(v) for v in uav.gimbal_range_deg)
+    yaws = yaws + yaw_offset * leave + wrap_angle(end.yaw - end_yaw) * arrive
+    pitches = pitches + (start.pitch - pitches[0]) * leave + (end.pitch - end_pitch) * arrive
+    return yaws, np.clip(pitches, lo, hi)
+
+
+def _plan(start: Pose, end: Pose, centre: np.ndarray, uav: UAVSpec, fps: float,
+          variant: Variant, yaw_offset: float) -> list[Pose]:
+    """Sample a flight from ``start`` (whose yaw is off the line of sight by ``yaw_offset``) to the
+    pose ``end``."""
+    p0, p1 = start.position, end.position
+    # Duration from the limits: the peak rate of each channel over the min-jerk timing.
+    fine = np.linspace(0.0, 1.0, 401)
+    pts = _geometric_path(p0, p1, centre, min_jerk(fine), variant)
+    yaws, pitches = _attitudes(pts, fine, start, end, centre, uav, yaw_offset)
     dtau = fine[1] - fine[0]
     speed = np.linalg.norm(np.diff(pts, axis=0), axis=1).max() / dtau
     yaw_rate = np.abs(np.diff(yaws)).max() / dtau
     pitch_rate = np.abs(np.diff(pitches)).max() / dtau
     duration = max(uav.min_duration_s, speed / uav.max_speed_mps,
                    math.degrees(yaw_rate) / uav.max_yaw_rate_dps,
-                   math.degrees(pitch_rate) / uav.max_gimbal_rate_dps,
-                   math.degrees(abs(start.pitch - pitches[0])) / uav.max_gimbal_rate_dps)
+                   math.degrees(pitch_rate) / uav.max_gimbal_rate_dps)
     n = int(math.ceil(duration * fps)) + 1
     tau = np.linspace(0.0, 1.0, n)
-    s = min_jerk(tau)
-    pts = _geometric_path(p0, end_pos, centre, s, variant)
-    dec = 1 - min_jerk(np.clip(tau / YAW_RECENTER_SHARE, 0, 1))
-    poses = []
-    pitch0 = start.pitch
-    for k, p in enumerate(pts):
-        yaw, pitch = _look(p, centre, uav)
-        if k == 0:
-            yaw, pitch = start.yaw, pitch0
-        else:
-            yaw = wrap_angle(yaw + yaw_offset * dec[k])
-            # the gimbal converges from the start pitch on the same schedule as yaw
-            pitch = pitch + (pitch0 - _look(p0, centre, uav)[1]) * dec[k]
-        poses.append(Pose(float(p[0]), float(p[1]), float(p[2]), yaw, pitch))
+    pts = _geometric_path(p0, p1, centre, min_jerk(tau), variant)
+    yaws, pitches = _attitudes(pts, tau, start, end, centre, uav, yaw_offset)
+    poses = [Pose(float(p[0]), float(p[1]), float(p[2]), wrap_angle(float(y)), float(th))
+             for p, y, th in zip(pts, yaws, pitches)]
+    poses[0], poses[-1] = start, end
     return poses
 
 
@@ -154,8 +159,7 @@ def label_stop(poses: list[Pose], perturbed_at: int = -1, commanded: dict | None
 def plan_flight(start: Pose, end: Pose, centre, uav: UAVSpec, fps: float = 10.0,
                 variant: Variant = VARIANTS[0], yaw_offset: float = 0.0) -> Flight:
     centre = np.asarray(centre, dtype=np.float64)
-    poses = _plan(start, end.position, centre, uav, fps, variant, yaw_offset)
-    poses[-1] = end
+    poses = _plan(start, end, centre, uav, fps, variant, yaw_offset)
     cmds, acts = label_stop(poses)
     return Flight(poses + [end] * HOVER_FRAMES, cmds, acts, variant=variant)
 
@@ -182,9 +186,8 @@ def perturb_flight(flight: Flight, end: Pose, centre, uav: UAVSpec, spec: Pertur
     left = math.sin(math.pi * k / (flying - 1))
     rest = Variant(flight.variant.name, long_way=False, arc_m=flight.variant.arc_m * left,
                    lift_m=flight.variant.lift_m * left)
-    recovery = _plan(disturbed, end.position, np.asarray(centre, float), uav, fps, rest,
+    recovery = _plan(disturbed, end, np.asarray(centre, float), uav, fps, rest,
                      yaw_offset=wrap_angle(disturbed.yaw - look_yaw))
-    recovery[-1] = end
     poses = before + recovery
     # at frame k the UAV commanded the step to where the unperturbed flight was going
     commanded = {k: command_between(p, flight.poses[k + 1])}

@@ -242,6 +242,10 @@ def test_published_trajectories_are_collision_free_and_within_limits(depot, refe
                 if perturbed_at >= 0:
                     dyaw = np.delete(dyaw, perturbed_at - 1)
                 assert np.degrees(dyaw.max()) <= uav.max_yaw_rate_dps / 10.0 + 1e-6
+                dpitch = np.abs(np.diff(ep.states[:, 5]))
+                if perturbed_at >= 0:
+                    dpitch = np.delete(dpitch, perturbed_at - 1)
+                assert np.degrees(dpitch.max()) <= uav.max_gimbal_rate_dps / 10.0 + 1e-6
                 assert ep.actions[-1, 6] == 1.0 and ep.actions[0, 6] == 0.0
                 assert world.first_collision(pos, radius=uav.radius_m) is None
     world.close()

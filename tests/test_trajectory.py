@@ -1,0 +1,57 @@
+"""Phase 4's flights are flyable: every step within the UAV's limits, the last one included, so
+that the closed loop (which clips each command to those limits) can repeat the recorded flight."""
+import math
+
+import numpy as np
+import pytest
+
+from pipeline.geometry import Pose
+from pipeline.spec import PerturbationSpec, UAVSpec
+from pipeline.trajectory import HOVER_FRAMES, VARIANTS, perturb_flight, plan_flight
+from train.eval.rollout import Limits
+
+UAV = UAVSpec()
+CENTRE = np.array([0.0, 0.0, 0.8])
+
+
+def _start_end(end_yaw_off_deg: float, end_pitch_deg: float):
+    start = Pose(-14.0, 6.0, 9.0, math.atan2(-6.0, 14.0) + math.radians(20.0), math.radians(-25.0))
+    # an endpoint aimed at an evidence part, not at the target's centre
+    ex, ey, ez = 2.2, -1.1, 1.6
+    look = math.atan2(CENTRE[1] - ey, CENTRE[0] - ex)
+    return start, Pose(ex, ey, ez, look + math.radians(end_yaw_off_deg), math.radians(end_pitch_deg))
+
+
+def _assert_flyable(flight, end: Pose, skip=()):
+    lim = Limits.from_uav(UAV, 10.0)
+    s = np.array([p.state() for p in flight.poses])
+    steps = np.linalg.norm(np.diff(s[:, :3], axis=0), axis=1)
+    yaw = np.abs(np.diff(np.unwrap(np.arctan2(s[:, 3], s[:, 4]))))
+    pitch = np.abs(np.diff(s[:, 5]))
+    keep = [k for k in range(len(steps)) if k not in skip]
+    assert steps[keep].max() <= lim.step_m + 1e-9
+    assert yaw[keep].max() <= lim.yaw_rad + 1e-9
+    assert pitch[keep].max() <= lim.gimbal_rad + 1e-9
+    # the recorded commands, flown through the closed loop's limits, end on the endpoint's pose
+    pose = flight.poses[max(skip, default=-1) + 1]
+    for u in flight.commands[max(skip, default=-1) + 1:]:
+        pose = lim.apply(pose, u)
+    assert np.allclose(pose.state(), end.state(), atol=1e-6)
+    assert flight.poses[-1] == end and flight.actions[-1, 6] == 1.0
+
+
+@pytest.mark.parametrize("yaw_off, pitch", [(0.0, -15.0), (28.0, -15.0), (-25.0, -60.0), (0.0, 10.0)])
+def test_a_flight_turns_onto_the_endpoints_aim_within_the_limits(yaw_off, pitch):
+    start, end = _start_end(yaw_off, pitch)
+    for variant in VARIANTS[:3]:
+        _assert_flyable(plan_flight(start, end, CENTRE, UAV, 10.0, variant=variant, yaw_offset=math.radians(20.0)), end)
+
+
+def test_a_recovery_turns_onto_the_endpoints_aim_within_the_limits():
+    start, end = _start_end(25.0, -40.0)
+    flight = plan_flight(start, end, CENTRE, UAV, 10.0, yaw_offset=math.radians(20.0))
+    for seed in range(5):
+        p = perturb_flight(flight, end, CENTRE, UAV, PerturbationSpec(), np.random.default_rng(seed))
+        assert p.perturbed_at > 0 and len(p.poses) > HOVER_FRAMES
+        # the jolt itself is not flown: from the disturbed pose on, the recovery is
+        _assert_flyable(p, end, skip=range(p.perturbed_at))
