@@ -86,6 +86,7 @@ def test_flying_into_the_ground_collides_and_ends(world):
     assert ro.steps < 10                                   # 0.4 m a step from 3 m up
     assert ro.terminal.z >= UAV.radius_m - 1e-9            # the last free pose
     assert world.segment_collides(ro.terminal.position, ro.terminal.position - [0, 0, 0.4])
+    assert world.segment_hit(ro.terminal.position, ro.blocked.position) == "ground"
 
 
 def test_flying_into_a_wall_collides(world):
@@ -93,6 +94,9 @@ def test_flying_into_a_wall_collides(world):
     start = Pose(5.0, -9.0, 1.5, 0.0, 0.0)
     ro = fly(Scripted([1.0, 0, 0, 0, 0]), _info(start), "q", world, None, seed=0, max_steps=100)
     assert ro.collided and 8.0 < ro.terminal.x + UAV.radius_m < 9.0
+    hit = world.segment_hit(ro.terminal.position, ro.blocked.position)
+    assert next(b.kind for b in world.scene.bodies if b.id == hit) == "wall"
+    assert world.segment_hit(start.position, ro.terminal.position) is None
 
 
 def test_expert_replays_states_exactly(world):

@@ -136,8 +136,8 @@ class CollisionWorld:
         self.manager.collide(obj, data, fcl.defaultCollisionCallback)
         return bool(data.result.is_collision)
 
-    def segment_collides(self, p0, p1, radius: float | None = None) -> bool:
-        """Whether a sphere of ``radius`` moving straight from ``p0`` to ``p1`` touches anything."""
+    def _swept(self, p0, p1, radius: float | None) -> fcl.CollisionObject:
+        """The capsule a sphere of ``radius`` sweeps moving straight from ``p0`` to ``p1``."""
         # plain floats: small numpy operations would cost more than the FCL query itself
         r = self.radius if radius is None else float(radius)
         ax, ay, az = (float(c) for c in p0)
@@ -146,9 +146,25 @@ class CollisionWorld:
         length = math.sqrt(dx * dx + dy * dy + dz * dz)
         mid = np.array([(ax + bx) / 2.0, (ay + by) / 2.0, (az + bz) / 2.0])
         if length < 1e-9:
-            return self._collides(fcl.CollisionObject(fcl.Sphere(r), fcl.Transform(mid)))
-        return self._collides(fcl.CollisionObject(fcl.Capsule(r, length),
-                                                  fcl.Transform(_quaternion_z_to(dx / length, dy / length, dz / length), mid)))
+            return fcl.CollisionObject(fcl.Sphere(r), fcl.Transform(mid))
+        return fcl.CollisionObject(fcl.Capsule(r, length),
+                                   fcl.Transform(_quaternion_z_to(dx / length, dy / length, dz / length), mid))
+
+    def segment_collides(self, p0, p1, radius: float | None = None) -> bool:
+        """Whether a sphere of ``radius`` moving straight from ``p0`` to ``p1`` touches anything."""
+        return self._collides(self._swept(p0, p1, radius))
+
+    def segment_hit(self, p0, p1, radius: float | None = None) -> CollisionObjectInfo | None:
+        """What the sphere moving from ``p0`` to ``p1`` touches (one contact's body and part; the
+        ground's body index is -1), or None when it touches nothing."""
+        probe = self._swept(p0, p1, radius)
+        data = fcl.CollisionData(request=fcl.CollisionRequest(num_max_contacts=1, enable_contact=True))
+        self.manager.collide(probe, data, fcl.defaultCollisionCallback)
+        if not data.result.is_collision or not data.result.contacts:
+            return None
+        c = data.result.contacts[0]
+        by_geometry = {id(g): info for g, info in zip(self._geoms, self.info)}
+        return by_geometry.get(id(c.o1)) or by_geometry.get(id(c.o2))
 
     def first_collision(self, points, radius: float | None = None) -> int | None:
         """Index ``i`` of the first segment ``points[i] -> points[i+1]`` that collides, else None.

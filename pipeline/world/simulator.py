@@ -460,6 +460,14 @@ class World:
     def first_collision(self, points, radius: float | None = None) -> int | None:
         return self.collision.first_collision(points, radius)
 
+    def segment_hit(self, p0, p1, radius: float | None = None) -> str | None:
+        """The id of the body a sphere moving from ``p0`` to ``p1`` touches ("ground" for the
+        ground), or None."""
+        info = self.collision.segment_hit(p0, p1, radius)
+        if info is None:
+            return None
+        return "ground" if info.body_index < 0 else self.scene.bodies[info.body_index].id
+
     def clearance(self, p) -> float:
         return self.collision.clearance(p)
 

@@ -116,11 +116,25 @@ def terminal_view(world, pose: Pose, camera: Camera, target_id: str) -> tuple:
     return encode_jpeg(frame.rgb), frame.rgb, world.evidence(pose, camera, target_id, frame=frame)
 
 
-def flight_record(ro, ev, qa: dict, info: EpisodeInfo) -> dict:
-    """What a flight measured, before any answer: how it ended, its path, and what its terminal
-    view shows of the target (``ev``: ``TargetEvidence``); the evidence is legible when the QA's
-    evidence part passes the pixel rule there."""
-    return {"end": ro.end, "collided": ro.collided, "steps": ro.steps, "renders": ro.renders,
+def collided_with(world, scene, ro, target) -> str:
+    """What a collided flight touched on its last segment: "target" (its own target's body),
+    "ground", or the kind of the obstacle ("tree", "fence", ...); "" when it did not collide."""
+    if not ro.collided or ro.blocked is None:
+        return ""
+    body = world.segment_hit(ro.terminal.position, ro.blocked.position)
+    if body is None or body == "ground":
+        return body or "ground"
+    if body == target.body_id:
+        return "target"
+    return next((b.kind for b in scene.bodies if b.id == body), body)
+
+
+def flight_record(ro, ev, qa: dict, info: EpisodeInfo, hit: str = "") -> dict:
+    """What a flight measured, before any answer: how it ended (``hit``: what a collision touched,
+    ``collided_with``), its path, and what its terminal view shows of the target (``ev``:
+    ``TargetEvidence``); the evidence is legible when the QA's evidence part passes the pixel rule
+    there."""
+    return {"end": ro.end, "collided": ro.collided, "collided_with": hit, "steps": ro.steps, "renders": ro.renders,
             "path_length_m": _r(ro.path_length()),
             "expert_path_length_m": _r(info.expert_path_length_m),
             "terminal_pose": _pose_list(ro.terminal), "chunks": ro.chunks,
@@ -247,12 +261,12 @@ def fly_scene(ctx: FlightContext, scene_id: str, item_ids: list[int], policies: 
                     return views[key]
 
                 item_paths = {}
-                flown: list[tuple[EvalPolicy, int, object, tuple]] = []
+                flown: list[tuple[EvalPolicy, int, object, tuple, str]] = []
                 for policy in policies:
                     for seed in seeds:
                         s = flight_seed(seed, ep, qa)
                         ro = fly(policy, info, qa["question"], world, initial_rgb, s, max_steps)
-                        flown.append((policy, seed, ro, terminal(ro.terminal)))
+                        flown.append((policy, seed, ro, terminal(ro.terminal), collided_with(world, scene, ro, target)))
                         if seed == 0 and policy.navigates:
                             item_paths[policy.name] = ro
                         out.flights += 1
@@ -262,20 +276,20 @@ def fly_scene(ctx: FlightContext, scene_id: str, item_ids: list[int], policies: 
                 shared_in = [(None if p.blind else View(rgb=tv[1], pose=ro.terminal, camera=camera,
                                                         target=target, evidence=tv[2],
                                                         view_id=f"{ep['id']}/{p.name}/seed{seed}"),
-                              qa["question"]) for p, seed, ro, tv in flown]
+                              qa["question"]) for p, seed, ro, tv, _ in flown]
                 shared = answerer.answer(shared_in)
                 out.answers_failed += len(getattr(answerer, "failures", ()))
                 blind_answer = answerer.answer([(None, qa["question"])])[0]
                 out.answers_failed += len(getattr(answerer, "failures", ()))
                 own_blind = {h.name: h.answer(None, qa["question"]) for h in own_heads}
-                for (p, seed, ro, tv), ans_shared in zip(flown, shared):
+                for (p, seed, ro, tv, hit), ans_shared in zip(flown, shared):
                     ev = tv[2]
                     rgb_seen = decode_jpeg(tv[0])
                     own = p.answer(rgb_seen, qa["question"]) if p.answers else None
                     rec = {
                         "episode": ep["id"], "qa": qa["id"], "category": qa["category"],
                         "question": qa["question"], "reference": qa["answer"], "seed": seed,
-                        **flight_record(ro, ev, qa, info),
+                        **flight_record(ro, ev, qa, info, hit),
                         "answer": own if p.answers else ans_shared,
                         "answer_source": "own" if p.answers else ("blind" if p.blind else "shared"),
                         "answer_shared": ans_shared,
@@ -468,6 +482,7 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
                  "summary": _round_tree(metrics.aggregate(per_seed)),
                  "per_category": _round_tree(metrics.per_category(recs)),
                  "end_reasons": dict(sorted(Counter(r["end"] for r in recs).items())),
+                 "collided_with": dict(sorted(Counter(r["collided_with"] for r in recs if r["collided"]).items())),
                  "episodes": recs}
         if p.answers:
             alt = [dict(r, score=r["score_shared"], correct=r["correct_shared"], scored=r["scored_shared"],

@@ -47,7 +47,7 @@ from gymnasium import spaces
 from pipeline.geometry import decode_action
 from train.serving.protocol import chunk_actions
 
-from .evaluate import EvalConfig, _target_index, episode_info, flight_record, flight_seed, select_items, terminal_view
+from .evaluate import EvalConfig, _target_index, collided_with, episode_info, flight_record, flight_seed, select_items, terminal_view
 from .rollout import Flight, chunk_seed
 
 ENV_ID = "fgeqa/FGEQA-v0"
@@ -154,7 +154,8 @@ class FGEQAEnv(gym.Env):
         if done:
             ro = self.flight.rollout
             ev = terminal_view(self._world, ro.terminal, self.camera, self.target.id)[2]
-            info["metrics"] = flight_record(ro, ev, self.qa, self.episode)
+            info["metrics"] = flight_record(ro, ev, self.qa, self.episode,
+                                            collided_with(self._world, self._scene, ro, self.target))
             terminated, truncated = ro.end in ("stop", "collision"), ro.end == "step_cap"
             reward = 1.0 if ro.end == "stop" and info["metrics"]["evidence_legible"] else 0.0
         return self._observation(), reward, terminated, truncated, info

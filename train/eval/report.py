@@ -100,15 +100,18 @@ def table3(metrics: dict) -> str:
 
 def details(metrics: dict) -> str:
     cats = sorted({c for p in metrics["policies"].values() for c in p["per_category"]})
-    lines = ["| Method | collisions (%) | SSR, no collision (%) | unscored | panel incomplete | end reasons |",
-             "| --- | ---: | ---: | ---: | ---: | --- |"]
+    lines = ["| Method | collisions (%) | SSR, no collision (%) | unscored | panel incomplete | end reasons | "
+             "collisions: what was hit |",
+             "| --- | ---: | ---: | ---: | ---: | --- | --- |"]
     for name, p in metrics["policies"].items():
         s = p["summary"]
         ends = ", ".join(f"{k} {v}" for k, v in p["end_reasons"].items())
+        hits = ", ".join(f"{k} {v}" for k, v in p.get("collided_with", {}).items()) or "--"
         lines.append(f"| {name} | {_ms(s['collision_rate'])} | {_ms(s['ssr_no_collision'])} | "
-                     f"{s.get('unscored', 0)} | {s.get('panel_incomplete', 0)} | {ends} |")
+                     f"{s.get('unscored', 0)} | {s.get('panel_incomplete', 0)} | {ends} | {hits} |")
     lines += ["", "unscored: items (over all seeds) fewer than a majority of the judges could score, counted "
-              "as score 1 and not correct; panel incomplete: items some judge failed on.",
+              "as score 1 and not correct; panel incomplete: items some judge failed on; what was hit: 'target' "
+              "is the flight's own target, else the obstacle's kind or the ground.",
               "", "QAC (%) per question category, pooled over seeds (items in brackets):", "",
               "| Method | " + " | ".join(cats) + " |", "| --- |" + " ---: |" * len(cats)]
     for name, p in metrics["policies"].items():

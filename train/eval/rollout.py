@@ -111,6 +111,7 @@ class Rollout:
     end: str                     # "stop" | "collision" | "step_cap"
     renders: int = 0             # views rendered for the policy
     chunks: int = 0
+    blocked: Pose | None = None  # after a collision: the pose the colliding command was flying to
 
     @property
     def terminal(self) -> Pose:
@@ -210,6 +211,7 @@ class Flight:
         is read after its command runs. True when the flight has ended."""
         nxt = pose if pose is not None else self.limits.apply(self.pose, command)
         if self.world.segment_collides(self.pose.position, nxt.position):
+            self.rollout.blocked = nxt
             return self.end("collision")
         self.pose = nxt
         self.rollout.poses.append(nxt)
