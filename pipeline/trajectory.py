@@ -23,11 +23,12 @@ from .geometry import Pose, command_between, encode_action, wrap_angle
 from .spec import PerturbationSpec, UAVSpec
 
 # sigma_stop labelling: 0 while flying, a linear ramp over the last STOP_RAMP_FRAMES of the
-# approach reaching 1 on arrival, then HOVER_FRAMES at the endpoint with zero command and stop 1.
+# approach and the turn onto the endpoint's aim, reaching 1 on arrival, then HOVER_FRAMES at the
+# endpoint with zero command and stop 1.
 STOP_RAMP_FRAMES = 10
 HOVER_FRAMES = 3
 YAW_RECENTER_SHARE = 0.4   # the start's yaw offset is gone after this share of the flight
-AIM_SHARE = 0.4            # the camera turns from the target's centre to the endpoint's aim over this last share
+MIN_JERK_PEAK = 1.875      # the peak rate of a min-jerk profile, as a multiple of its mean
 
 
 def min_jerk(tau: np.ndarray) -> np.ndarray:
@@ -96,33 +97,48 @@ def _look(pos: np.ndarray, centre: np.ndarray, uav: UAVSpec) -> tuple[float, flo
     return yaw, min(max(pitch, lo), hi)
 
 
-def _attitudes(pts: np.ndarray, tau: np.ndarray, start: Pose, end: Pose, centre: np.ndarray, uav: UAVSpec,
+def _attitudes(pts: np.ndarray, tau: np.ndarray, start: Pose, centre: np.ndarray, uav: UAVSpec,
                yaw_offset: float) -> tuple[np.ndarray, np.ndarray]:
     """Yaw and gimbal pitch along positions ``pts`` at times ``tau``: the camera tracks the target's
     centre, converging from the start's attitude over the first ``YAW_RECENTER_SHARE`` of the
-    flight and onto the endpoint's own aim (at its evidence part) over the last ``AIM_SHARE``, so
-    that the last step is flown within the gimbal and yaw rates like every other."""
+    flight."""
     look = [_look(p, centre, uav) for p in pts]
     yaws = np.unwrap([y for y, _ in look])
     pitches = np.array([p for _, p in look])
     leave = 1 - min_jerk(np.clip(tau / YAW_RECENTER_SHARE, 0, 1))
-    arrive = min_jerk(np.clip((tau - (1 - AIM_SHARE)) / AIM_SHARE, 0, 1))
-    end_yaw, end_pitch = _look(end.position, centre, uav)
     lo, hi = (math.radians(v) for v in uav.gimbal_range_deg)
-    yaws = yaws + yaw_offset * leave + wrap_angle(end.yaw - end_yaw) * arrive
-    pitches = pitches + (start.pitch - pitches[0]) * leave + (end.pitch - end_pitch) * arrive
-    return yaws, np.clip(pitches, lo, hi)
+    return yaws + yaw_offset * leave, np.clip(pitches + (start.pitch - pitches[0]) * leave, lo, hi)
+
+
+def _turn(at: Pose, end: Pose, uav: UAVSpec, fps: float) -> list[Pose]:
+    """Turning in place from ``at`` onto the endpoint's own aim (at its evidence part, not the
+    target's centre), min-jerk within the yaw and gimbal rates: the poses after ``at``, the last
+    one ``end``. In place, so the body-frame commands of the turn are pure rotations."""
+    dyaw, dpitch = wrap_angle(end.yaw - at.yaw), end.pitch - at.pitch
+    need = max(math.degrees(abs(dyaw)) / uav.max_yaw_rate_dps, math.degrees(abs(dpitch)) / uav.max_gimbal_rate_dps)
+    if need * fps < 1e-6:
+        return [end]
+    n = max(1, int(math.ceil(need * fps * MIN_JERK_PEAK)))
+    while True:         # the peak step of a sampled min-jerk can exceed the continuous bound's share
+        s = min_jerk(np.linspace(0.0, 1.0, n + 1))
+        if np.abs(np.diff(s)).max() * need * fps <= 1.0 + 1e-9:
+            break
+        n += 1
+    poses = [Pose(end.x, end.y, end.z, wrap_angle(at.yaw + dyaw * float(v)), at.pitch + dpitch * float(v))
+             for v in s[1:-1]]
+    return poses + [end]
 
 
 def _plan(start: Pose, end: Pose, centre: np.ndarray, uav: UAVSpec, fps: float,
           variant: Variant, yaw_offset: float) -> list[Pose]:
     """Sample a flight from ``start`` (whose yaw is off the line of sight by ``yaw_offset``) to the
-    pose ``end``."""
+    pose ``end``: the approach to its position with the camera on the target's centre, then the
+    turn onto its aim."""
     p0, p1 = start.position, end.position
     # Duration from the limits: the peak rate of each channel over the min-jerk timing.
     fine = np.linspace(0.0, 1.0, 401)
     pts = _geometric_path(p0, p1, centre, min_jerk(fine), variant)
-    yaws, pitches = _attitudes(pts, fine, start, end, centre, uav, yaw_offset)
+    yaws, pitches = _attitudes(pts, fine, start, centre, uav, yaw_offset)
     dtau = fine[1] - fine[0]
     speed = np.linalg.norm(np.diff(pts, axis=0), axis=1).max() / dtau
     yaw_rate = np.abs(np.diff(yaws)).max() / dtau
@@ -133,11 +149,11 @@ def _plan(start: Pose, end: Pose, centre: np.ndarray, uav: UAVSpec, fps: float,
     n = int(math.ceil(duration * fps)) + 1
     tau = np.linspace(0.0, 1.0, n)
     pts = _geometric_path(p0, p1, centre, min_jerk(tau), variant)
-    yaws, pitches = _attitudes(pts, tau, start, end, centre, uav, yaw_offset)
-    poses = [Pose(float(p[0]), float(p[1]), float(p[2]), wrap_angle(float(y)), float(th))
-             for p, y, th in zip(pts, yaws, pitches)]
-    poses[0], poses[-1] = start, end
-    return poses
+    yaws, pitches = _attitudes(pts, tau, start, centre, uav, yaw_offset)
+    poses = [start] + [Pose(float(p[0]), float(p[1]), float(p[2]), wrap_angle(float(y)), float(th))
+                       for p, y, th in zip(pts[1:], yaws[1:], pitches[1:])]
+    arrived = Pose(end.x, end.y, end.z, poses[-1].yaw, poses[-1].pitch)
+    return poses[:-1] + [arrived] + _turn(arrived, end, uav, fps)
 
 
 def label_stop(poses: list[Pose], perturbed_at: int = -1, commanded: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
