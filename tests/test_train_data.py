@@ -120,7 +120,8 @@ def test_start_frame_dataset_and_batches(run):
     m, _, tok = run
     eps = load_episodes(m, "train")
     stats = state_stats(eps, "start")
-    ds = ActionDataset(m, eps, tok.to_json(), 48, 10, 24, state_frame="start", state_stats_=stats)
+    ds = ActionDataset(m, eps, tok.to_json(), 48, 10, 24, state_frame="start",
+                       stats={"observation.state": stats, "action": m["stats"]["action"]})
     assert np.allclose(ds[0]["state"].numpy(), Normalizer(stats)(episode_states(eps[0], "start")[0]), atol=1e-6)
     keys = [5, 0, 17, 3]
     b = ds.batch(keys)

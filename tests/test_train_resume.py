@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 import yaml
@@ -16,6 +17,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from synthetic_run import make_run  # noqa: E402
 
 from train.config import Config, tiny_config  # noqa: E402
+from train.data import Normalizer  # noqa: E402
 from train.policy import Policy  # noqa: E402
 from train.trainer import train  # noqa: E402
 
@@ -84,3 +86,35 @@ def test_checkpoint_round_trips(run):
     # EMA weights differ from the live weights after training
     ck = load_file(str(out / "checkpoints/step-000005/live.safetensors"))
     assert any(not torch.equal(ck[k], saved[k]) for k in saved)
+
+
+def test_init_on_another_run_trains_with_the_checkpoints_statistics(run, monkeypatch):
+    """Fine-tuning a model on a run whose statistics differ from those it was trained with (a
+    rebuilt or another run) normalises that run's states and actions with the checkpoint's
+    statistics, the ones it is flown with; not the states with one and the actions with another."""
+    import shutil
+
+    import train.trainer as trainer
+    manifest, root = run
+    train(manifest, root / "st", tiny_config(steps=4), progress=False)
+    other = root / "other-run"
+    shutil.copytree(Path(manifest).parent, other)
+    m = json.loads((other / "manifest.json").read_text())
+    m["stats"]["action"]["std"] = [2.0 * v for v in m["stats"]["action"]["std"]]
+    (other / "manifest.json").write_text(json.dumps(m))
+    seen = []
+
+    class Recording(trainer.ActionDataset):
+        def __init__(self, *a, **k):
+            super().__init__(*a, **k)
+            seen.append((self.state_norm, self.action_norm))
+
+    monkeypatch.setattr(trainer, "ActionDataset", Recording)
+    train(other / "manifest.json", root / "ft", tiny_config(steps=2), init=root / "st", progress=False)
+    saved = json.loads((root / "ft" / "config.json").read_text())["stats"]
+    first = json.loads((root / "st" / "config.json").read_text())["stats"]
+    assert saved == first and seen
+    for state_norm, action_norm in seen:
+        np.testing.assert_array_equal(action_norm.scale, Normalizer(first["action"]).scale)
+        np.testing.assert_array_equal(action_norm.shift, Normalizer(first["action"]).shift)
+        assert not np.allclose(action_norm.scale, Normalizer(m["stats"]["action"]).scale)

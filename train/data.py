@@ -189,15 +189,17 @@ class ActionDataset:
 
     def __init__(self, manifest: dict, episodes, tokenizer_json: str, image_size: int,
                  horizon: int, max_question_tokens: int, normalization: str = "mean_std", seed: int = 0,
-                 state_frame: str = "world", frames: FrameCache | None = None, state_stats_: dict | None = None):
+                 state_frame: str = "world", frames: FrameCache | None = None, stats: dict | None = None):
         """``episodes``: from :func:`load_episodes` (or a split name, to read them here); ``frames``
-        their :class:`FrameCache` at ``image_size`` (built here when not given); ``state_stats_``
-        the statistics of the states in ``state_frame`` (the manifest's for the world frame)."""
+        their :class:`FrameCache` at ``image_size`` (built here when not given); ``stats`` the
+        normalisation statistics (``observation.state`` in ``state_frame``, and ``action``) the model
+        is trained and flown with: its checkpoint's, which are not the manifest's when it was
+        initialised from a model trained on another run (default: the manifest's)."""
         self.episodes = load_episodes(manifest, episodes) if isinstance(episodes, str) else episodes
         self.frames = frames if frames is not None else FrameCache(self.episodes, image_size)
-        stats = state_stats_ or manifest["stats"]["observation.state"]
-        self.state_norm = Normalizer(stats, normalization)
-        self.action_norm = Normalizer(manifest["stats"]["action"], normalization)
+        stats = stats or manifest["stats"]
+        self.state_norm = Normalizer(stats["observation.state"], normalization)
+        self.action_norm = Normalizer(stats["action"], normalization)
         states = [self.state_norm(episode_states(e, state_frame)) for e in self.episodes]
         actions = [self.action_norm(e.actions) for e in self.episodes]
         self.lengths = np.array([len(a) for a in actions], np.int64)

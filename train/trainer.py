@@ -323,7 +323,7 @@ def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | P
             keep = [j for j, e in enumerate(episodes) if cfg.data.perturbed or not e.meta.get("perturbed")]
             ds = ActionDataset(manifest, [episodes[j] for j in keep], tok.to_json(), mc.image_size,
                                mc.action_horizon, mc.max_question_tokens, cfg.data.normalization, tc.seed,
-                               cfg.data.state_frame, frames.subset(keep), meta["stats"]["observation.state"])
+                               cfg.data.state_frame, frames.subset(keep), meta["stats"])
         else:
             ds = LanguageDataset(manifest, episodes, tok.to_json(), mc.image_size, mc.max_question_tokens,
                                  mc.max_answer_tokens, vqa, frames)
