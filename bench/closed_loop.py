@@ -64,6 +64,12 @@ ROWS = [
         "the reference recipe otherwise", TARGET),
     Row("target-more", "underfitting: 4,000 more steps of everything at half the peak rate (8,000 in all)",
         "runs/target2-stage1"),   # fgeqa train ... --config train/configs/target_more.yaml --init runs/target-stage1
+    # the run rebuilt with the turn onto the endpoint's aim (pipeline.trajectory._turn); 2,000 more steps:
+    # fgeqa train ... --config train/configs/target_more.yaml --init runs/target2-stage1 --steps 2000
+    Row("turn", "flyable last step: the run rebuilt with the turn onto the endpoint's aim within the rates; "
+        "2,000 more steps from target-more (10,000 in all)", "runs/turn-stage1"),
+    Row("turn-statsbug", "the same before the trainer fix: actions normalised with the rebuilt run's "
+        "statistics, flown with the checkpoint's", "runs/turn-badstats-stage1"),   # trained before 37157c8
 ]
 
 
