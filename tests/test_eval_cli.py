@@ -35,6 +35,17 @@ PLUGIN = textwrap.dedent('''
             return {"commands": np.zeros((1, 5)), "stop": np.ones(1)}
         def answer(self, rgb, question):
             return "kx4 27b" if rgb is not None else "no idea"   # None: Table 3's no-image column
+
+    class Threads(EvalPolicy):
+        """Stays, and answers with the number of torch threads it flies with."""
+        answers = True
+        needs_image = False
+        def act(self, obs):
+            import torch
+            self.threads = torch.get_num_threads()
+            return {"commands": np.zeros((1, 5)), "stop": np.ones(1)}
+        def answer(self, rgb, question):
+            return f"{self.threads} threads"
 ''')
 
 
@@ -95,6 +106,8 @@ def test_plugin_policies(baselines):
     m = json.loads((baselines[0] / "metrics.json").read_text())
     dive = m["policies"]["Dive"]
     assert dive["type"] == "Policy" and dive["end_reasons"] == {"collision": 4}
+    assert dive["collided_with"] == {"ground": 4} and all(e["collided_with"] == "ground" for e in dive["episodes"])
+    assert all(e["collided_with"] == "" for e in m["policies"]["stay"]["episodes"])
     assert dive["summary"]["collision_rate"]["mean"] == 100.0
     parrot = m["policies"]["parrot"]
     assert parrot["answers"] == "own" and "shared_answerer" in parrot
@@ -110,6 +123,19 @@ def test_plugin_policies(baselines):
     assert t3["rows"]["stay"]["parrot"]["qac"] == 100.0 and t3["rows"]["stay"]["parrot:blind"]["qac"] == 0.0
     assert t3["rows"]["stay"]["mean"]["qac"] == 50.0       # shared and parrot; no-image columns left out
     assert "blind" not in t3["rows"]
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_policies_fly_with_one_torch_thread_whatever_the_workers(depot, tmp_path, workers):
+    # a trained model's float sums depend on the thread count: one thread everywhere keeps the
+    # flights, and metrics.json, independent of --workers
+    out = tmp_path / "threads"
+    r = fgeqa("eval", depot / "run", "--policy", "my_policies:Threads", "--split", "all", "--seeds", "1",
+              "--out", out, "--workers", str(workers), "--quiet", env_extra={"PYTHONPATH": str(depot / "plugins"),
+                                                                           "OMP_NUM_THREADS": "2"})
+    assert r.returncode == 0, r.stdout + r.stderr
+    eps = json.loads((out / "metrics.json").read_text())["policies"]["Threads"]["episodes"]
+    assert eps and all(e["answer"] == "1 threads" for e in eps)
 
 
 def test_same_seeds_same_numbers(baselines):

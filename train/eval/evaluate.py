@@ -44,6 +44,8 @@ FORMAT = "fgeqa-eval/1"
 SPLITS = ("train", "val", "test", "all")
 GIF_FRAMES = 40             # at most this many frames per GIF item (the flights are subsampled)
 GIF_TILE_PX = 96            # tile width in the GIF
+FLIGHT_THREADS = 1          # torch threads the policies fly with, in this process or in each worker: a
+                            # model's float sums, hence its flights, then do not depend on --workers
 
 
 class EvalError(ValueError):
@@ -336,7 +338,7 @@ def _worker_init(ctx: FlightContext, sources: list[tuple[str, str]]) -> None:
     import torch
 
     from .baselines import load_policy
-    torch.set_num_threads(1)
+    torch.set_num_threads(FLIGHT_THREADS)
     cache = Path(ctx.m["_root"]) / "cache" / "vlm.sqlite"
     _WORKER.update(ctx=ctx, policies=[load_policy(text, device) for text, device in sources],
                    answerer=annotators.build("answerer", ctx.spec.annotators.answerer, cache))
@@ -430,6 +432,9 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
     plots, gifs = [], []
     answers_failed = 0       # shared answerer requests that failed (a VLM that was down): answered ""
     bar = tqdm(total=len(items) * len(policies) * len(seeds), desc="eval", unit="flight", disable=not progress)
+    import torch
+    threads = torch.get_num_threads()
+    torch.set_num_threads(FLIGHT_THREADS)
     try:
         jobs = scene_jobs(by_scene, cfg.workers)
         if cfg.workers > 1 and len(jobs) > 1:
@@ -450,6 +455,7 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
             gifs += res.gifs
             answers_failed += res.answers_failed
     finally:
+        torch.set_num_threads(threads)
         bar.close()
 
     # -- judging: every distinct (question, reference, answer) once -------------------------------
