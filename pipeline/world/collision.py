@@ -98,6 +98,7 @@ class CollisionWorld:
         self._objects: list[fcl.CollisionObject] = []
         self._geoms = []           # keep geometries alive as long as their objects
         self.info: list[CollisionObjectInfo] = []
+        self._by_geometry: dict | None = None     # id(geometry) -> its info, built on the first hit
         if scene is not None:
             for bi, body in enumerate(scene.bodies):
                 if not body.collides:
@@ -163,8 +164,9 @@ class CollisionWorld:
         if not data.result.is_collision or not data.result.contacts:
             return None
         c = data.result.contacts[0]
-        by_geometry = {id(g): info for g, info in zip(self._geoms, self.info)}
-        return by_geometry.get(id(c.o1)) or by_geometry.get(id(c.o2))
+        if self._by_geometry is None:
+            self._by_geometry = {id(g): info for g, info in zip(self._geoms, self.info)}
+        return self._by_geometry.get(id(c.o1)) or self._by_geometry.get(id(c.o2))
 
     def first_collision(self, points, radius: float | None = None) -> int | None:
         """Index ``i`` of the first segment ``points[i] -> points[i+1]`` that collides, else None.

@@ -124,11 +124,9 @@ def collided_with(world, scene, ro, target) -> str:
     if not ro.collided or ro.blocked is None:
         return ""
     body = world.segment_hit(ro.terminal.position, ro.blocked.position)
-    if body is None or body == "ground":
-        return body or "ground"
     if body == target.body_id:
         return "target"
-    return next((b.kind for b in scene.bodies if b.id == body), body)
+    return {b.id: b.kind for b in scene.bodies}.get(body, body or "unknown")
 
 
 def flight_record(ro, ev, qa: dict, info: EpisodeInfo, hit: str = "") -> dict:
