@@ -91,6 +91,45 @@ def train_baseline(manifest: Path, tmp: Path, steps: int, B: int) -> float | Non
         subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)
 
 
+def model_profile(cfg, steps: int = 5) -> dict:
+    """Where a stage-1 step's model time goes: torch's profiler over ``steps`` forward and backward
+    passes of the flow loss at the config's batch, on a batch of the real shapes (the op shares do
+    not depend on the pixel values). Returns each op's share of the self time, the matrix
+    products' share and their rate (their FLOPs as the profiler counts them over their time)."""
+    import torch
+    from torch.profiler import ProfilerActivity, profile
+    from train.model import ScoutVLA
+    mc, B = cfg.model, cfg.train.batch_size
+    g = torch.Generator().manual_seed(0)
+    S = mc.image_size
+    batch = {"images": torch.randint(0, 256, (B, mc.image_slots, 3, S, S), dtype=torch.uint8, generator=g),
+             "image_mask": torch.tensor([[True, True] + [False] * (mc.image_slots - 2)] * B),
+             "q_ids": torch.randint(0, mc.vocab_size, (B, mc.max_question_tokens), generator=g),
+             "q_mask": torch.ones(B, mc.max_question_tokens, dtype=torch.bool),
+             "state": torch.randn(B, mc.state_dim, generator=g),
+             "actions": torch.randn(B, mc.action_horizon, mc.action_dim, generator=g),
+             "action_mask": torch.ones(B, mc.action_horizon, dtype=torch.bool)}
+    model = ScoutVLA(mc).train()
+
+    def step(i):
+        model.zero_grad(set_to_none=True)
+        model.flow_loss(batch, torch.Generator().manual_seed(i), False, cfg.train.flow_samples).backward()
+
+    for i in range(2):
+        step(i)
+    with profile(activities=[ProfilerActivity.CPU], with_flops=True) as prof:
+        for i in range(steps):
+            step(i)
+    ops = prof.key_averages()
+    total = sum(o.self_cpu_time_total for o in ops)
+    mm = [o for o in ops if o.key in ("aten::mm", "aten::addmm", "aten::bmm")]
+    mm_us = sum(o.self_cpu_time_total for o in mm)
+    flops = sum(o.flops for o in mm)
+    shares = sorted(((o.key, o.self_cpu_time_total / total) for o in ops), key=lambda kv: -kv[1])
+    return {"step_s": total / 1e6 / steps, "matmul_share": mm_us / total,
+            "matmul_gflops": flops / max(mm_us, 1) / 1e3, "top": shares[:6]}
+
+
 def measure(device: str = "cpu", steps: int = 26, batch_size: int | None = None, baseline: bool = True) -> str:
     import torch
     from train.config import Config, load_config_file
@@ -133,6 +172,17 @@ def measure(device: str = "cpu", steps: int = 26, batch_size: int | None = None,
                       f"DataLoader worker, the model on one thread), same manifest, config, batch and steps, "
                       f"in the same run: stage 1 at {1 / old:.2f} steps/s ({old:.3f} s/step); this trainer "
                       f"{1 / rates['all']['step_s']:.2f} steps/s: **{old / rates['all']['step_s']:.2f}x**."]
+    if device == "cpu":
+        prof = model_profile(cfg)
+        top = ", ".join(f"{k.replace('aten::', '')} {v:.0%}" for k, v in prof["top"])
+        lines += ["", f"Where the model's time goes (torch's profiler, 5 stage-1 forward and backward passes, "
+                      f"{prof['step_s']:.3f} s each): {top}. The matrix products are "
+                      f"{prof['matmul_share']:.0%} of it and run at {prof['matmul_gflops']:.0f} GFLOPS."]
+        if old:
+            floor = prof["matmul_share"] * rates["all"]["step_s"]
+            lines += [f"A step that were nothing but its matrix products, at that rate, would take {floor:.3f} s: "
+                      f"{old / floor:.2f}x the previous trainer; that is the most that fusing or removing "
+                      f"everything else could give at this batch, resolution and precision."]
     est_s1 = tc.stage1_steps * rates["all"]["step_s"]
     est_s2 = tc.stage2_steps * s2_step
     lines += ["", f"The default schedule ({tc.stage1_steps} + {tc.stage2_steps} steps at batch {B}) at these rates: "
