@@ -90,6 +90,7 @@ def train_variant(manifest: Path, out: Path, name: str, progress: bool) -> tuple
         if not (ckpt / "model.safetensors").is_file():
             raise SystemExit(f"python -m bench.closed_loop: {ckpt}: no checkpoint (train it first)")
         return ckpt, float("nan")
+    ckpt = out / name
     if (ckpt / "model.safetensors").is_file():
         return ckpt, json.loads((ckpt / "bench_time.json").read_text())["seconds"]
     cfg = Config().replace(**VARIANTS[name]) if VARIANTS[name] else Config()
@@ -111,7 +112,7 @@ def drift(records: list[dict]) -> list[dict]:
 
 
 def run(run_dir: Path, out: Path, rows: list[Row], episodes: int, seeds: int, open_loop_frames: int,
-        progress: bool = True) -> dict:
+        progress: bool = True, workers: int = 1) -> dict:
     from pipeline.manifest import load_manifest
     from train.data import attach_target_states, load_episodes
     from train.eval.baselines import CheckpointPolicy
@@ -134,7 +135,8 @@ def run(run_dir: Path, out: Path, rows: list[Row], episodes: int, seeds: int, op
         pol.name = row.name
         t = time.perf_counter()
         res = evaluate(manifest, [pol], EvalConfig(split="train", seeds=seeds, episodes=episodes,
-                                                   plot_episodes=0, gif_episodes=0), progress=progress)
+                                                   plot_episodes=0, gif_episodes=0, workers=workers),
+                       progress=progress)
         flown = time.perf_counter() - t
         entry = res.metrics["policies"][row.name]
         ol = open_loop_errors(pol.policy, eps, open_loop_frames)
@@ -194,12 +196,14 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=48, help="train episodes flown (default 48; 0 = all)")
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--open-loop-frames", type=int, default=6, help="frames per episode for the open-loop error")
+    ap.add_argument("--workers", type=int, default=1, help="processes flying scenes (the numbers do not change)")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
     rows = ROWS if not a.only else [r for r in ROWS if r.name in a.only.split(",")]
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    run(Path(a.run), out, rows, a.episodes, a.seeds, a.open_loop_frames, progress=not a.quiet)
+    run(Path(a.run), out, rows, a.episodes, a.seeds, a.open_loop_frames, progress=not a.quiet,
+        workers=a.workers)
     print((out / "ablation.md").read_text())
     return 0
 
