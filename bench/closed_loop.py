@@ -71,12 +71,15 @@ ROWS = [
         "2,000 more steps from target-more (10,000 in all)", "runs/turn-stage1"),
     Row("turn-statsbug", "the same before the trainer fix: actions normalised with the rebuilt run's "
         "statistics, flown with the checkpoint's", "runs/turn-badstats-stage1"),   # trained before 37157c8
-    # the reference checkpoint, trained from scratch on the rebuilt run (`make train`'s stage 1), and how it is flown
-    Row("reference", "the reference checkpoint: the target recipe from scratch on the rebuilt run, 12,000 steps",
-        RECIPE),
-    Row("reference-exec5", "chunk execution: fly 5 of 10 commands, then re-plan", RECIPE, {"execute": 5}),
-    Row("reference-ens", "chunk execution: re-plan every step, temporal ensembling (0.5)", RECIPE, {"ensemble": 0.5}),
-    Row("reference-stop0.5", "stop threshold 0.5 (earlier)", RECIPE, {"stop_threshold": 0.5}),
+    # the reference checkpoint, trained from scratch on the rebuilt run (`make train`'s stage 1), and how it is
+    # flown; its configs now fly the noise's mean, so the rows that test the rest name the Gaussian noise
+    Row("reference", "the reference checkpoint: the target recipe from scratch on the rebuilt run, 12,000 steps, "
+        "the flow from Gaussian noise", RECIPE, {"noise_scale": 1.0}),
+    Row("reference-exec5", "chunk execution: fly 5 of 10 commands, then re-plan", RECIPE,
+        {"execute": 5, "noise_scale": 1.0}),
+    Row("reference-ens", "chunk execution: re-plan every step, temporal ensembling (0.5)", RECIPE,
+        {"ensemble": 0.5, "noise_scale": 1.0}),
+    Row("reference-stop0.5", "stop threshold 0.5 (earlier)", RECIPE, {"stop_threshold": 0.5, "noise_scale": 1.0}),
     Row("reference-noise0", "one deterministic chunk: the flow started from the noise's mean", RECIPE,
         {"noise_scale": 0.0}),
 ]
@@ -115,7 +118,7 @@ def run(run_dir: Path, out: Path, rows: list[Row], episodes: int, seeds: int, op
         progress: bool = True, workers: int = 1) -> dict:
     from pipeline.manifest import load_manifest
     from train.data import attach_target_states, load_episodes
-    from train.eval.baselines import CheckpointPolicy
+    from train.eval.baselines import load_policy
     from train.eval.evaluate import EvalConfig, evaluate
     from train.eval.open_loop import open_loop_errors
     manifest = run_dir / "manifest.json"
@@ -131,8 +134,8 @@ def run(run_dir: Path, out: Path, rows: list[Row], episodes: int, seeds: int, op
         if row.name in results:
             continue
         ckpt, secs = train_variant(manifest, out, row.train, progress)
-        pol = CheckpointPolicy(ckpt, overrides=row.infer)
-        pol.name = row.name
+        # as a --policy value, so that --workers processes can load it again
+        pol = load_policy(f"{row.name}={ckpt}" + "".join(f"@{k}={v}" for k, v in row.infer.items()))
         t = time.perf_counter()
         res = evaluate(manifest, [pol], EvalConfig(split="train", seeds=seeds, episodes=episodes,
                                                    plot_episodes=0, gif_episodes=0, workers=workers),
