@@ -45,6 +45,7 @@ VARIANTS = {
 REF = "runs/ref-stage1"     # fgeqa train ... --config train/configs/start_frame.yaml --out runs/ref-stage1
 TARGET = "runs/target-stage1"   # fgeqa train ... --config train/configs/reference.yaml --out runs/target-stage1
 RECIPE = "runs/train-stage1"   # make train
+SAMPLED = {"noise_scale": 1.0}   # the flow from Gaussian noise (RECIPE's configs fly the noise's mean)
 
 ROWS = [
     Row("main", "main's recipe (world-frame state, 1,200 steps, chunks of 10)", "main"),
@@ -72,14 +73,14 @@ ROWS = [
     Row("turn-statsbug", "the same before the trainer fix: actions normalised with the rebuilt run's "
         "statistics, flown with the checkpoint's", "runs/turn-badstats-stage1"),   # trained before 37157c8
     # the reference checkpoint, trained from scratch on the rebuilt run (`make train`'s stage 1), and how it is
-    # flown; its configs now fly the noise's mean, so the rows that test the rest name the Gaussian noise
+    # flown; the rows that test the rest fly it from Gaussian noise, as it was trained
     Row("reference", "the reference checkpoint: the target recipe from scratch on the rebuilt run, 12,000 steps, "
-        "the flow from Gaussian noise", RECIPE, {"noise_scale": 1.0}),
+        "the flow from Gaussian noise", RECIPE, SAMPLED),
     Row("reference-exec5", "chunk execution: fly 5 of 10 commands, then re-plan", RECIPE,
-        {"execute": 5, "noise_scale": 1.0}),
+        {**SAMPLED, "execute": 5}),
     Row("reference-ens", "chunk execution: re-plan every step, temporal ensembling (0.5)", RECIPE,
-        {"ensemble": 0.5, "noise_scale": 1.0}),
-    Row("reference-stop0.5", "stop threshold 0.5 (earlier)", RECIPE, {"stop_threshold": 0.5, "noise_scale": 1.0}),
+        {**SAMPLED, "ensemble": 0.5}),
+    Row("reference-stop0.5", "stop threshold 0.5 (earlier)", RECIPE, {**SAMPLED, "stop_threshold": 0.5}),
     Row("reference-noise0", "one deterministic chunk: the flow started from the noise's mean", RECIPE,
         {"noise_scale": 0.0}),
 ]

@@ -126,7 +126,7 @@ def model_profile(cfg, steps: int = 5) -> dict:
     mm_us = sum(o.self_cpu_time_total for o in mm)
     flops = sum(o.flops for o in mm)
     shares = sorted(((o.key, o.self_cpu_time_total / total) for o in ops), key=lambda kv: -kv[1])
-    return {"step_s": total / 1e6 / steps, "matmul_share": mm_us / total,
+    return {"steps": steps, "step_s": total / 1e6 / steps, "matmul_share": mm_us / total,
             "matmul_gflops": flops / max(mm_us, 1) / 1e3, "top": shares[:6]}
 
 
@@ -175,7 +175,7 @@ def measure(device: str = "cpu", steps: int = 26, batch_size: int | None = None,
     if device == "cpu":
         prof = model_profile(cfg)
         top = ", ".join(f"{k.replace('aten::', '')} {v:.0%}" for k, v in prof["top"])
-        lines += ["", f"Where the model's time goes (torch's profiler, 5 stage-1 forward and backward passes, "
+        lines += ["", f"Where the model's time goes (torch's profiler, {prof['steps']} stage-1 forward and backward passes, "
                       f"{prof['step_s']:.3f} s each): {top}. The matrix products are "
                       f"{prof['matmul_share']:.0%} of it and run at {prof['matmul_gflops']:.0f} GFLOPS."]
         if old:
