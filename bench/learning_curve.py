@@ -2,12 +2,13 @@
 training targets, each flown on the same unseen test targets beside the baselines.
 
     python -m bench.learning_curve --run runs/learn --out runs/curve [--shares 0.25,0.5,1] [--seeds 3]
-        [--config train/configs/reference.yaml] [--plot docs/learning_curve.png] [--workers 2]
+        [--config train/configs/reference.yaml] [--plot docs/learning_curve.png] [--workers 2] [--sampled]
 
 Each share's checkpoint is ``OUT/share-<s>/`` (reused when already trained, so a killed driver
 resumes; shares train in the order given, so ``--shares 1,0.5,0.25`` has the largest first); a share's targets are always among a larger share's (``train.data.target_subset``).
 All checkpoints and the baselines ``stay``, ``random``, ``blind`` and ``expert`` are flown in one
-evaluation, on the same items and seeds. Writes ``OUT/curve.json``, ``OUT/curve.md``, the evaluation's reports in ``OUT/eval/`` and the plot
+evaluation, on the same items and seeds, flown as the config's ``infer`` section says; ``--sampled``
+also flies each from Gaussian noise (``@noise_scale=1``, rows ``share-<s>-sampled``). Writes ``OUT/curve.json``, ``OUT/curve.md``, the evaluation's reports in ``OUT/eval/`` and the plot
 of evidence SSR, TDR and collisions against the number of training targets.
 """
 from __future__ import annotations
@@ -40,7 +41,7 @@ def train_share(manifest: Path, out: Path, config: Path, share: float, progress:
 
 
 def run(run_dir: Path, out: Path, config: Path, shares: list[float], seeds: int, progress: bool = True,
-        workers: int = 1) -> dict:
+        workers: int = 1, sampled: bool = False) -> dict:
     from train.eval.baselines import load_policy
     from train.eval.evaluate import EvalConfig, evaluate
     from train.eval.report import write_report
@@ -48,6 +49,10 @@ def run(run_dir: Path, out: Path, config: Path, shares: list[float], seeds: int,
     trained = {s: train_share(manifest, out, config, s, progress) for s in shares}
     policies = [load_policy(b) for b in BASELINES]
     policies += [load_policy(f"share-{s:g}={ckpt}") for s, (ckpt, _) in trained.items()]
+    if sampled:
+        from bench.closed_loop import SAMPLED
+        how = "@".join(f"{k}={v}" for k, v in SAMPLED.items())
+        policies += [load_policy(f"share-{s:g}-sampled={ckpt}@{how}") for s, (ckpt, _) in trained.items()]
     res = evaluate(manifest, policies, EvalConfig(split="test", seeds=seeds, plot_episodes=4, gif_episodes=0,
                                                       workers=workers),
                    progress=progress)
@@ -56,7 +61,8 @@ def run(run_dir: Path, out: Path, config: Path, shares: list[float], seeds: int,
     curve = {"run": str(run_dir), "config": str(config), "seeds": seeds, "items": res.metrics["items"],
              "test_targets": len({r["episode"].rsplit("/", 3)[0] for r in pols["stay"]["episodes"]}),
              "baselines": {b: pols[b]["summary"] for b in BASELINES},
-             "points": [{"share": s, "train_targets": n, "summary": pols[f"share-{s:g}"]["summary"]}
+             "points": [{"share": s, "train_targets": n, "summary": pols[f"share-{s:g}"]["summary"],
+                         **({"sampled": pols[f"share-{s:g}-sampled"]["summary"]} if sampled else {})}
                         for s, (_, n) in sorted(trained.items())]}
     (out / "curve.json").write_text(json.dumps(curve, indent=1))
     (out / "curve.md").write_text(table(curve))
@@ -72,9 +78,11 @@ def table(curve: dict) -> str:
     lines = [f"Unseen test targets ({curve['items']} items, {curve['seeds']} seeds).", "",
              "| policy | training targets | evidence SSR (%) | SSR (%) | TDR (%) | collisions (%) | DT (m) |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
-    for p in curve["points"]:
-        s = p["summary"]
-        lines.append(f"| reference, {p['share']:.0%} of targets | {p['train_targets']} | {_v(s, 'ssr_evidence')} | "
+    rows = [(p, "summary", "") for p in curve["points"]]
+    rows += [(p, "sampled", ", from noise") for p in curve["points"] if "sampled" in p]
+    for p, key, how in rows:
+        s = p[key]
+        lines.append(f"| reference, {p['share']:.0%} of targets{how} | {p['train_targets']} | {_v(s, 'ssr_evidence')} | "
                      f"{_v(s, 'ssr')} | {_v(s, 'tdr')} | {_v(s, 'collision_rate')} | {_v(s, 'dt')} |")
     for b, s in curve["baselines"].items():
         lines.append(f"| {b} | -- | {_v(s, 'ssr_evidence')} | {_v(s, 'ssr')} | {_v(s, 'tdr')} | "
@@ -92,7 +100,11 @@ def plot(curve: dict, path: Path) -> None:
                                        ("collision_rate", "collisions (%)"))):
         m = [p["summary"][key]["mean"] for p in curve["points"]]
         sd = [p["summary"][key]["std"] for p in curve["points"]]
-        ax.errorbar(xs, m, yerr=sd, marker="o", capsize=3, label="reference policy")
+        ax.errorbar(xs, m, yerr=sd, marker="o", capsize=3, label="reference policy (the noise's mean)")
+        if all("sampled" in p for p in curve["points"]):
+            ax.errorbar(xs, [p["sampled"][key]["mean"] for p in curve["points"]],
+                        yerr=[p["sampled"][key]["std"] for p in curve["points"]], marker="s", ls="--",
+                        capsize=3, alpha=0.7, label="the same, from noise")
         for b, style in zip(("stay", "random", "expert"), (":", "--", "-.")):
             s = curve["baselines"][b].get(key)
             if s:
@@ -120,12 +132,14 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--plot", default=str(ROOT / "docs/learning_curve.png"))
     ap.add_argument("--workers", type=int, default=1, help="evaluation processes (fgeqa eval --workers)")
+    ap.add_argument("--sampled", action="store_true",
+                    help="also fly each share from Gaussian noise (@noise_scale=1), beside the config's inference")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     curve = run(Path(a.run), out, Path(a.config), [float(s) for s in a.shares.split(",")], a.seeds, not a.quiet,
-                a.workers)
+                a.workers, a.sampled)
     plot(curve, Path(a.plot))
     print(table(curve))
     return 0

@@ -1,7 +1,7 @@
 # The learning curve's recipe (bench/learning_curve.py; README, "The learning curve"): the reference
 # recipe (reference.yaml: the target's frame, four flow-matching draws per sample) with half its
 # stage-1 schedule, so that three sizes train in one sitting on 2 cores (about 20 min each).
-# Use: python -m bench.learning_curve --run runs/learn --out runs/curve --config train/configs/learning_curve.yaml
+# Use: python -m bench.learning_curve --run runs/learn --out runs/curve --config train/configs/learning_curve.yaml --sampled
 data:
   state_frame: target
 train:
@@ -9,3 +9,5 @@ train:
   stage1_steps: 2000
   save_every: 400
   keep_checkpoints: 10
+infer:
+  noise_scale: 0.0   # fly the noise's mean, as the reference does (--sampled adds the flights from noise)
