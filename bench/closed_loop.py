@@ -45,7 +45,7 @@ VARIANTS = {
 REF = "runs/ref-stage1"     # fgeqa train ... --config train/configs/start_frame.yaml --out runs/ref-stage1
 TARGET = "runs/target-stage1"   # fgeqa train ... --config train/configs/reference.yaml --out runs/target-stage1
 RECIPE = "runs/train-stage1"   # make train
-SAMPLED = {"noise_scale": 1.0}   # the flow from Gaussian noise (RECIPE's configs fly the noise's mean)
+SAMPLED = {"noise_scale": 1.0}   # the flow from Gaussian noise (InferConfig flies the noise's mean)
 
 ROWS = [
     Row("main", "main's recipe (world-frame state, 1,200 steps, chunks of 10)", "main"),

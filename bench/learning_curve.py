@@ -7,7 +7,8 @@ training targets, each flown on the same unseen test targets beside the baseline
 Each share's checkpoint is ``OUT/share-<s>/`` (reused when already trained, so a killed driver
 resumes; shares train in the order given, so ``--shares 1,0.5,0.25`` has the largest first); a share's targets are always among a larger share's (``train.data.target_subset``).
 All checkpoints and the baselines ``stay``, ``random``, ``blind`` and ``expert`` are flown in one
-evaluation, on the same items and seeds, flown as the config's ``infer`` section says; ``--sampled``
+evaluation, on the same items and seeds, flown as the config's ``infer`` section says (by default the
+noise's mean); ``--sampled``
 also flies each from Gaussian noise (``@noise_scale=1``, rows ``share-<s>-sampled``). Writes ``OUT/curve.json``, ``OUT/curve.md``, the evaluation's reports in ``OUT/eval/`` and the plot
 of evidence SSR, TDR and collisions against the number of training targets.
 """

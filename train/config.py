@@ -109,8 +109,9 @@ class InferConfig:
                                      # commands for it, older ones weighted exp(-ensemble * age)
     flow_steps: int = 10             # Euler steps of the flow from noise to actions
     stop_threshold: float = 0.85     # the policy stops once its stop score exceeds this
-    noise_scale: float = 1.0         # the flow's starting noise is scaled by this (0: the chunk the
-                                     # flow carries the noise's mean to, the same every time)
+    noise_scale: float = 0.0         # the flow's starting noise is scaled by this: 0 flies the chunk
+                                     # the flow carries the noise's mean to, the same every time
+                                     # (README: more evidence, fewer collisions than 1, from noise)
 
     def __post_init__(self):
         if self.execute < 1 or self.flow_steps < 1 or self.ensemble < 0 or self.noise_scale < 0:

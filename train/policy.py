@@ -56,7 +56,9 @@ class Policy:
         """observation: rgb (H, W, 3) uint8 current view, initial_rgb (first view of the episode),
         state (6,), initial_state (6,) (the episode's first state; needed by a model whose state
         frame is the start's), target_state (6,) (the target's pose, ``Scene.target_state``; needed
-        by a model whose state frame is the target's), question (str). Returns the next chunk: actions (H, 7) in the
+        by a model whose state frame is the target's), question (str). ``noise_scale`` scales the
+        flow's starting noise (1: a draw from Gaussian noise, seeded by ``seed``; the closed loop passes
+        its checkpoint's ``InferConfig.noise_scale``, 0 by default). Returns the next chunk: actions (H, 7) in the
         manifest's units, commands (H, 5) body-frame 5-DoF commands and stop (H,) scores in [0, 1]."""
         q_ids, q_mask = self._question(observation["question"])
         state = np.asarray(observation["state"], np.float64)

@@ -9,5 +9,3 @@ train:
   stage1_steps: 2000
   save_every: 400
   keep_checkpoints: 10
-infer:
-  noise_scale: 0.0   # fly the noise's mean, as the reference does (--sampled adds the flights from noise)

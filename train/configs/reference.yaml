@@ -11,5 +11,3 @@ train:
   stage1_steps: 4000
   save_every: 400
   keep_checkpoints: 10
-infer:
-  noise_scale: 0.0   # fly the chunk the flow carries the noise's mean to (README: the noise0 row)

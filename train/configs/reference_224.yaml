@@ -13,5 +13,3 @@ data:
 train:
   flow_samples: 4
   stage1_steps: 1200
-infer:
-  noise_scale: 0.0
