@@ -193,4 +193,5 @@ def tiny_config(**train) -> Config:
                                     width=48, depth=2, heads=2, head_dim=16, mlp_dim=96, vocab_size=300,
                                     expert_width=32, expert_mlp_dim=64, lm_adapter_dim=64),
                   train=TrainConfig(**{"steps": 40, "batch_size": 8, "warmup_steps": 5, "save_every": 10,
-                                       "threads": 1, **train}))
+                                       "threads": 1, **train}),
+                  infer=InferConfig(noise_scale=1.0))   # from noise, so that tests see each seed reach the flow
