@@ -119,7 +119,7 @@ def run(run_dir: Path, out: Path, rows: list[Row], episodes: int, seeds: int, op
         progress: bool = True, workers: int = 1) -> dict:
     from pipeline.manifest import load_manifest
     from train.data import attach_target_states, load_episodes
-    from train.eval.baselines import load_policy
+    from train.eval.baselines import checkpoint_value, load_policy
     from train.eval.evaluate import EvalConfig, evaluate
     from train.eval.open_loop import open_loop_errors
     manifest = run_dir / "manifest.json"
@@ -136,7 +136,7 @@ def run(run_dir: Path, out: Path, rows: list[Row], episodes: int, seeds: int, op
             continue
         ckpt, secs = train_variant(manifest, out, row.train, progress)
         # as a --policy value, so that --workers processes can load it again
-        pol = load_policy(f"{row.name}={ckpt}" + "".join(f"@{k}={v}" for k, v in row.infer.items()))
+        pol = load_policy(checkpoint_value(row.name, ckpt, row.infer))
         t = time.perf_counter()
         res = evaluate(manifest, [pol], EvalConfig(split="train", seeds=seeds, episodes=episodes,
                                                    plot_episodes=0, gif_episodes=0, workers=workers),

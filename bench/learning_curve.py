@@ -43,7 +43,7 @@ def train_share(manifest: Path, out: Path, config: Path, share: float, progress:
 
 def run(run_dir: Path, out: Path, config: Path, shares: list[float], seeds: int, progress: bool = True,
         workers: int = 1, sampled: bool = False) -> dict:
-    from train.eval.baselines import load_policy
+    from train.eval.baselines import checkpoint_value, load_policy
     from train.eval.evaluate import EvalConfig, evaluate
     from train.eval.report import write_report
     manifest = run_dir / "manifest.json"
@@ -52,8 +52,8 @@ def run(run_dir: Path, out: Path, config: Path, shares: list[float], seeds: int,
     policies += [load_policy(f"share-{s:g}={ckpt}") for s, (ckpt, _) in trained.items()]
     if sampled:
         from bench.closed_loop import SAMPLED
-        how = "@".join(f"{k}={v}" for k, v in SAMPLED.items())
-        policies += [load_policy(f"share-{s:g}-sampled={ckpt}@{how}") for s, (ckpt, _) in trained.items()]
+        policies += [load_policy(checkpoint_value(f"share-{s:g}-sampled", ckpt, SAMPLED))
+                     for s, (ckpt, _) in trained.items()]
     res = evaluate(manifest, policies, EvalConfig(split="test", seeds=seeds, plot_episodes=4, gif_episodes=0,
                                                       workers=workers),
                    progress=progress)

@@ -129,6 +129,11 @@ class CheckpointPolicy(EvalPolicy):
         return self.policy.answer(rgb, question)
 
 
+def checkpoint_value(label: str, ckpt, overrides: dict | None = None) -> str:
+    """The ``--policy`` value ``LABEL=CKPT@key=value...`` that ``infer_overrides`` reads back."""
+    return f"{label}={ckpt}" + "".join(f"@{k}={v}" for k, v in (overrides or {}).items())
+
+
 def infer_overrides(text: str, where: str) -> dict:
     """``key=value@key=value`` after a checkpoint's ``@``: fields of ``train.config.InferConfig``."""
     import dataclasses
