@@ -24,6 +24,24 @@ def request_key(body: dict) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
+_BUSY_WAIT_S = 60.0
+
+
+def _switch_to_wal(con: sqlite3.Connection) -> None:
+    """Put the file in WAL mode. SQLite can answer "database is locked" to this switch at once,
+    without waiting on the busy timeout, while another process is creating the same file or
+    switching it too; so it is retried here until the same deadline."""
+    deadline = time.monotonic() + _BUSY_WAIT_S
+    while True:
+        try:
+            con.execute("PRAGMA journal_mode=WAL")
+            return
+        except sqlite3.OperationalError as e:
+            if "locked" not in str(e) or time.monotonic() > deadline:
+                raise
+            time.sleep(0.02)
+
+
 class ResponseCache:
     """``get(key) -> str | None`` and ``put(key, model, reply)``; one connection per thread, all
     of them closed by ``close()`` (a later call opens new ones)."""
@@ -43,11 +61,10 @@ class ResponseCache:
     def _con(self) -> sqlite3.Connection:
         con = getattr(self._local, "con", None)
         if con is None:
-            con = sqlite3.connect(self.path, timeout=60.0, isolation_level=None,
+            con = sqlite3.connect(self.path, timeout=_BUSY_WAIT_S, isolation_level=None,
                                   check_same_thread=False)
-            con.execute("PRAGMA journal_mode=WAL")
+            _switch_to_wal(con)
             con.execute("PRAGMA synchronous=NORMAL")
-            con.execute("PRAGMA busy_timeout=60000")
             self._local.con = con
             with self._count_lock:
                 self._open.append(con)

@@ -249,6 +249,39 @@ def test_cache_is_safe_across_processes(tmp_path):
     assert Path(str(path)).exists()
 
 
+
+def _open_and_write(path, tag, barrier, errors):
+    from annotators.cache import ResponseCache
+    barrier.wait()
+    try:
+        c = ResponseCache(path)
+        for i in range(10):
+            c.put(f"{tag}-{i}", "m", "r")
+    except Exception as e:  # reported to the parent, which fails the test
+        errors.put(f"{tag}: {e!r}")
+
+
+def test_processes_that_open_a_new_cache_at_once_all_succeed(tmp_path):
+    """Four processes released by one barrier onto a file none has created yet: SQLite may refuse
+    the switch to WAL at once ("database is locked") instead of waiting; no process may fail."""
+    import multiprocessing as mp
+    ctx = mp.get_context("fork")
+    errors = ctx.Queue()
+    for r in range(40):
+        path = str(tmp_path / f"race-{r}.sqlite")
+        barrier = ctx.Barrier(4)
+        procs = [ctx.Process(target=_open_and_write, args=(path, t, barrier, errors)) for t in "abcd"]
+        for p in procs:
+            p.start()
+        for p in procs:
+            p.join(timeout=60)
+        assert [p.exitcode for p in procs] == [0, 0, 0, 0]
+    failed = []
+    while not errors.empty():
+        failed.append(errors.get())
+    assert not failed, failed
+
+
 # -- malformed replies, the cache key, resources ------------------------------------------------
 
 @pytest.mark.parametrize("kind", ["malformed", "missing_field", "wrong_type"])
