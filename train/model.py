@@ -36,12 +36,19 @@ class RMSNorm(nn.Module):
         return x * torch.rsqrt(x.pow(2).mean(-1, keepdim=True) + self.eps) * self.weight
 
 
-def rope(x: torch.Tensor, pos: torch.Tensor, base: float = 10_000.0) -> torch.Tensor:
-    """Rotary position embedding; x (B, heads, T, D), pos (B, T)."""
-    half = x.shape[-1] // 2
-    freq = base ** (-torch.arange(half, dtype=torch.float32, device=x.device) / half)
+def rope_angles(pos: torch.Tensor, head_dim: int, base: float = 10_000.0):
+    """(cos, sin) of the rotary embedding at positions pos (B, T), shaped to broadcast over heads;
+    computed once per pass and shared by every layer's queries and keys."""
+    half = head_dim // 2
+    freq = base ** (-torch.arange(half, dtype=torch.float32, device=pos.device) / half)
     ang = pos[:, None, :, None].float() * freq
-    cos, sin = ang.cos(), ang.sin()
+    return ang.cos(), ang.sin()
+
+
+def rope(x: torch.Tensor, angles) -> torch.Tensor:
+    """Rotary position embedding of x (B, heads, T, D) at ``rope_angles``."""
+    cos, sin = angles
+    half = x.shape[-1] // 2
     x1, x2 = x[..., :half], x[..., half:]
     return torch.cat([x1 * cos - x2 * sin, x2 * cos + x1 * sin], -1)
 
@@ -62,11 +69,18 @@ class Block(nn.Module):
         self.up = nn.Linear(width, mlp_dim, bias=False)
         self.down = nn.Linear(mlp_dim, width, bias=False)
 
-    def qkv(self, x, pos):
-        B, T, _ = x.shape
+    def _split(self, t):
+        B, T, _ = t.shape
+        return t.view(B, T, self.heads, self.head_dim).transpose(1, 2)
+
+    def qkv(self, x, angles):
         h = self.attn_norm(x)
-        split = lambda t: t.view(B, T, self.heads, self.head_dim).transpose(1, 2)
-        return rope(split(self.q(h)), pos), rope(split(self.k(h)), pos), split(self.v(h))
+        return rope(self._split(self.q(h)), angles), rope(self._split(self.k(h)), angles), self._split(self.v(h))
+
+    def kv(self, x, angles):
+        """Keys and values only: what a layer whose output nobody reads still gives the others."""
+        h = self.attn_norm(x)
+        return rope(self._split(self.k(h)), angles), self._split(self.v(h))
 
     def finish(self, x, attn):
         B, _, T, _ = attn.shape
@@ -197,31 +211,36 @@ class ScoutVLA(nn.Module):
         return torch.cat([img, self.embed(q_ids)], 1), torch.cat([img_valid, q_mask], 1)
 
     def run_prefix(self, tokens, valid):
-        """Bidirectional backbone pass; returns hidden states, per-layer (k, v) and positions used."""
+        """Bidirectional backbone pass; returns the per-layer (k, v) that the suffix and the answer
+        attend to. The prefix's own output is read by nobody, so the last layer stops at its keys
+        and values (its queries, attention and MLP would be dead work)."""
         pos = valid.long().cumsum(1) - 1
+        angles = rope_angles(pos, self.cfg.head_dim)
         mask = valid[:, None, :].expand(-1, valid.shape[1], -1)
         x, cache = tokens, []
-        for blk in self.backbone.blocks:
-            q, k, v = blk.qkv(x, pos)
+        *inner, last = self.backbone.blocks
+        for blk in inner:
+            q, k, v = blk.qkv(x, angles)
             x = blk.finish(x, attend(q, k, v, mask))
             cache.append((k, v))
-        return x, cache
+        cache.append(last.kv(x, angles))
+        return cache
 
     def prefix(self, batch):
         tokens, valid = self.embed_prefix(batch["images"], batch["image_mask"], batch["q_ids"], batch["q_mask"])
-        _, cache = self.run_prefix(tokens, valid)
-        return cache, valid
+        return self.run_prefix(tokens, valid), valid
 
     # ---- a segment attending to a cached context (suffix or answer) ------------------------
     @staticmethod
     def run_segment(expert, x, pos, self_mask, cache, ctx_valid, detach_ctx=False):
         B, T = x.shape[:2]
         mask = torch.cat([ctx_valid[:, None, :].expand(B, T, -1), self_mask], -1)
+        angles = rope_angles(pos, expert.blocks[0].head_dim)
         new = []
         for blk, (kc, vc) in zip(expert.blocks, cache):
             if detach_ctx:
                 kc, vc = kc.detach(), vc.detach()
-            q, k, v = blk.qkv(x, pos)
+            q, k, v = blk.qkv(x, angles)
             x = blk.finish(x, attend(q, torch.cat([kc, k], 2), torch.cat([vc, v], 2), mask))
             new.append((k, v))
         return x, new
