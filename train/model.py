@@ -33,7 +33,7 @@ class RMSNorm(nn.Module):
         self.weight = nn.Parameter(torch.ones(dim))
 
     def forward(self, x):
-        return x * torch.rsqrt(x.pow(2).mean(-1, keepdim=True) + self.eps) * self.weight
+        return F.rms_norm(x, (x.shape[-1],), self.weight, self.eps)
 
 
 def rope_angles(pos: torch.Tensor, head_dim: int, base: float = 10_000.0):
@@ -42,15 +42,16 @@ def rope_angles(pos: torch.Tensor, head_dim: int, base: float = 10_000.0):
     half = head_dim // 2
     freq = base ** (-torch.arange(half, dtype=torch.float32, device=pos.device) / half)
     ang = pos[:, None, :, None].float() * freq
-    return ang.cos(), ang.sin()
+    cos, sin = ang.cos(), ang.sin()
+    return torch.cat([cos, cos], -1), torch.cat([sin, sin], -1)
 
 
 def rope(x: torch.Tensor, angles) -> torch.Tensor:
-    """Rotary position embedding of x (B, heads, T, D) at ``rope_angles``."""
+    """Rotary position embedding of x (B, heads, T, D) at ``rope_angles``: the halves (x1, x2)
+    become (x1 cos - x2 sin, x2 cos + x1 sin), written as x cos + (-x2, x1) sin."""
     cos, sin = angles
-    half = x.shape[-1] // 2
-    x1, x2 = x[..., :half], x[..., half:]
-    return torch.cat([x1 * cos - x2 * sin, x2 * cos + x1 * sin], -1)
+    x1, x2 = x.chunk(2, -1)
+    return x * cos + torch.cat([-x2, x1], -1) * sin
 
 
 class Block(nn.Module):
@@ -96,9 +97,16 @@ class Expert(nn.Module):
         self.final_norm = RMSNorm(width)
 
 
-def attend(q, k, v, mask):
-    """mask (B, Tq, Tk) bool, True = may attend."""
-    return F.scaled_dot_product_attention(q, k, v, attn_mask=mask[:, None])
+def attention_bias(mask: torch.Tensor) -> torch.Tensor:
+    """mask (B, Tq, Tk) bool, True = may attend -> the additive (B, 1, Tq, Tk) bias that attention
+    would otherwise build from it in every layer."""
+    return torch.zeros(mask.shape, dtype=torch.float32, device=mask.device).masked_fill_(
+        ~mask, float("-inf"))[:, None]
+
+
+def attend(q, k, v, bias):
+    """bias from :func:`attention_bias`."""
+    return F.scaled_dot_product_attention(q, k, v, attn_mask=bias)
 
 
 class ViT(nn.Module):
@@ -216,12 +224,12 @@ class ScoutVLA(nn.Module):
         and values (its queries, attention and MLP would be dead work)."""
         pos = valid.long().cumsum(1) - 1
         angles = rope_angles(pos, self.cfg.head_dim)
-        mask = valid[:, None, :].expand(-1, valid.shape[1], -1)
+        bias = attention_bias(valid[:, None, :].expand(-1, valid.shape[1], -1))
         x, cache = tokens, []
         *inner, last = self.backbone.blocks
         for blk in inner:
             q, k, v = blk.qkv(x, angles)
-            x = blk.finish(x, attend(q, k, v, mask))
+            x = blk.finish(x, attend(q, k, v, bias))
             cache.append((k, v))
         cache.append(last.kv(x, angles))
         return cache
@@ -234,14 +242,14 @@ class ScoutVLA(nn.Module):
     @staticmethod
     def run_segment(expert, x, pos, self_mask, cache, ctx_valid, detach_ctx=False):
         B, T = x.shape[:2]
-        mask = torch.cat([ctx_valid[:, None, :].expand(B, T, -1), self_mask], -1)
+        bias = attention_bias(torch.cat([ctx_valid[:, None, :].expand(B, T, -1), self_mask], -1))
         angles = rope_angles(pos, expert.blocks[0].head_dim)
         new = []
         for blk, (kc, vc) in zip(expert.blocks, cache):
             if detach_ctx:
                 kc, vc = kc.detach(), vc.detach()
             q, k, v = blk.qkv(x, angles)
-            x = blk.finish(x, attend(q, torch.cat([kc, k], 2), torch.cat([vc, v], 2), mask))
+            x = blk.finish(x, attend(q, torch.cat([kc, k], 2), torch.cat([vc, v], 2), bias))
             new.append((k, v))
         return x, new
 
