@@ -6,12 +6,15 @@ on ``$FGEQA_BENCH_RUN``, else ``runs/default``, else ``runs/smoke``, else a synt
 to a temporary folder, and says which. The previous trainer (``BASELINE_COMMIT``: the last commit
 before the frame cache, whose trainer decoded each sample's JPEGs in a DataLoader worker and ran
 the model on one thread) is checked out with ``git worktree`` into a temporary folder and run on
-the same manifest, config and steps. ``bench/train_gpu.py`` runs the same measurement on a GPU.
+the same manifest, config and steps, alternating with this trainer's stage 1 for a few rounds.
+``bench/train_gpu.py`` runs the same measurement on a GPU.
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -35,32 +38,38 @@ def pick_run(tmp: Path) -> tuple[Path, str]:
 
 
 def step_times(loss_csv: Path, skip: int = 6) -> dict[str, dict]:
-    """Per step kind: steps/s from the wall time between logged steps, and the share of it spent
-    gathering the batch (``data_s``, logged by the trainer)."""
+    """Per step kind: each logged step's seconds per sample (from the wall time between logged
+    steps, ``samples_per_s``), its median, and the median time spent gathering the batch
+    (``data_s``, logged by the trainer). Medians, because a step that another process on the
+    machine slowed says nothing about the trainer."""
     rows = list(csv.DictReader(loss_csv.open()))[skip:]
     out = {}
     for kind in sorted({r["kind"] for r in rows}):
         rs = [r for r in rows if r["kind"] == kind]
-        step_s = [1.0 / float(r["samples_per_s"]) for r in rs]   # seconds per sample
+        sample_s = [1.0 / float(r["samples_per_s"]) for r in rs]
         data = [float(r["data_s"]) for r in rs] if "data_s" in rs[0] else None
-        out[kind] = {"sample_s": sum(step_s) / len(step_s), "data_s": sum(data) / len(data) if data else None}
+        out[kind] = {"samples": sample_s, "sample_s": statistics.median(sample_s),
+                     "data_s": statistics.median(data) if data else None}
     return out
 
 
-def train_new(manifest: Path, out: Path, cfg, device: str, steps: int) -> tuple[dict, float]:
-    """Stage 1 then stage 2 for ``steps`` each; per step kind: seconds per step and data seconds."""
+def train_new(manifest: Path, out: Path, cfg, device: str, steps: int, stages=(1, 2)) -> tuple[dict, float]:
+    """``stages`` (stage 1, then stage 2 from it) for ``steps`` each; per step kind: seconds per
+    step (median), data seconds and every step's seconds; and the seconds that setting up stage 1
+    and running it took."""
     from train.trainer import train
     B = cfg.train.batch_size
     t = time.perf_counter()
     s1 = cfg.replace(train={"stage": 1, "steps": steps, "save_every": steps, "warmup_steps": 2})
     train(manifest, out / "s1", s1, device=device, progress=False)
     setup_and_s1 = time.perf_counter() - t
-    s2 = cfg.replace(train={"stage": 2, "steps": steps, "save_every": steps, "warmup_steps": 2})
-    train(manifest, out / "s2", s2, init=out / "s1", device=device, progress=False)
+    if 2 in stages:
+        s2 = cfg.replace(train={"stage": 2, "steps": steps, "save_every": steps, "warmup_steps": 2})
+        train(manifest, out / "s2", s2, init=out / "s1", device=device, progress=False)
     res = {}
-    for stage in ("s1", "s2"):
+    for stage in ("s1", "s2")[:len(stages)]:
         for kind, v in step_times(out / stage / "loss.csv").items():
-            res[kind] = {"step_s": v["sample_s"] * B, "data_s": v["data_s"]}
+            res[kind] = {"step_s": v["sample_s"] * B, "data_s": v["data_s"], "steps_s": [x * B for x in v["samples"]]}
     return res, setup_and_s1
 
 
@@ -74,19 +83,24 @@ train(sys.argv[1], sys.argv[2], cfg, progress=False)
 """
 
 
-def train_baseline(manifest: Path, tmp: Path, steps: int, B: int) -> float | None:
-    """Seconds per stage-1 step of the trainer at ``BASELINE_COMMIT`` (None where git cannot check it out)."""
+@contextlib.contextmanager
+def baseline_trainer(tmp: Path):
+    """A function running the trainer at ``BASELINE_COMMIT`` for one stage-1 run (manifest, out,
+    steps), from a ``git worktree`` removed afterwards; None where git cannot check it out."""
     tree = tmp / "baseline"
     r = subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), BASELINE_COMMIT],
                        capture_output=True, text=True)
     if r.returncode:
         print(f"bench train: no baseline ({r.stderr.strip()})", file=sys.stderr)
-        return None
-    try:
-        env = dict(os.environ, PYTHONPATH=str(tree))
-        subprocess.run([sys.executable, "-c", BASELINE_SCRIPT, str(manifest), str(tmp / "b1"), str(steps)],
+        yield None
+        return
+    env = dict(os.environ, PYTHONPATH=str(tree))
+
+    def run(manifest: Path, out: Path, steps: int) -> None:
+        subprocess.run([sys.executable, "-c", BASELINE_SCRIPT, str(manifest), str(out), str(steps)],
                        cwd=tree, env=env, check=True)
-        return step_times(tmp / "b1" / "loss.csv")["all"]["sample_s"] * B
+    try:
+        yield run
     finally:
         subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)
 
@@ -130,7 +144,10 @@ def model_profile(cfg, steps: int = 5) -> dict:
             "matmul_gflops": flops / max(mm_us, 1) / 1e3, "top": shares[:6]}
 
 
-def measure(device: str = "cpu", steps: int = 26, batch_size: int | None = None, baseline: bool = True) -> str:
+def measure(device: str = "cpu", steps: int = 26, batch_size: int | None = None, baseline: bool = True,
+            rounds: int = 3) -> str:
+    """On a CPU, stage 1 of the baseline and of this trainer alternate for ``rounds`` rounds, so
+    that a change in the machine's load falls on both; each side's figure is the median step."""
     import torch
     from train.config import Config, load_config_file
     cfg = Config()
@@ -142,8 +159,20 @@ def measure(device: str = "cpu", steps: int = 26, batch_size: int | None = None,
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         manifest, source = pick_run(tmp)
-        old = train_baseline(manifest, tmp, steps, B) if baseline and device == "cpu" else None
-        rates, setup_s = train_new(manifest, tmp, cfg, device, steps)
+        old_steps, new_steps, ratios = [], [], []
+        rates, setup_s = train_new(manifest, tmp / "r0", cfg, device, steps)
+        if baseline and device == "cpu":
+            with baseline_trainer(tmp) as run_baseline:
+                for r in range(rounds if run_baseline else 0):
+                    run_baseline(manifest, tmp / f"b{r}", steps)
+                    old = step_times(tmp / f"b{r}" / "loss.csv")["all"]
+                    new = train_new(manifest, tmp / f"r{r + 1}", cfg, device, steps, (1,))[0]["all"]
+                    old_steps += [x * B for x in old["samples"]]
+                    new_steps += new["steps_s"]
+                    ratios.append(old["sample_s"] * B / new["step_s"])
+        if new_steps:
+            rates["all"]["step_s"] = statistics.median(new_steps)
+        old = statistics.median(old_steps) if old_steps else None
         big_rates, _ = train_new(manifest, tmp / "evidence_224", big, device, steps)
     tc = cfg.train
     threads = torch.get_num_threads()
@@ -170,8 +199,11 @@ def measure(device: str = "cpu", steps: int = 26, batch_size: int | None = None,
     if old:
         lines += ["", f"Main's previous trainer (commit {BASELINE_COMMIT}: JPEGs decoded per sample in a "
                       f"DataLoader worker, the model on one thread), same manifest, config, batch and steps, "
-                      f"in the same run: stage 1 at {1 / old:.2f} steps/s ({old:.3f} s/step); this trainer "
-                      f"{1 / rates['all']['step_s']:.2f} steps/s: **{old / rates['all']['step_s']:.2f}x**."]
+                      f"alternating with this trainer's stage 1 for {len(ratios)} rounds in the same run: "
+                      f"stage 1 at {1 / old:.2f} steps/s ({old:.3f} s/step, the median of {len(old_steps)} steps); "
+                      f"this trainer {1 / rates['all']['step_s']:.2f} steps/s (median of {len(new_steps)}): "
+                      f"**{old / rates['all']['step_s']:.2f}x** (round by round "
+                      f"{', '.join(f'{x:.2f}x' for x in ratios)})."]
     if device == "cpu":
         prof = model_profile(cfg)
         top = ", ".join(f"{k.replace('aten::', '')} {v:.0%}" for k, v in prof["top"])

@@ -400,7 +400,7 @@ def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | P
         if writer and (step % tc.log_every == 0 or step == tc.steps - 1):
             writer.writerow([step, kind, f"{lv:.6f}", f"{lr:.3e}", f"{float(gnorm):.4f}", f"{sps:.1f}", f"{data_s:.4f}"])
             log.flush()
-        bar.set_postfix(kind=kind[:4], loss=f"{lv:.4f}")
+        bar.set_postfix(kind=kind[:4], loss=f"{lv:.4f}", refresh=False)
         done = step + 1
         if rank == 0 and (done % tc.save_every == 0 or done == tc.steps):
             last = write_checkpoint(out, done, model, ema, optims, meta, tok.to_json(),
