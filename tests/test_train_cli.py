@@ -30,3 +30,18 @@ def test_bad_input(tmp_path, capsys):
     rc, err = _err(capsys, ["train", str(manifest), "--stage", "1", "--out", str(out), "--steps", "0"])
     assert rc == 2 and "--steps" in err
     assert not out.exists()
+
+
+def test_every_shipped_config_loads():
+    """Each YAML under train/configs/ names only fields that exist, with valid values, and says
+    how to use it."""
+    import pytest
+    from train.config import Config, load_config_file
+    configs = sorted((Path(__file__).parents[1] / "train" / "configs").glob("*.yaml"))
+    assert configs
+    for path in configs:
+        cfg = Config.from_dict(load_config_file(path), str(path))
+        assert isinstance(cfg, Config)
+        assert "# Use:" in path.read_text(), f"{path.name} does not say how to use it"
+    with pytest.raises(Exception):
+        Config.from_dict({"model": {"widht": 1}}, "bad.yaml")
