@@ -252,8 +252,8 @@ def test_cache_is_safe_across_processes(tmp_path):
 
 def _open_and_write(path, tag, barrier, errors):
     from annotators.cache import ResponseCache
-    barrier.wait()
     try:
+        barrier.wait(timeout=60)
         c = ResponseCache(path)
         for i in range(10):
             c.put(f"{tag}-{i}", "m", "r")
@@ -270,7 +270,8 @@ def test_processes_that_open_a_new_cache_at_once_all_succeed(tmp_path):
     for r in range(40):
         path = str(tmp_path / f"race-{r}.sqlite")
         barrier = ctx.Barrier(4)
-        procs = [ctx.Process(target=_open_and_write, args=(path, t, barrier, errors)) for t in "abcd"]
+        procs = [ctx.Process(target=_open_and_write, args=(path, t, barrier, errors), daemon=True)
+                 for t in "abcd"]
         for p in procs:
             p.start()
         for p in procs:
