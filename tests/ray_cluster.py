@@ -208,12 +208,15 @@ class RayCluster:
         raise RuntimeError(f"{node.name}: nothing listens on port {port} after {timeout:.0f} s")
 
     def alive_nodes(self) -> int:
-        """Nodes the GCS reports alive (asked from a throw-away driver process)."""
+        """Nodes the GCS reports alive (asked from a throw-away driver process). The count has a
+        tag of its own: Ray may print its warnings (lagging heartbeats on a busy machine) on the
+        same stdout."""
         code = ("import ray; ray.init(address=%r, log_to_driver=False, logging_level='ERROR');"
-                "print(sum(1 for n in ray.nodes() if n['Alive']))") % self.address
+                "print('alive_nodes=%%d' %% sum(1 for n in ray.nodes() if n['Alive']), flush=True)") % self.address
         r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                            env=dict(os.environ, RAY_USAGE_STATS_ENABLED="0"))
-        return int(r.stdout.strip().splitlines()[-1]) if r.returncode == 0 and r.stdout.strip() else 0
+        counts = [line.split("=", 1)[1] for line in r.stdout.splitlines() if line.startswith("alive_nodes=")]
+        return int(counts[-1]) if r.returncode == 0 and counts else 0
 
     def wait_for_nodes(self, n: int, timeout: float = 120.0) -> None:
         """Until the GCS reports ``n`` nodes alive; raises if a node's ``ray start`` exits."""
