@@ -74,14 +74,16 @@ class Block(nn.Module):
         B, T, _ = t.shape
         return t.view(B, T, self.heads, self.head_dim).transpose(1, 2)
 
+    def _kv(self, h, angles):
+        return rope(self._split(self.k(h)), angles), self._split(self.v(h))
+
     def qkv(self, x, angles):
         h = self.attn_norm(x)
-        return rope(self._split(self.q(h)), angles), rope(self._split(self.k(h)), angles), self._split(self.v(h))
+        return (rope(self._split(self.q(h)), angles), *self._kv(h, angles))
 
     def kv(self, x, angles):
         """Keys and values only: what a layer whose output nobody reads still gives the others."""
-        h = self.attn_norm(x)
-        return rope(self._split(self.k(h)), angles), self._split(self.v(h))
+        return self._kv(self.attn_norm(x), angles)
 
     def finish(self, x, attn):
         B, _, T, _ = attn.shape
