@@ -24,7 +24,11 @@ class TrainError(Exception):
 
 def read_checkpoint_meta(ckpt: Path) -> dict:
     from pipeline.files import read_format_json
-    return read_format_json(Path(ckpt) / "config.json", CKPT_FORMAT, TrainError, "checkpoint config")
+    meta = read_format_json(Path(ckpt) / "config.json", CKPT_FORMAT, TrainError, "checkpoint config")
+    model = meta.get("config", {}).get("model")
+    if isinstance(model, dict):   # written before the field: the tanh form was the only one
+        model.setdefault("mlp_activation", "gelu_tanh")
+    return meta
 
 
 def build_model(meta: dict) -> ScoutVLA:

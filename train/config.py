@@ -10,6 +10,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 
+# model.mlp_activation -> torch's GELU ``approximate`` argument
+MLP_ACTIVATIONS = {"gelu": "none", "gelu_tanh": "tanh"}
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     # Vision: one small ViT patchifies every image slot.
@@ -25,6 +29,9 @@ class ModelConfig:
     heads: int = 4
     head_dim: int = 32              # shared by both experts: they attend jointly
     mlp_dim: int = 480
+    # The gated MLPs' activation: "gelu" (exact, as the ViT's; on a CPU 2-3x faster than the tanh
+    # form) or "gelu_tanh" (pi0's), which checkpoints written before this field was added used.
+    mlp_activation: str = "gelu"
     vocab_size: int = 512
     # Action expert: own weights, narrower, same depth/heads/head_dim as the backbone.
     expert_width: int = 96
@@ -37,6 +44,11 @@ class ModelConfig:
     lm_adapter_dim: int = 320
     max_question_tokens: int = 24
     max_answer_tokens: int = 12
+
+    def __post_init__(self):
+        if self.mlp_activation not in MLP_ACTIVATIONS:
+            raise ValueError(f"model.mlp_activation must be one of {sorted(MLP_ACTIVATIONS)}, "
+                             f"not {self.mlp_activation!r}")
 
     @property
     def patches_per_image(self) -> int:

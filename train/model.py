@@ -20,7 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .config import ModelConfig
+from .config import MLP_ACTIVATIONS, ModelConfig
 from .lora import add_lora
 
 LORA_TARGETS = ("q", "k", "v", "o", "gate", "up", "down")
@@ -57,9 +57,10 @@ def rope(x: torch.Tensor, angles) -> torch.Tensor:
 class Block(nn.Module):
     """One expert's weights for one layer; the attention itself is computed jointly by the caller."""
 
-    def __init__(self, width: int, heads: int, head_dim: int, mlp_dim: int):
+    def __init__(self, width: int, heads: int, head_dim: int, mlp_dim: int, activation: str = "gelu"):
         super().__init__()
         self.heads, self.head_dim = heads, head_dim
+        self.approximate = MLP_ACTIVATIONS[activation]
         self.attn_norm = RMSNorm(width)
         self.q = nn.Linear(width, heads * head_dim, bias=False)
         self.k = nn.Linear(width, heads * head_dim, bias=False)
@@ -89,13 +90,13 @@ class Block(nn.Module):
         B, _, T, _ = attn.shape
         x = x + self.o(attn.transpose(1, 2).reshape(B, T, -1))
         h = self.mlp_norm(x)
-        return x + self.down(F.gelu(self.gate(h), approximate="tanh") * self.up(h))
+        return x + self.down(F.gelu(self.gate(h), approximate=self.approximate) * self.up(h))
 
 
 class Expert(nn.Module):
-    def __init__(self, width, depth, heads, head_dim, mlp_dim):
+    def __init__(self, width, depth, heads, head_dim, mlp_dim, activation="gelu"):
         super().__init__()
-        self.blocks = nn.ModuleList(Block(width, heads, head_dim, mlp_dim) for _ in range(depth))
+        self.blocks = nn.ModuleList(Block(width, heads, head_dim, mlp_dim, activation) for _ in range(depth))
         self.final_norm = RMSNorm(width)
 
 
@@ -179,9 +180,10 @@ class ScoutVLA(nn.Module):
         self.vit = ViT(cfg)
         self.img_proj = nn.Linear(cfg.vit_width, W)
         self.embed = nn.Embedding(cfg.vocab_size, W)
-        self.backbone = Expert(W, cfg.depth, cfg.heads, cfg.head_dim, cfg.mlp_dim)
+        self.backbone = Expert(W, cfg.depth, cfg.heads, cfg.head_dim, cfg.mlp_dim, cfg.mlp_activation)
         self.lm_adapter = LMAdapter(W, cfg.lm_adapter_dim)
-        self.action_expert = Expert(We, cfg.depth, cfg.heads, cfg.head_dim, cfg.expert_mlp_dim)
+        self.action_expert = Expert(We, cfg.depth, cfg.heads, cfg.head_dim, cfg.expert_mlp_dim,
+                                    cfg.mlp_activation)
         self.state_proj = nn.Linear(cfg.state_dim, We)
         self.action_in_proj = nn.Linear(cfg.action_dim, We)
         self.time_mlp_in = nn.Linear(2 * We, We)
@@ -208,9 +210,12 @@ class ScoutVLA(nn.Module):
     def embed_prefix(self, images, image_mask, q_ids, q_mask):
         """images (B, slots, 3, S, S) uint8 or float in [-1, 1]; returns tokens and validity.
 
-        Slots masked out for the whole batch (the zero-filled slot) are dropped before the ViT:
-        masked tokens are never attended, so the outputs are the same with less compute."""
+        Slots masked out for the whole batch (the zero-filled slot) are dropped before the ViT, and
+        the question padding after the batch's longest question: masked tokens are never attended
+        and take no position, so the outputs are the same with less compute."""
         B, S = images.shape[:2]
+        n_q = int(q_mask.sum(1).max()) if q_mask.numel() else 0
+        q_ids, q_mask = q_ids[:, :n_q], q_mask[:, :n_q]
         keep = [s for s in range(S) if bool(image_mask[:, s].any())]
         x = images[:, keep]
         if x.dtype == torch.uint8:

@@ -303,7 +303,7 @@ def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | P
     optims = {kind: torch.optim.AdamW(
         [{"params": [params[n] for n in names], "lr_mult": mult[g], "lr": peak * mult[g]}
          for g, names in groups.items() if names],
-        lr=peak, betas=tuple(tc.betas), eps=tc.eps, weight_decay=tc.weight_decay, foreach=True)
+        lr=peak, betas=tuple(tc.betas), eps=tc.eps, weight_decay=tc.weight_decay, fused=True)
         for kind, groups in sets.items()}
     ema = EMA(model, tc.ema_decay)
     if resume_from is not None:
