@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import os
 import statistics
 import subprocess
@@ -105,25 +106,25 @@ def baseline_trainer(tmp: Path):
         subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)
 
 
-def model_profile(cfg, steps: int = 5) -> dict:
+def model_profile(cfg, manifest: Path, steps: int = 5) -> dict:
     """Where a stage-1 step's model time goes: torch's profiler over ``steps`` forward and backward
-    passes of the flow loss at the config's batch, on a batch of the real shapes (the op shares do
-    not depend on the pixel values). Returns each op's share of the self time, the matrix
-    products' share and their rate (their FLOPs as the profiler counts them over their time)."""
+    passes of the flow loss on a real batch of the run's train split at the config's batch size
+    (its questions' lengths set the prefix's). Returns each op's share of the self time, the
+    matrix products' share and their rate (their FLOPs as the profiler counts them over their
+    time)."""
     import torch
     from torch.profiler import ProfilerActivity, profile
+    from pipeline.manifest import load_manifest
+    from train.data import ActionDataset, action_inputs, load_episodes, load_vqa
     from train.model import ScoutVLA
+    from train.tokenizer import manifest_texts, train_tokenizer
     mc, B = cfg.model, cfg.train.batch_size
-    g = torch.Generator().manual_seed(0)
-    S = mc.image_size
-    batch = {"images": torch.randint(0, 256, (B, mc.image_slots, 3, S, S), dtype=torch.uint8, generator=g),
-             "image_mask": torch.tensor([[True, True] + [False] * (mc.image_slots - 2)] * B),
-             "q_ids": torch.randint(0, mc.vocab_size, (B, mc.max_question_tokens), generator=g),
-             "q_mask": torch.ones(B, mc.max_question_tokens, dtype=torch.bool),
-             "state": torch.randn(B, mc.state_dim, generator=g),
-             "actions": torch.randn(B, mc.action_horizon, mc.action_dim, generator=g),
-             "action_mask": torch.ones(B, mc.action_horizon, dtype=torch.bool)}
-    model = ScoutVLA(mc).train()
+    m = load_manifest(manifest)
+    tok = train_tokenizer(manifest_texts(m, load_vqa(m)), mc.vocab_size)
+    ds = ActionDataset(m, load_episodes(m, "train"), tok.to_json(), mc.image_size, mc.action_horizon,
+                       mc.max_question_tokens, cfg.data.normalization, cfg.train.seed)
+    batch = action_inputs(ds.batch(range(0, len(ds), max(1, len(ds) // B))[:B]), mc.image_slots)
+    model = ScoutVLA(dataclasses.replace(mc, vocab_size=tok.vocab_size)).train()
 
     def step(i):
         model.zero_grad(set_to_none=True)
@@ -145,7 +146,7 @@ def model_profile(cfg, steps: int = 5) -> dict:
 
 
 def measure(device: str = "cpu", steps: int = 26, batch_size: int | None = None, baseline: bool = True,
-            rounds: int = 3) -> str:
+            rounds: int = 5) -> str:
     """On a CPU, stage 1 of the baseline and of this trainer alternate for ``rounds`` rounds, so
     that a change in the machine's load falls on both; each side's figure is the median step."""
     import torch
@@ -205,7 +206,7 @@ def measure(device: str = "cpu", steps: int = 26, batch_size: int | None = None,
                       f"**{old / rates['all']['step_s']:.2f}x** (round by round "
                       f"{', '.join(f'{x:.2f}x' for x in ratios)})."]
     if device == "cpu":
-        prof = model_profile(cfg)
+        prof = model_profile(cfg, manifest)
         top = ", ".join(f"{k.replace('aten::', '')} {v:.0%}" for k, v in prof["top"])
         lines += ["", f"Where the model's time goes (torch's profiler, {prof['steps']} stage-1 forward and backward passes, "
                       f"{prof['step_s']:.3f} s each): {top}. The matrix products are "
