@@ -29,8 +29,8 @@ class ModelConfig:
     heads: int = 4
     head_dim: int = 32              # shared by both experts: they attend jointly
     mlp_dim: int = 480
-    # The gated MLPs' activation: "gelu" (exact, as the ViT's; on a CPU 2-3x faster than the tanh
-    # form) or "gelu_tanh" (pi0's), which checkpoints written before this field was added used.
+    # The gated MLPs' activation: "gelu" (exact, as the ViT's; its CPU kernels take about half the
+    # tanh form's time) or "gelu_tanh" (pi0's), which checkpoints from before this field used.
     mlp_activation: str = "gelu"
     vocab_size: int = 512
     # Action expert: own weights, narrower, same depth/heads/head_dim as the backbone.
