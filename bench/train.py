@@ -121,8 +121,9 @@ def model_profile(cfg, manifest: Path, steps: int = 5) -> dict:
     mc, B = cfg.model, cfg.train.batch_size
     m = load_manifest(manifest)
     tok = train_tokenizer(manifest_texts(m, load_vqa(m)), mc.vocab_size)
-    ds = ActionDataset(m, load_episodes(m, "train"), tok.to_json(), mc.image_size, mc.action_horizon,
-                       mc.max_question_tokens, cfg.data.normalization, cfg.train.seed)
+    episodes = load_episodes(m, "train")
+    ds = ActionDataset(m, episodes[::max(1, len(episodes) // B)], tok.to_json(), mc.image_size,
+                       mc.action_horizon, mc.max_question_tokens, cfg.data.normalization, cfg.train.seed)
     batch = action_inputs(ds.batch(range(0, len(ds), max(1, len(ds) // B))[:B]), mc.image_slots)
     model = ScoutVLA(dataclasses.replace(mc, vocab_size=tok.vocab_size)).train()
 

@@ -57,7 +57,7 @@ def rope(x: torch.Tensor, angles) -> torch.Tensor:
 class Block(nn.Module):
     """One expert's weights for one layer; the attention itself is computed jointly by the caller."""
 
-    def __init__(self, width: int, heads: int, head_dim: int, mlp_dim: int, activation: str = "gelu"):
+    def __init__(self, width: int, heads: int, head_dim: int, mlp_dim: int, activation: str):
         super().__init__()
         self.heads, self.head_dim = heads, head_dim
         self.approximate = MLP_ACTIVATIONS[activation]
@@ -94,7 +94,7 @@ class Block(nn.Module):
 
 
 class Expert(nn.Module):
-    def __init__(self, width, depth, heads, head_dim, mlp_dim, activation="gelu"):
+    def __init__(self, width, depth, heads, head_dim, mlp_dim, activation):
         super().__init__()
         self.blocks = nn.ModuleList(Block(width, heads, head_dim, mlp_dim, activation) for _ in range(depth))
         self.final_norm = RMSNorm(width)
@@ -214,7 +214,7 @@ class ScoutVLA(nn.Module):
         the question padding after the batch's longest question: masked tokens are never attended
         and take no position, so the outputs are the same with less compute."""
         B, S = images.shape[:2]
-        n_q = int(q_mask.sum(1).max()) if q_mask.numel() else 0
+        n_q = int(q_mask.sum(1).max())
         q_ids, q_mask = q_ids[:, :n_q], q_mask[:, :n_q]
         keep = [s for s in range(S) if bool(image_mask[:, s].any())]
         x = images[:, keep]
