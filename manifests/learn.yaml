@@ -2,7 +2,9 @@
 # to the evidence of a target it has never seen, so the curve grows the number of training
 # targets (bench/learning_curve.py trains on 25%, 50% and 100% of them) and evaluates on the
 # same unseen test targets. One start a target on the line of sight (no yaw offset), up to two
-# endpoints: about two episodes a target. `fgeqa plan manifests/learn.yaml` gives its cost.
+# endpoints: about two episodes a target. Its flights hold their height through the middle
+# and come down inside the target's clear zone, so what a policy imitates passes above the
+# obstacles round it. `fgeqa plan manifests/learn.yaml` gives its cost.
 name: learn
 seed: 4242
 environments:
@@ -20,6 +22,8 @@ starts:
   yaw_offsets_deg: [0]
 endpoints:
   max_per_target: 2
+trajectory:
+  altitude: held     # keep the height until inside the target's clear zone (manifests/README.md)
 perturbation:
   share: 0.30
 splits:

@@ -26,6 +26,8 @@ import yaml
 from annotators.config import AnnotatorsConfig
 from .world.scene import CATEGORIES, ENVIRONMENTS, MAX_ANSWER_CHARS
 
+ALTITUDE_PROFILES = ("linear", "held")      # TrajectorySpec.altitude
+
 
 class SpecError(ValueError):
     """An invalid spec: the message names the file and the field."""
@@ -137,6 +139,15 @@ class PerturbationSpec:
 
 
 @dataclass(frozen=True)
+class TrajectorySpec:
+    """Phase 4: how a flight's height changes on its way round the target. "linear": evenly with
+    the way (cylindrical interpolation); "held": the higher of the start's and the endpoint's
+    heights is kept through the middle, climbing early and descending late, so the UAV crosses
+    what stands outside the target's clear zone above it and comes down inside the zone."""
+    altitude: str = "linear"        # "linear" or "held"
+
+
+@dataclass(frozen=True)
 class QASpec:
     categories: tuple[str, ...] = CATEGORIES          # categories to generate
     max_per_endpoint: int = 7
@@ -176,6 +187,7 @@ class Spec:
     evidence_ring: EvidenceRingSpec = field(default_factory=EvidenceRingSpec)  # phase 3 close-up candidates
     endpoints: EndpointSpec = field(default_factory=EndpointSpec)     # phase 3 review
     uav: UAVSpec = field(default_factory=UAVSpec)                     # limits for flights and collision
+    trajectory: TrajectorySpec = field(default_factory=TrajectorySpec)  # phase 4 path shape
     perturbation: PerturbationSpec = field(default_factory=PerturbationSpec)  # recovery samples
     qa: QASpec = field(default_factory=QASpec)                        # QA generation
     splits: SplitSpec = field(default_factory=SplitSpec)              # by target
@@ -349,6 +361,8 @@ def _check(spec: Spec) -> None:
     need(u.max_speed_mps > 0 and u.max_yaw_rate_dps > 0 and u.max_gimbal_rate_dps > 0, "uav.max_speed_mps",
          "speeds and rates must be positive")
     need(-90 <= u.gimbal_range_deg[0] < u.gimbal_range_deg[1] <= 90, "uav.gimbal_range_deg", "must be -90 <= min < max <= 90")
+    need(spec.trajectory.altitude in ALTITUDE_PROFILES, "trajectory.altitude",
+         f"must be one of {', '.join(ALTITUDE_PROFILES)}")
     p = spec.perturbation
     need(0 <= p.share <= 1, "perturbation.share", "must be between 0 and 1")
     need(0 < p.at[0] < p.at[1] < 1, "perturbation.at", "must be 0 < start < end < 1")

@@ -15,7 +15,7 @@ recover, not to jolt.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -29,6 +29,7 @@ STOP_RAMP_FRAMES = 10
 HOVER_FRAMES = 3
 YAW_RECENTER_SHARE = 0.4   # the start's yaw offset is gone after this share of the flight
 MIN_JERK_PEAK = 1.875      # the peak rate of a min-jerk profile, as a multiple of its mean
+HELD_POWER = 3             # a held altitude climbs over the first and descends over the last part as (1 - s)^3, s^3
 
 
 def min_jerk(tau: np.ndarray) -> np.ndarray:
@@ -55,11 +56,13 @@ class Flight:
 class Variant:
     """A family of paths. ``orbit`` paths circle the target (which way round, how high an arc);
     ``lift`` paths are a cubic Bezier that rises straight up from the start, crosses above the
-    obstacles and comes straight down onto the endpoint (for street canyons and tree cover)."""
+    obstacles and comes straight down onto the endpoint (for street canyons and tree cover).
+    ``held`` orbits keep the higher end's height through the middle (``TrajectorySpec.altitude``)."""
     name: str
     long_way: bool = False
     arc_m: float = 0.0
     lift_m: float = 0.0        # > 0: a lift path, its control points this far above the higher end
+    held: bool = False
 
 
 # Tried in order; the first that does not collide is flown.
@@ -67,6 +70,11 @@ VARIANTS = (Variant("direct"), Variant("arc4", arc_m=4.0), Variant("long_way", l
             Variant("lift6", lift_m=6.0), Variant("arc8", arc_m=8.0), Variant("lift12", lift_m=12.0),
             Variant("long_way_arc8", long_way=True, arc_m=8.0), Variant("lift20", lift_m=20.0),
             Variant("lift30", lift_m=30.0))
+
+
+def variants(altitude: str = "linear") -> tuple[Variant, ...]:
+    """``VARIANTS`` with the spec's altitude profile (``TrajectorySpec.altitude``)."""
+    return VARIANTS if altitude == "linear" else tuple(replace(v, held=True) for v in VARIANTS)
 
 
 def _geometric_path(p0: np.ndarray, p1: np.ndarray, centre: np.ndarray, s: np.ndarray, variant: Variant):
@@ -85,7 +93,12 @@ def _geometric_path(p0: np.ndarray, p1: np.ndarray, centre: np.ndarray, s: np.nd
         da = da - math.copysign(2 * math.pi, da) if da else 2 * math.pi
     r = r0 + (r1 - r0) * s
     a = a0 + da * s
-    z = p0[2] + (p1[2] - p0[2]) * s + variant.arc_m * np.sin(math.pi * s)
+    if variant.held:
+        top = max(p0[2], p1[2])
+        z = top - (top - p0[2]) * (1 - s) ** HELD_POWER - (top - p1[2]) * s ** HELD_POWER
+    else:
+        z = p0[2] + (p1[2] - p0[2]) * s
+    z = z + variant.arc_m * np.sin(math.pi * s)
     return np.stack([centre[0] + r * np.cos(a), centre[1] + r * np.sin(a), z], axis=1)
 
 
@@ -200,7 +213,7 @@ def perturb_flight(flight: Flight, end: Pose, centre, uav: UAVSpec, spec: Pertur
     look_yaw, _ = _look(disturbed.position, np.asarray(centre, float), uav)
     # the recovery keeps the flight's way round, arcing no higher than what is left of its arc
     left = math.sin(math.pi * k / (flying - 1))
-    rest = Variant(flight.variant.name, long_way=False, arc_m=flight.variant.arc_m * left,
+    rest = replace(flight.variant, long_way=False, arc_m=flight.variant.arc_m * left,
                    lift_m=flight.variant.lift_m * left)
     recovery = _plan(disturbed, end, np.asarray(centre, float), uav, fps, rest,
                      yaw_offset=wrap_angle(disturbed.yaw - look_yaw))

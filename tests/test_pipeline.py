@@ -279,6 +279,7 @@ BAD = [
     ({"seed": "x"}, "seed: expected an integer"),
     ({"starts": {"per_target": 0}}, "starts.per_target"),
     ({"perturbation": {"share": 1.5}}, "perturbation.share"),
+    ({"trajectory": {"altitude": "low"}}, "trajectory.altitude"),
     ({"camera": {"renderer": "vulkan"}}, "camera.renderer"),
     ({"environments": [{"name": "moon"}]}, "environments[0].name"),
     ({"environments": [{"name": "x", "scene_file": "missing.yaml"}]}, "environments[0].scene_file"),

@@ -7,7 +7,7 @@ import pytest
 
 from pipeline.geometry import Pose
 from pipeline.spec import PerturbationSpec, UAVSpec
-from pipeline.trajectory import HOVER_FRAMES, VARIANTS, perturb_flight, plan_flight
+from pipeline.trajectory import HOVER_FRAMES, VARIANTS, perturb_flight, plan_flight, variants
 from train.eval.rollout import Limits
 
 UAV = UAVSpec()
@@ -55,3 +55,18 @@ def test_a_recovery_turns_onto_the_endpoints_aim_within_the_limits():
         assert p.perturbed_at > 0 and len(p.poses) > HOVER_FRAMES
         # the jolt itself is not flown: from the disturbed pose on, the recovery is
         _assert_flyable(p, end, skip=range(p.perturbed_at))
+
+
+def test_a_held_altitude_stays_high_until_the_end_and_is_flyable():
+    start, end = _start_end(10.0, -30.0)
+    linear = plan_flight(start, end, CENTRE, UAV, 10.0, variant=variants("linear")[0], yaw_offset=math.radians(20.0))
+    held = plan_flight(start, end, CENTRE, UAV, 10.0, variant=variants("held")[0], yaw_offset=math.radians(20.0))
+    _assert_flyable(held, end)
+    z = lambda f, share: f.poses[int(share * (len(f.poses) - 1 - HOVER_FRAMES))].z
+    # half-way round the held flight has come down by an eighth of the drop, the linear one by about half
+    assert z(held, 0.5) > start.z - (start.z - end.z) * 0.25 > z(linear, 0.5)
+    assert all(p.z >= end.z - 1e-9 for p in held.poses)
+    # a recovery keeps its flight's profile
+    p = perturb_flight(held, end, CENTRE, UAV, PerturbationSpec(), np.random.default_rng(0))
+    assert p.variant.held
+    _assert_flyable(p, end, skip=range(p.perturbed_at))

@@ -22,7 +22,7 @@ from ..run_folder import ENDPOINTS, INITIAL_VIEWS, TRAJECTORIES, VISIBILITY
 from ..shards import Episode, ShardWriter
 from ..spec import derive_seed
 from ..stage import WORLD_CODE, Stage
-from ..trajectory import VARIANTS, perturb_flight, plan_flight
+from ..trajectory import perturb_flight, plan_flight, variants
 from ..views import pose_from_list
 from ..world import WORLD_READS
 
@@ -49,7 +49,7 @@ def perturbed_ids(episode_ids: list[str], share: float, seed: int, unit_id: str)
 
 def fly(world, start: Pose, end: Pose, centre, spec, yaw_offset_deg: float):
     """The flight of the first path variant that touches nothing, or None (discarded)."""
-    for variant in VARIANTS:
+    for variant in variants(spec.trajectory.altitude):
         f = plan_flight(start, end, centre, spec.uav, spec.output.fps, variant=variant,
                         yaw_offset=np.radians(yaw_offset_deg))
         if world.first_collision(f.positions) is None:
@@ -71,7 +71,7 @@ def perturb(world, flight, end: Pose, centre, spec, episode_id: str):
 class Trajectories(Stage):
     name = TRAJECTORIES
     title = "trajectories"
-    reads = WORLD_READS + ("camera", "uav", "perturbation", "output.fps")
+    reads = WORLD_READS + ("camera", "uav", "trajectory", "perturbation", "output.fps")
     code = WORLD_CODE + ("pipeline.trajectory", "pipeline.shards")
     inputs = (INITIAL_VIEWS, VISIBILITY, ENDPOINTS)
 
