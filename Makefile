@@ -25,7 +25,7 @@ smoke: venv
 	$(BIN)/fgeqa run manifests/smoke.yaml --out runs/smoke
 
 test: venv
-	$(BIN)/python -m pytest -q -x tests
+	$(BIN)/python -m pytest -q -x --durations=15 tests
 
 bench: venv
 	$(BIN)/python -m bench

@@ -106,21 +106,21 @@ def baseline_trainer(tmp: Path):
         subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)
 
 
-def model_profile(cfg, manifest: Path, steps: int = 5) -> dict:
+def model_profile(cfg, manifest: Path, tokenizer: Path, steps: int = 5) -> dict:
     """Where a stage-1 step's model time goes: torch's profiler over ``steps`` forward and backward
     passes of the flow loss on a real batch of the run's train split at the config's batch size
-    (its questions' lengths set the prefix's). Returns each op's share of the self time, the
-    matrix products' share and their rate (their FLOPs as the profiler counts them over their
-    time)."""
+    (its questions' lengths set the prefix's), tokenised by the ``tokenizer.json`` that a training
+    on the run wrote. Returns each op's share of the self time, the matrix products' share and
+    their rate (their FLOPs as the profiler counts them over their time)."""
     import torch
     from torch.profiler import ProfilerActivity, profile
     from pipeline.manifest import load_manifest
-    from train.data import ActionDataset, action_inputs, load_episodes, load_vqa
+    from train.data import ActionDataset, action_inputs, load_episodes
     from train.model import ScoutVLA
-    from train.tokenizer import manifest_texts, train_tokenizer
+    from train.tokenizer import TextTokenizer
     mc, B = cfg.model, cfg.train.batch_size
     m = load_manifest(manifest)
-    tok = train_tokenizer(manifest_texts(m, load_vqa(m)), mc.vocab_size)
+    tok = TextTokenizer.load(tokenizer)
     episodes = load_episodes(m, "train")
     ds = ActionDataset(m, episodes[::max(1, len(episodes) // B)], tok.to_json(), mc.image_size,
                        mc.action_horizon, mc.max_question_tokens, cfg.data.normalization, cfg.train.seed)
@@ -176,6 +176,7 @@ def measure(device: str = "cpu", steps: int = 26, batch_size: int | None = None,
             rates["all"]["step_s"] = statistics.median(new_steps)
         old = statistics.median(old_steps) if old_steps else None
         big_rates, _ = train_new(manifest, tmp / "evidence_224", big, device, steps)
+        prof = model_profile(cfg, manifest, tmp / "r0" / "s1" / "tokenizer.json") if device == "cpu" else None
     tc = cfg.train
     threads = torch.get_num_threads()
     dev = torch.cuda.get_device_name(0) if device.startswith("cuda") else f"{cpu_model()}, {threads} torch threads"
@@ -206,8 +207,7 @@ def measure(device: str = "cpu", steps: int = 26, batch_size: int | None = None,
                       f"this trainer {1 / rates['all']['step_s']:.2f} steps/s (median of {len(new_steps)}): "
                       f"**{old / rates['all']['step_s']:.2f}x** (round by round "
                       f"{', '.join(f'{x:.2f}x' for x in ratios)})."]
-    if device == "cpu":
-        prof = model_profile(cfg, manifest)
+    if prof:
         top = ", ".join(f"{k.replace('aten::', '')} {v:.0%}" for k, v in prof["top"])
         lines += ["", f"Where the model's time goes (torch's profiler, {prof['steps']} stage-1 forward and backward passes, "
                       f"{prof['step_s']:.3f} s each): {top}. The matrix products are "
