@@ -1,0 +1,124 @@
+"""How forgiving a path shape is: the expert's flights of a run, each replanned with every path
+shape and flown again with the kind of error a policy makes, counting what the drifted copies hit.
+
+    python -m bench path_shapes [--run runs/learn] [--split test] [--draws 30]
+
+A policy that imitates the expert does not fly its path exactly: it drifts, more the farther it
+has flown. Each drifted copy here carries a position error that grows linearly along the flight
+to N(0, 1 m) across and N(0, 0.5 m) up, and a turn about the target's vertical axis that grows to
+N(0, 10 deg); its first swept-capsule collision is counted by what it touches (an obstacle by its
+kind, the flight's own target, the ground). The same draws fall on every shape, so the shapes
+differ only in the path. This is a proxy for the closed loop, which the README measures; it is
+cheap (geometry only, nothing rendered), so a shape can be judged before a run is rebuilt with it.
+
+Shapes: ``linear`` (``trajectory.altitude: linear``, the default), ``held`` (``held``), and
+``lift first`` (the held variants with the ``lift6`` path, up, across and down onto the
+endpoint, tried first).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DRAWS = 30
+ACROSS_M, UP_M, TURN_DEG = 1.0, 0.5, 10.0
+
+
+def shapes() -> dict:
+    from pipeline.trajectory import VARIANTS, variants
+    lift = next(v for v in VARIANTS if v.name == "lift6")
+    return {"linear": variants("linear"), "held": variants("held"), "lift first": (lift,) + variants("held")}
+
+
+def drifted(points: np.ndarray, centre: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """``points`` (N, 3) with one draw of the growing error."""
+    s = np.linspace(0.0, 1.0, len(points))
+    turn = rng.normal(0.0, math.radians(TURN_DEG)) * s
+    rel = points[:, :2] - centre[:2]
+    c, sn = np.cos(turn), np.sin(turn)
+    xy = np.stack([c * rel[:, 0] - sn * rel[:, 1], sn * rel[:, 0] + c * rel[:, 1]], 1) + centre[:2]
+    return np.concatenate([xy, points[:, 2:3]], 1) + s[:, None] * rng.normal(0.0, [ACROSS_M, ACROSS_M, UP_M])
+
+
+def measure(run: Path, split: str = "test", draws: int = DRAWS) -> dict:
+    from pipeline.geometry import Pose
+    from pipeline.manifest import load_manifest
+    from pipeline.shards import ShardReader
+    from pipeline.spec import spec_from_manifest
+    from pipeline.trajectory import plan_flight
+    from pipeline.world import build_scene, open_world
+    m = load_manifest(run / "manifest.json")
+    spec = spec_from_manifest(m)
+    plans = {p.id: p for p in spec.scene_plans()}
+    eps = [e for e in m["episodes"] if e["split"] == split and not e["perturbed"]]
+    shape_variants = shapes()
+    hits = {k: Counter() for k in shape_variants}
+    frames = {k: [] for k in shape_variants}
+    for e in eps:
+        with ShardReader(run / e["shard"]) as r:
+            states = np.asarray(r.episode(e["id"], images=False).states)
+        scene = build_scene(plans[e["scene"]], spec)
+        target = next(t for t in scene.targets if t.id == e["target"])
+        kinds = {b.id: b.kind for b in scene.bodies}
+        centre = np.asarray(target.centre, dtype=np.float64)
+        start, end = Pose.from_state(states[0]), Pose.from_state(states[-1])
+        with open_world(scene, spec) as world:
+            for name, vs in shape_variants.items():
+                flight = next((f for f in (plan_flight(start, end, centre, spec.uav, spec.output.fps, variant=v)
+                                           for v in vs) if world.first_collision(f.positions) is None), None)
+                if flight is None:
+                    hits[name]["no free path"] += 1
+                    continue
+                frames[name].append(len(flight.poses))
+                for k in range(draws):
+                    q = drifted(flight.positions, centre, np.random.default_rng(k))
+                    i = world.first_collision(q)
+                    hits[name]["flights"] += 1
+                    if i is not None:
+                        body = world.segment_hit(q[i], q[i + 1])
+                        hits[name]["target" if body == target.body_id else kinds.get(body, "ground")] += 1
+    return {"run": str(run), "split": split, "episodes": len(eps), "draws": draws,
+            "shapes": {k: {"frames": float(np.mean(frames[k])) if frames[k] else 0.0, **hits[k]} for k in hits}}
+
+
+def table(res: dict) -> str:
+    lines = ["| path shape | frames a flight | drifted copies | hit an obstacle | of them trees | hit the target | hit the ground |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for name, h in res["shapes"].items():
+        n = max(h.get("flights", 0), 1)
+        obstacles = sum(v for k, v in h.items() if k not in ("frames", "flights", "no free path", "target", "ground"))
+        lines.append(f"| {name} | {h['frames']:.0f} | {h.get('flights', 0)} | {100 * obstacles / n:.1f}% | "
+                     f"{100 * h.get('tree', 0) / n:.1f}% | {100 * h.get('target', 0) / n:.1f}% | "
+                     f"{100 * h.get('ground', 0) / n:.1f}% |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m bench.path_shapes", description=__doc__.splitlines()[0])
+    ap.add_argument("--run", default=str(ROOT / "runs/learn"))
+    ap.add_argument("--split", default="test")
+    ap.add_argument("--draws", type=int, default=DRAWS)
+    a = ap.parse_args(argv or [])
+    run = Path(a.run)
+    if not (run / "manifest.json").is_file():
+        print(f"bench path_shapes: no run at {run} (build it: fgeqa run manifests/learn.yaml --out {run})",
+              file=sys.stderr)
+        return None
+    res = measure(run, a.split, a.draws)
+    return (f"## Path shapes under a policy's drift\n\n`python -m bench path_shapes --run {a.run} --split {a.split}`: "
+            f"the {res['episodes']} unperturbed {a.split} episodes of `{run.name}`, each replanned with every "
+            f"shape and flown {res['draws']} times with a growing error (to {ACROSS_M:g} m across, {UP_M:g} m up, "
+            f"{TURN_DEG:g} deg round the target, the same draws for every shape); geometry only.\n\n" + table(res))
+
+
+if __name__ == "__main__":
+    sys.path[0] = str(ROOT)
+    out = main(sys.argv[1:])
+    print(out if out else "", end="")
+    sys.exit(0 if out else 1)
