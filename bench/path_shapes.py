@@ -111,7 +111,8 @@ def main(argv=None):
               file=sys.stderr)
         return None
     res = measure(run, a.split, a.draws)
-    return (f"## Path shapes under a policy's drift\n\n`python -m bench path_shapes --run {a.run} --split {a.split}`: "
+    shown = run.resolve().relative_to(ROOT) if run.resolve().is_relative_to(ROOT) else run
+    return (f"## Path shapes under a policy's drift\n\n`python -m bench path_shapes --run {shown} --split {a.split}`: "
             f"the {res['episodes']} unperturbed {a.split} episodes of `{run.name}`, each replanned with every "
             f"shape and flown {res['draws']} times with a growing error (to {ACROSS_M:g} m across, {UP_M:g} m up, "
             f"{TURN_DEG:g} deg round the target, the same draws for every shape); geometry only.\n\n" + table(res))

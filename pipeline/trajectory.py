@@ -2,7 +2,8 @@
 
 The path goes around the target rather than through it: position is interpolated in cylindrical
 coordinates about the target's vertical axis (distance, bearing, height), each with a
-minimum-jerk profile, so the UAV closes in while circling to the endpoint's bearing. The flight
+minimum-jerk profile, so the UAV closes in while circling to the endpoint's bearing (a held
+altitude, ``TrajectorySpec.altitude``, keeps the height of the higher end until late). The flight
 time is the shortest that keeps speed, yaw rate and gimbal rate within the UAV limits. Yaw and
 gimbal pitch look at the target centre; a start's yaw offset decays to zero over the first part
 of the flight (the camera re-centres the target).

@@ -3,8 +3,8 @@
 From every valid initial view to every selected endpoint, a kinematic flight at 10 Hz keeps the
 camera on the target (``pipeline.trajectory``). Each 10 Hz segment is checked as the capsule the
 UAV's sphere sweeps; a trajectory that touches scene geometry is re-tried along the other path
-variants of ``pipeline.trajectory.VARIANTS`` (arcing higher, the other way round), then discarded
-and counted. A deterministic share (``perturbation.share``, 30%) of a target's
+variants of ``pipeline.trajectory.VARIANTS`` (arcing higher, the other way round), each with the
+spec's altitude profile (``trajectory.altitude``), then discarded and counted. A deterministic share (``perturbation.share``, 30%) of a target's
 episodes, picked by hashing their ids, get a mid-flight jolt and recover. States ``s_t``, commands
 ``u_t`` and model actions ``a~_t`` (with ``sigma_stop``, see ``pipeline.trajectory``) are
 recorded per frame, and every frame is rendered into the unit's episode MCAP.
