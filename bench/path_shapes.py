@@ -51,7 +51,7 @@ def measure(run: Path, split: str = "test", draws: int = DRAWS) -> dict:
     from pipeline.manifest import load_manifest
     from pipeline.shards import ShardReader
     from pipeline.spec import spec_from_manifest
-    from pipeline.trajectory import plan_flight
+    from pipeline.stages.trajectories import fly
     from pipeline.world import build_scene, open_world
     m = load_manifest(run / "manifest.json")
     spec = spec_from_manifest(m)
@@ -60,9 +60,13 @@ def measure(run: Path, split: str = "test", draws: int = DRAWS) -> dict:
     shape_variants = shapes()
     hits = {k: Counter() for k in shape_variants}
     frames = {k: [] for k in shape_variants}
+    states_of = {}
+    for shard in sorted({e["shard"] for e in eps}):
+        with ShardReader(run / shard) as r:
+            states_of.update({e["id"]: np.asarray(r.episode(e["id"], images=False).states)
+                              for e in eps if e["shard"] == shard})
     for e in eps:
-        with ShardReader(run / e["shard"]) as r:
-            states = np.asarray(r.episode(e["id"], images=False).states)
+        states = states_of[e["id"]]
         scene = build_scene(plans[e["scene"]], spec)
         target = next(t for t in scene.targets if t.id == e["target"])
         kinds = {b.id: b.kind for b in scene.bodies}
@@ -70,8 +74,7 @@ def measure(run: Path, split: str = "test", draws: int = DRAWS) -> dict:
         start, end = Pose.from_state(states[0]), Pose.from_state(states[-1])
         with open_world(scene, spec) as world:
             for name, vs in shape_variants.items():
-                flight = next((f for f in (plan_flight(start, end, centre, spec.uav, spec.output.fps, variant=v)
-                                           for v in vs) if world.first_collision(f.positions) is None), None)
+                flight = fly(world, start, end, centre, spec, 0.0, tried=vs)
                 if flight is None:
                     hits[name]["no free path"] += 1
                     continue

@@ -47,9 +47,10 @@ def perturbed_ids(episode_ids: list[str], share: float, seed: int, unit_id: str)
     return set(ranked[:n])
 
 
-def fly(world, start: Pose, end: Pose, centre, spec, yaw_offset_deg: float):
-    """The flight of the first path variant that touches nothing, or None (discarded)."""
-    for variant in variants(spec.trajectory.altitude):
+def fly(world, start: Pose, end: Pose, centre, spec, yaw_offset_deg: float, tried=None):
+    """The flight of the first path variant that touches nothing, or None (discarded); the variants
+    are ``tried`` in order, by default the spec's."""
+    for variant in tried or variants(spec.trajectory.altitude):
         f = plan_flight(start, end, centre, spec.uav, spec.output.fps, variant=variant,
                         yaw_offset=np.radians(yaw_offset_deg))
         if world.first_collision(f.positions) is None:
