@@ -11,9 +11,9 @@ kind, the flight's own target, the ground). The same draws fall on every shape, 
 differ only in the path. This is a proxy for the closed loop, which the README measures; it is
 cheap (geometry only, nothing rendered), so a shape can be judged before a run is rebuilt with it.
 
-Shapes: ``linear`` (``trajectory.altitude: linear``, the default), ``held`` (``held``), and
-``lift first`` (the held variants with the ``lift6`` path, up, across and down onto the
-endpoint, tried first).
+Shapes: ``linear`` (``trajectory.altitude: linear``, the default), ``held`` (``held``), held
+with a 0.5 m and a 1 m margin from all geometry (``trajectory.clearance_m``), and ``lift first``
+(the held variants with the ``lift6`` path, up, across and down onto the endpoint, tried first).
 """
 from __future__ import annotations
 
@@ -21,6 +21,7 @@ import argparse
 import math
 import sys
 from collections import Counter
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -31,9 +32,12 @@ ACROSS_M, UP_M, TURN_DEG = 1.0, 0.5, 10.0
 
 
 def shapes() -> dict:
+    """name -> (the variants tried in order, ``trajectory.clearance_m``)."""
     from pipeline.trajectory import VARIANTS, variants
     lift = next(v for v in VARIANTS if v.name == "lift6")
-    return {"linear": variants("linear"), "held": variants("held"), "lift first": (lift,) + variants("held")}
+    return {"linear": (variants("linear"), 0.0), "held": (variants("held"), 0.0),
+            "held, 0.5 m margin": (variants("held"), 0.5), "held, 1 m margin": (variants("held"), 1.0),
+            "lift first": ((lift,) + variants("held"), 0.0)}
 
 
 def drifted(points: np.ndarray, centre: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -73,8 +77,9 @@ def measure(run: Path, split: str = "test", draws: int = DRAWS) -> dict:
         centre = np.asarray(target.centre, dtype=np.float64)
         start, end = Pose.from_state(states[0]), Pose.from_state(states[-1])
         with open_world(scene, spec) as world:
-            for name, vs in shape_variants.items():
-                flight = fly(world, start, end, centre, spec, 0.0, tried=vs)
+            for name, (vs, clearance) in shape_variants.items():
+                flown = replace(spec, trajectory=replace(spec.trajectory, clearance_m=clearance))
+                flight = fly(world, start, end, centre, flown, 0.0, tried=vs)
                 if flight is None:
                     hits[name]["no free path"] += 1
                     continue

@@ -143,8 +143,14 @@ class TrajectorySpec:
     """Phase 4: how a flight's height changes on its way round the target. "linear": evenly with
     the way (cylindrical interpolation); "held": the higher of the start's and the endpoint's
     heights is kept through the middle, climbing early and descending late, so the UAV crosses
-    what stands outside the target's clear zone above it and comes down inside the zone."""
+    what stands outside the target's clear zone above it and comes down inside the zone.
+
+    ``clearance_m``: the free space a flight keeps from all geometry beyond the UAV's radius, so
+    that a policy drifting off the recorded path has room; it shrinks linearly to none over the
+    last ``clearance_taper_m`` before the endpoint (which need only be free to hover at)."""
     altitude: str = "linear"        # "linear" or "held"
+    clearance_m: float = 0.0        # margin kept from all geometry beyond the UAV's radius (m)
+    clearance_taper_m: float = 2.0  # over this last stretch before the endpoint it shrinks to none (m)
 
 
 @dataclass(frozen=True)
@@ -363,6 +369,8 @@ def _check(spec: Spec) -> None:
     need(-90 <= u.gimbal_range_deg[0] < u.gimbal_range_deg[1] <= 90, "uav.gimbal_range_deg", "must be -90 <= min < max <= 90")
     need(spec.trajectory.altitude in ALTITUDE_PROFILES, "trajectory.altitude",
          f"must be one of {', '.join(ALTITUDE_PROFILES)}")
+    need(0 <= spec.trajectory.clearance_m <= 5, "trajectory.clearance_m", "must be between 0 and 5")
+    need(spec.trajectory.clearance_taper_m > 0, "trajectory.clearance_taper_m", "must be positive")
     p = spec.perturbation
     need(0 <= p.share <= 1, "perturbation.share", "must be between 0 and 1")
     need(0 < p.at[0] < p.at[1] < 1, "perturbation.at", "must be 0 < start < end < 1")

@@ -70,3 +70,25 @@ def test_a_held_altitude_stays_high_until_the_end_and_is_flyable():
     p = perturb_flight(held, end, CENTRE, UAV, PerturbationSpec(), np.random.default_rng(0))
     assert p.variant.held
     _assert_flyable(p, end, skip=range(p.perturbed_at))
+
+
+def test_the_clearance_margin_keeps_a_flight_off_geometry_until_the_last_stretch():
+    """A pole 0.5 m beyond the UAV's radius beside the middle of a straight path is cleared with
+    no margin but not with a 1 m one; the same pole beside the endpoint is inside the margin's
+    2 m taper, and is cleared."""
+    import trimesh
+
+    from pipeline.spec import spec_from_dict
+    from pipeline.stages.trajectories import keeps_clear
+    from pipeline.world.collision import CollisionWorld
+
+    path = np.stack([np.linspace(0.0, 20.0, 41), np.zeros(41), np.full(41, 5.0)], 1)
+    margin, plain = spec_from_dict({"trajectory": {"clearance_m": 1.0}}), spec_from_dict({})
+
+    def pole(x):     # 0.4 m across, its near face UAV radius + 0.5 m beside the path
+        at = trimesh.transformations.translation_matrix((x, UAV.radius_m + 0.5 + 0.2, 5.0))
+        return CollisionWorld(meshes=[trimesh.creation.box((0.4, 0.4, 10.0), at)], ground=False)
+
+    assert keeps_clear(pole(10.0), path, plain) and not keeps_clear(pole(10.0), path, margin)
+    assert keeps_clear(pole(19.5), path, margin)
+    assert not keeps_clear(pole(10.0), path + [0.0, 0.6, 0.0], plain)   # a touch is a touch

@@ -2,9 +2,10 @@
 
 From every valid initial view to every selected endpoint, a kinematic flight at 10 Hz keeps the
 camera on the target (``pipeline.trajectory``). Each 10 Hz segment is checked as the capsule the
-UAV's sphere sweeps; a trajectory that touches scene geometry is re-tried along the other path
-variants of ``pipeline.trajectory.VARIANTS`` (arcing higher, the other way round), each with the
-spec's altitude profile (``trajectory.altitude``), then discarded and counted. A deterministic share (``perturbation.share``, 30%) of a target's
+UAV's sphere sweeps; a trajectory that touches scene geometry, or comes nearer to it than the
+spec's margin (``trajectory.clearance_m``), is re-tried along the other path variants of
+``pipeline.trajectory.VARIANTS`` (arcing higher, the other way round), each with the spec's
+altitude profile (``trajectory.altitude``), then discarded and counted. A deterministic share (``perturbation.share``, 30%) of a target's
 episodes, picked by hashing their ids, get a mid-flight jolt and recover. States ``s_t``, commands
 ``u_t`` and model actions ``a~_t`` (with ``sigma_stop``, see ``pipeline.trajectory``) are
 recorded per frame, and every frame is rendered into the unit's episode MCAP.
@@ -47,13 +48,28 @@ def perturbed_ids(episode_ids: list[str], share: float, seed: int, unit_id: str)
     return set(ranked[:n])
 
 
+def keeps_clear(world, points: np.ndarray, spec) -> bool:
+    """Whether the sphere swept along ``points`` touches nothing, keeping ``trajectory.clearance_m``
+    beyond the UAV's radius until the last ``clearance_taper_m`` before the final point, over which
+    the margin shrinks linearly to none."""
+    if world.first_collision(points) is not None:
+        return False
+    t = spec.trajectory
+    if t.clearance_m <= 0:
+        return True
+    to_end = np.linalg.norm(points - points[-1], axis=1)
+    margin = t.clearance_m * np.minimum(1.0, np.minimum(to_end[:-1], to_end[1:]) / t.clearance_taper_m)
+    return not any(m > 0 and world.segment_collides(a, b, spec.uav.radius_m + m)
+                   for a, b, m in zip(points[:-1], points[1:], margin))
+
+
 def fly(world, start: Pose, end: Pose, centre, spec, yaw_offset_deg: float, tried=None):
-    """The flight of the first path variant that touches nothing, or None (discarded); the variants
-    are ``tried`` in order, by default the spec's."""
+    """The flight of the first path variant that keeps clear of everything (``keeps_clear``), or
+    None (discarded); the variants are ``tried`` in order, by default the spec's."""
     for variant in tried or variants(spec.trajectory.altitude):
         f = plan_flight(start, end, centre, spec.uav, spec.output.fps, variant=variant,
                         yaw_offset=np.radians(yaw_offset_deg))
-        if world.first_collision(f.positions) is None:
+        if keeps_clear(world, f.positions, spec):
             return f
     return None
 
@@ -64,7 +80,7 @@ def perturb(world, flight, end: Pose, centre, spec, episode_id: str):
     rng = np.random.default_rng(derive_seed(spec.seed, "perturb", episode_id))
     for _ in range(PERTURB_TRIES):
         p = perturb_flight(flight, end, centre, spec.uav, spec.perturbation, rng, spec.output.fps)
-        if world.first_collision(p.positions) is None:
+        if keeps_clear(world, p.positions, spec):
             return p
     return None
 
