@@ -13,7 +13,8 @@ cheap (geometry only, nothing rendered), so a shape can be judged before a run i
 
 Shapes: ``linear`` (``trajectory.altitude: linear``, the default), ``held`` (``held``), held
 with a 0.5 m and a 1 m margin from all geometry (``trajectory.clearance_m``), and ``lift first``
-(the held variants with the ``lift6`` path, up, across and down onto the endpoint, tried first).
+(``trajectory.first: lift6``: the held variants with the path up, across and down onto the
+endpoint tried first), without and with the 1 m margin.
 """
 from __future__ import annotations
 
@@ -33,11 +34,10 @@ ACROSS_M, UP_M, TURN_DEG = 1.0, 0.5, 10.0
 
 def shapes() -> dict:
     """name -> (the variants tried in order, ``trajectory.clearance_m``)."""
-    from pipeline.trajectory import VARIANTS, variants
-    lift = next(v for v in VARIANTS if v.name == "lift6")
-    return {"linear": (variants("linear"), 0.0), "held": (variants("held"), 0.0),
-            "held, 0.5 m margin": (variants("held"), 0.5), "held, 1 m margin": (variants("held"), 1.0),
-            "lift first": ((lift,) + variants("held"), 0.0)}
+    from pipeline.trajectory import variants
+    held, lift = variants("held"), variants("held", first="lift6")
+    return {"linear": (variants("linear"), 0.0), "held": (held, 0.0), "held, 0.5 m margin": (held, 0.5),
+            "held, 1 m margin": (held, 1.0), "lift first": (lift, 0.0), "lift first, 1 m margin": (lift, 1.0)}
 
 
 def drifted(points: np.ndarray, centre: np.ndarray, rng: np.random.Generator) -> np.ndarray:

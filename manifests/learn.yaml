@@ -24,6 +24,7 @@ endpoints:
   max_per_target: 2
 trajectory:
   altitude: held     # keep the height until inside the target's clear zone (manifests/README.md)
+  first: lift6       # try up, across and down onto the endpoint before the orbits
   clearance_m: 1.0   # and a metre from everything beyond the UAV's radius, until the last 2 m
 perturbation:
   share: 0.30

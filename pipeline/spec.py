@@ -145,10 +145,15 @@ class TrajectorySpec:
     heights is kept through the middle, climbing early and descending late, so the UAV crosses
     what stands outside the target's clear zone above it and comes down inside the zone.
 
+    ``first``: the path variant tried before the others (``pipeline.trajectory.VARIANT_NAMES``;
+    "lift6" rises 6 m above the higher end, crosses and comes straight down onto the endpoint),
+    "" for the fixed order, the direct orbit first.
+
     ``clearance_m``: the free space a flight keeps from all geometry beyond the UAV's radius, so
     that a policy drifting off the recorded path has room; it shrinks linearly to none over the
     last ``clearance_taper_m`` before the endpoint (which need only be free to hover at)."""
     altitude: str = "linear"        # "linear" or "held"
+    first: str = ""                 # a path variant tried before the others, e.g. "lift6"
     clearance_m: float = 0.0        # margin kept from all geometry beyond the UAV's radius (m)
     clearance_taper_m: float = 2.0  # over this last stretch before the endpoint it shrinks to none (m)
 
@@ -369,6 +374,9 @@ def _check(spec: Spec) -> None:
     need(-90 <= u.gimbal_range_deg[0] < u.gimbal_range_deg[1] <= 90, "uav.gimbal_range_deg", "must be -90 <= min < max <= 90")
     need(spec.trajectory.altitude in ALTITUDE_PROFILES, "trajectory.altitude",
          f"must be one of {', '.join(ALTITUDE_PROFILES)}")
+    from .trajectory import VARIANT_NAMES      # (it imports this module)
+    need(spec.trajectory.first in ("",) + VARIANT_NAMES, "trajectory.first",
+         f"must be one of {', '.join(VARIANT_NAMES)}, or empty")
     need(0 <= spec.trajectory.clearance_m <= 5, "trajectory.clearance_m", "must be between 0 and 5")
     need(spec.trajectory.clearance_taper_m > 0, "trajectory.clearance_taper_m", "must be positive")
     p = spec.perturbation

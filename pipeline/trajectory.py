@@ -73,9 +73,14 @@ VARIANTS = (Variant("direct"), Variant("arc4", arc_m=4.0), Variant("long_way", l
             Variant("lift30", lift_m=30.0))
 
 
-def variants(altitude: str = "linear") -> tuple[Variant, ...]:
-    """``VARIANTS`` with the spec's altitude profile (``TrajectorySpec.altitude``)."""
-    return VARIANTS if altitude == "linear" else tuple(replace(v, held=True) for v in VARIANTS)
+VARIANT_NAMES = tuple(v.name for v in VARIANTS)
+
+
+def variants(altitude: str = "linear", first: str = "") -> tuple[Variant, ...]:
+    """``VARIANTS`` with the spec's altitude profile (``TrajectorySpec.altitude``), the one named
+    ``first`` (``TrajectorySpec.first``) moved to the front."""
+    vs = sorted(VARIANTS, key=lambda v: v.name != first) if first else VARIANTS
+    return tuple(vs) if altitude == "linear" else tuple(replace(v, held=True) for v in vs)
 
 
 def _geometric_path(p0: np.ndarray, p1: np.ndarray, centre: np.ndarray, s: np.ndarray, variant: Variant):

@@ -14,4 +14,4 @@ def test_the_linear_shape_replans_the_smoke_runs_own_flights(smoke_run):
         assert h["flights"] == 3 * (len(eps) - h.get("no free path", 0))
     assert res["shapes"]["lift first"]["frames"] > res["shapes"]["held"]["frames"]
     rows = table(res).splitlines()
-    assert len(rows) == 2 + 5 and rows[2].startswith("| linear |")
+    assert len(rows) == 2 + 6 and rows[2].startswith("| linear |")

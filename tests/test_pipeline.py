@@ -280,6 +280,8 @@ BAD = [
     ({"starts": {"per_target": 0}}, "starts.per_target"),
     ({"perturbation": {"share": 1.5}}, "perturbation.share"),
     ({"trajectory": {"altitude": "low"}}, "trajectory.altitude"),
+    ({"trajectory": {"first": "lift7"}}, "trajectory.first"),
+    ({"trajectory": {"clearance_m": -1}}, "trajectory.clearance_m"),
     ({"camera": {"renderer": "vulkan"}}, "camera.renderer"),
     ({"environments": [{"name": "moon"}]}, "environments[0].name"),
     ({"environments": [{"name": "x", "scene_file": "missing.yaml"}]}, "environments[0].scene_file"),

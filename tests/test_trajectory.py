@@ -92,3 +92,10 @@ def test_the_clearance_margin_keeps_a_flight_off_geometry_until_the_last_stretch
     assert keeps_clear(pole(10.0), path, plain) and not keeps_clear(pole(10.0), path, margin)
     assert keeps_clear(pole(19.5), path, margin)
     assert not keeps_clear(pole(10.0), path + [0.0, 0.6, 0.0], plain)   # a touch is a touch
+
+
+def test_the_variant_named_first_is_tried_first_and_the_rest_keep_their_order():
+    names = [v.name for v in variants("held", first="lift6")]
+    assert names[0] == "lift6" and names[1:] == [v.name for v in VARIANTS if v.name != "lift6"]
+    assert all(v.held for v in variants("held", first="lift6"))
+    assert variants("linear", first="") == VARIANTS

@@ -66,7 +66,7 @@ def keeps_clear(world, points: np.ndarray, spec) -> bool:
 def fly(world, start: Pose, end: Pose, centre, spec, yaw_offset_deg: float, tried=None):
     """The flight of the first path variant that keeps clear of everything (``keeps_clear``), or
     None (discarded); the variants are ``tried`` in order, by default the spec's."""
-    for variant in tried or variants(spec.trajectory.altitude):
+    for variant in tried or variants(spec.trajectory.altitude, spec.trajectory.first):
         f = plan_flight(start, end, centre, spec.uav, spec.output.fps, variant=variant,
                         yaw_offset=np.radians(yaw_offset_deg))
         if keeps_clear(world, f.positions, spec):
