@@ -17,11 +17,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .geometry import Pose, command_between, encode_action, wrap_angle
-from .spec import PerturbationSpec, UAVSpec
+
+if TYPE_CHECKING:      # the spec validates trajectory.first against VARIANT_NAMES
+    from .spec import PerturbationSpec, UAVSpec
 
 # sigma_stop labelling: 0 while flying, a linear ramp over the last STOP_RAMP_FRAMES of the
 # approach and the turn onto the endpoint's aim, reaching 1 on arrival, then HOVER_FRAMES at the

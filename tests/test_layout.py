@@ -18,10 +18,17 @@ def _modules(package: str) -> dict[str, Path]:
 
 
 def _imports(name: str, path: Path) -> set[str]:
-    """Every module named by an import anywhere in the file (functions included)."""
+    """Every module named by an import anywhere in the file (functions included), but for those
+    under ``if TYPE_CHECKING:``, which the program never runs."""
     is_pkg = path.name == "__init__.py"
     out = set()
-    for node in ast.walk(ast.parse(path.read_text())):
+    tree = ast.parse(path.read_text())
+    typing_only = {id(n) for node in ast.walk(tree) if isinstance(node, ast.If)
+                   and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING"
+                   for stmt in node.body for n in ast.walk(stmt)}
+    for node in ast.walk(tree):
+        if id(node) in typing_only:
+            continue
         if isinstance(node, ast.Import):
             out.update(a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom):
