@@ -24,6 +24,7 @@ from pathlib import Path
 import yaml
 
 from annotators.config import AnnotatorsConfig
+from .trajectory import VARIANT_NAMES
 from .world.scene import CATEGORIES, ENVIRONMENTS, MAX_ANSWER_CHARS
 
 ALTITUDE_PROFILES = ("linear", "held")      # TrajectorySpec.altitude
@@ -374,7 +375,6 @@ def _check(spec: Spec) -> None:
     need(-90 <= u.gimbal_range_deg[0] < u.gimbal_range_deg[1] <= 90, "uav.gimbal_range_deg", "must be -90 <= min < max <= 90")
     need(spec.trajectory.altitude in ALTITUDE_PROFILES, "trajectory.altitude",
          f"must be one of {', '.join(ALTITUDE_PROFILES)}")
-    from .trajectory import VARIANT_NAMES      # (it imports this module)
     need(spec.trajectory.first in ("",) + VARIANT_NAMES, "trajectory.first",
          f"must be one of {', '.join(VARIANT_NAMES)}, or empty")
     need(0 <= spec.trajectory.clearance_m <= 5, "trajectory.clearance_m", "must be between 0 and 5")
