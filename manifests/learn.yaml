@@ -4,7 +4,8 @@
 # same unseen test targets. One start a target on the line of sight (no yaw offset), up to two
 # endpoints: about two episodes a target. Its flights hold their height through the middle
 # and come down inside the target's clear zone, so what a policy imitates passes above the
-# obstacles round it. `fgeqa plan manifests/learn.yaml` gives its cost.
+# obstacles round it, and they keep a metre's margin from everything until the last 2 m, so a
+# policy that drifts off them has room. `fgeqa plan manifests/learn.yaml` gives its cost.
 name: learn
 seed: 4242
 environments:
@@ -24,7 +25,6 @@ endpoints:
   max_per_target: 2
 trajectory:
   altitude: held     # keep the height until inside the target's clear zone (manifests/README.md)
-  first: lift6       # try up, across and down onto the endpoint before the orbits
   clearance_m: 1.0   # and a metre from everything beyond the UAV's radius, until the last 2 m
 perturbation:
   share: 0.30

@@ -1,4 +1,4 @@
-# The learning-curve dataset of learn.yaml with the default, linear altitude: the same scenes,
+# The learning-curve dataset of learn_held.yaml with the default, linear altitude: the same scenes,
 # targets, starts, endpoints and splits (everything is seeded by `seed` and the scene ids), only
 # the flights' height changes evenly along the way instead of being held. The README's curve
 # section trains on both to measure what the held altitude does.
@@ -20,7 +20,7 @@ starts:
 endpoints:
   max_per_target: 2
 trajectory:
-  altitude: linear   # the only difference from learn.yaml
+  altitude: linear   # the only difference from learn_held.yaml
 perturbation:
   share: 0.30
 splits:
