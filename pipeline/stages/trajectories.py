@@ -52,14 +52,13 @@ def keeps_clear(world, points: np.ndarray, spec) -> bool:
     """Whether the sphere swept along ``points`` touches nothing, keeping ``trajectory.clearance_m``
     beyond the UAV's radius until the last ``clearance_taper_m`` before the final point, over which
     the margin shrinks linearly to none."""
-    if world.first_collision(points) is not None:
-        return False
     t = spec.trajectory
     if t.clearance_m <= 0:
-        return True
+        return world.first_collision(points) is None
+    # one query a segment: a sphere that misses with the margin misses without it
     to_end = np.linalg.norm(points - points[-1], axis=1)
     margin = t.clearance_m * np.minimum(1.0, np.minimum(to_end[:-1], to_end[1:]) / t.clearance_taper_m)
-    return not any(m > 0 and world.segment_collides(a, b, spec.uav.radius_m + m)
+    return not any(world.segment_collides(a, b, spec.uav.radius_m + m)
                    for a, b, m in zip(points[:-1], points[1:], margin))
 
 
