@@ -2,7 +2,7 @@
 training targets, each flown on the same unseen test targets beside the baselines.
 
     python -m bench.learning_curve --run runs/learn --out runs/curve [--shares 0.25,0.5,1] [--seeds 3]
-        [--config train/configs/reference.yaml] [--plot docs/learning_curve.png] [--workers 2] [--sampled]
+        [--config train/configs/reference.yaml] [--plot OUT/curve.png] [--workers 2] [--sampled]
 
 Each share's checkpoint is ``OUT/share-<s>/`` (reused when already trained, so a killed driver
 resumes; shares train in the order given, so ``--shares 1,0.5,0.25`` has the largest first); a share's targets are always among a larger share's (``train.data.target_subset``).
@@ -131,7 +131,8 @@ def main(argv=None) -> int:
     ap.add_argument("--config", default=str(REFERENCE), help="the training config (default the reference recipe)")
     ap.add_argument("--shares", default="0.25,0.5,1", help="shares of the training targets (default 0.25,0.5,1)")
     ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--plot", default=str(ROOT / "docs/learning_curve.png"))
+    ap.add_argument("--plot", help="where the plot goes (default OUT/curve.png; the README's curve is "
+                                    "docs/learning_curve.png)")
     ap.add_argument("--workers", type=int, default=1, help="evaluation processes (fgeqa eval --workers)")
     ap.add_argument("--sampled", action="store_true",
                     help="also fly each share from Gaussian noise (@noise_scale=1), beside the config's inference")
@@ -141,7 +142,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     curve = run(Path(a.run), out, Path(a.config), [float(s) for s in a.shares.split(",")], a.seeds, not a.quiet,
                 a.workers, a.sampled)
-    plot(curve, Path(a.plot))
+    plot(curve, Path(a.plot) if a.plot else out / "curve.png")
     print(table(curve))
     return 0
 
