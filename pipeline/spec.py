@@ -152,11 +152,17 @@ class TrajectorySpec:
 
     ``clearance_m``: the free space a flight keeps from all geometry beyond the UAV's radius, so
     that a policy drifting off the recorded path has room; it shrinks linearly to none over the
-    last ``clearance_taper_m`` before the endpoint (which need only be free to hover at)."""
+    last ``clearance_taper_m`` before the endpoint (which need only be free to hover at).
+
+    ``look_ahead_deg``: through the middle of the flight the camera turns from the target toward
+    the way the UAV is going, by up to this angle (all of it flying across, none flying at the
+    target), so what the UAV flies into can come into view; the target stays within that angle of
+    the axis, and the camera is back on it before the arrival (at most half the field of view)."""
     altitude: str = "linear"        # "linear" or "held"
     first: str = ""                 # a path variant tried before the others, e.g. "lift6"
     clearance_m: float = 0.0        # margin kept from all geometry beyond the UAV's radius (m)
     clearance_taper_m: float = 2.0  # over this last stretch before the endpoint it shrinks to none (m)
+    look_ahead_deg: float = 0.0     # the camera leads toward the way the UAV goes by up to this (deg)
 
 
 @dataclass(frozen=True)
@@ -379,6 +385,8 @@ def _check(spec: Spec) -> None:
          f"must be one of {', '.join(VARIANT_NAMES)}, or empty")
     need(0 <= spec.trajectory.clearance_m <= 5, "trajectory.clearance_m", "must be between 0 and 5")
     need(spec.trajectory.clearance_taper_m > 0, "trajectory.clearance_taper_m", "must be positive")
+    need(0 <= spec.trajectory.look_ahead_deg <= spec.camera.fov_deg / 2, "trajectory.look_ahead_deg",
+         "must be between 0 and half the camera's field of view (camera.fov_deg / 2)")
     p = spec.perturbation
     need(0 <= p.share <= 1, "perturbation.share", "must be between 0 and 1")
     need(0 < p.at[0] < p.at[1] < 1, "perturbation.at", "must be 0 < start < end < 1")

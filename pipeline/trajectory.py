@@ -6,7 +6,9 @@ minimum-jerk profile, so the UAV closes in while circling to the endpoint's bear
 altitude, ``TrajectorySpec.altitude``, keeps the height of the higher end until late). The flight
 time is the shortest that keeps speed, yaw rate and gimbal rate within the UAV limits. Yaw and
 gimbal pitch look at the target centre; a start's yaw offset decays to zero over the first part
-of the flight (the camera re-centres the target).
+of the flight (the camera re-centres the target). With a look-ahead (``TrajectorySpec.look_ahead_deg``)
+the camera turns from the target toward the way the UAV is going through the middle of the flight,
+the target kept in view, and is back on it before the arrival.
 
 A perturbation is a sudden jolt of position and attitude at one instant mid-flight (a gust), after
 which the rest of the flight is re-planned from the disturbed pose: the recovery. The command
@@ -34,6 +36,7 @@ HOVER_FRAMES = 3
 YAW_RECENTER_SHARE = 0.4   # the start's yaw offset is gone after this share of the flight
 MIN_JERK_PEAK = 1.875      # the peak rate of a min-jerk profile, as a multiple of its mean
 HELD_POWER = 3             # a held altitude climbs over the first and descends over the last part as (1 - s)^3, s^3
+LOOK_BACK_SHARE = 0.3      # a look-ahead is gone over this last share of the approach (the camera back on the target)
 
 
 def min_jerk(tau: np.ndarray) -> np.ndarray:
@@ -61,12 +64,14 @@ class Variant:
     """A family of paths. ``orbit`` paths circle the target (which way round, how high an arc);
     ``lift`` paths are a cubic Bezier that rises straight up from the start, crosses above the
     obstacles and comes straight down onto the endpoint (for street canyons and tree cover).
-    ``held`` orbits keep the higher end's height through the middle (``TrajectorySpec.altitude``)."""
+    ``held`` orbits keep the higher end's height through the middle (``TrajectorySpec.altitude``);
+    ``look_ahead_deg`` is the spec's look-ahead (``TrajectorySpec.look_ahead_deg``), flown along."""
     name: str
     long_way: bool = False
     arc_m: float = 0.0
     lift_m: float = 0.0        # > 0: a lift path, its control points this far above the higher end
     held: bool = False
+    look_ahead_deg: float = 0.0
 
 
 # Tried in order; the first that does not collide is flown.
@@ -79,11 +84,11 @@ VARIANTS = (Variant("direct"), Variant("arc4", arc_m=4.0), Variant("long_way", l
 VARIANT_NAMES = tuple(v.name for v in VARIANTS)
 
 
-def variants(altitude: str = "linear", first: str = "") -> tuple[Variant, ...]:
-    """``VARIANTS`` with the spec's altitude profile (``TrajectorySpec.altitude``), the one named
-    ``first`` (``TrajectorySpec.first``) moved to the front."""
+def variants(altitude: str = "linear", first: str = "", look_ahead_deg: float = 0.0) -> tuple[Variant, ...]:
+    """``VARIANTS`` with the spec's altitude profile (``TrajectorySpec.altitude``) and look-ahead,
+    the one named ``first`` (``TrajectorySpec.first``) moved to the front."""
     vs = sorted(VARIANTS, key=lambda v: v.name != first) if first else VARIANTS
-    return tuple(vs) if altitude == "linear" else tuple(replace(v, held=True) for v in vs)
+    return tuple(replace(v, held=altitude != "linear", look_ahead_deg=look_ahead_deg) for v in vs)
 
 
 def _geometric_path(p0: np.ndarray, p1: np.ndarray, centre: np.ndarray, s: np.ndarray, variant: Variant):
@@ -120,14 +125,24 @@ def _look(pos: np.ndarray, centre: np.ndarray, uav: UAVSpec) -> tuple[float, flo
 
 
 def _attitudes(pts: np.ndarray, tau: np.ndarray, start: Pose, centre: np.ndarray, uav: UAVSpec,
-               yaw_offset: float) -> tuple[np.ndarray, np.ndarray]:
+               yaw_offset: float, look_ahead_deg: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Yaw and gimbal pitch along positions ``pts`` at times ``tau``: the camera tracks the target's
     centre, converging from the start's attitude over the first ``YAW_RECENTER_SHARE`` of the
-    flight."""
+    flight. A look-ahead turns the yaw from the target toward the way the UAV is going by
+    ``look_ahead_deg`` times the sine of the angle between them (none flying straight at the
+    target or away from it, all of it flying across), coming in as the start's offset leaves and
+    gone over the last ``LOOK_BACK_SHARE``, so the target is never more than that far off the axis
+    and the arrival looks at it as without it."""
     look = [_look(p, centre, uav) for p in pts]
-    yaws = np.unwrap([y for y, _ in look])
+    bearings = np.array([y for y, _ in look])
+    yaws = np.unwrap(bearings)
     pitches = np.array([p for _, p in look])
     leave = 1 - min_jerk(np.clip(tau / YAW_RECENTER_SHARE, 0, 1))
+    if look_ahead_deg:
+        way = np.gradient(pts[:, :2], axis=0)
+        across = np.sin(np.arctan2(way[:, 1], way[:, 0]) - bearings) * (np.hypot(way[:, 0], way[:, 1]) > 1e-9)
+        back = min_jerk(np.clip((tau - (1 - LOOK_BACK_SHARE)) / LOOK_BACK_SHARE, 0, 1))
+        yaws = yaws + math.radians(look_ahead_deg) * across * (1 - leave) * (1 - back)
     lo, hi = (math.radians(v) for v in uav.gimbal_range_deg)
     return yaws + yaw_offset * leave, np.clip(pitches + (start.pitch - pitches[0]) * leave, lo, hi)
 
@@ -160,7 +175,7 @@ def _plan(start: Pose, end: Pose, centre: np.ndarray, uav: UAVSpec, fps: float,
     # Duration from the limits: the peak rate of each channel over the min-jerk timing.
     fine = np.linspace(0.0, 1.0, 401)
     pts = _geometric_path(p0, p1, centre, min_jerk(fine), variant)
-    yaws, pitches = _attitudes(pts, fine, start, centre, uav, yaw_offset)
+    yaws, pitches = _attitudes(pts, fine, start, centre, uav, yaw_offset, variant.look_ahead_deg)
     dtau = fine[1] - fine[0]
     speed = np.linalg.norm(np.diff(pts, axis=0), axis=1).max() / dtau
     yaw_rate = np.abs(np.diff(yaws)).max() / dtau
@@ -171,7 +186,7 @@ def _plan(start: Pose, end: Pose, centre: np.ndarray, uav: UAVSpec, fps: float,
     n = int(math.ceil(duration * fps)) + 1
     tau = np.linspace(0.0, 1.0, n)
     pts = _geometric_path(p0, p1, centre, min_jerk(tau), variant)
-    yaws, pitches = _attitudes(pts, tau, start, centre, uav, yaw_offset)
+    yaws, pitches = _attitudes(pts, tau, start, centre, uav, yaw_offset, variant.look_ahead_deg)
     poses = [start] + [Pose(float(p[0]), float(p[1]), float(p[2]), wrap_angle(float(y)), float(th))
                        for p, y, th in zip(pts[1:], yaws[1:], pitches[1:])]
     arrived = Pose(end.x, end.y, end.z, poses[-1].yaw, poses[-1].pitch)

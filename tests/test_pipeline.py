@@ -282,6 +282,7 @@ BAD = [
     ({"trajectory": {"altitude": "low"}}, "trajectory.altitude"),
     ({"trajectory": {"first": "lift7"}}, "trajectory.first"),
     ({"trajectory": {"clearance_m": -1}}, "trajectory.clearance_m"),
+    ({"trajectory": {"look_ahead_deg": 40}}, "trajectory.look_ahead_deg"),
     ({"camera": {"renderer": "vulkan"}}, "camera.renderer"),
     ({"environments": [{"name": "moon"}]}, "environments[0].name"),
     ({"environments": [{"name": "x", "scene_file": "missing.yaml"}]}, "environments[0].scene_file"),

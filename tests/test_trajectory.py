@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from pipeline.geometry import Pose
+from pipeline.geometry import Pose, wrap_angle
 from pipeline.spec import PerturbationSpec, UAVSpec
 from pipeline.trajectory import HOVER_FRAMES, VARIANTS, perturb_flight, plan_flight, variants
 from train.eval.rollout import Limits
@@ -99,3 +99,27 @@ def test_the_variant_named_first_is_tried_first_and_the_rest_keep_their_order():
     assert names[0] == "lift6" and names[1:] == [v.name for v in VARIANTS if v.name != "lift6"]
     assert all(v.held for v in variants("held", first="lift6"))
     assert variants("linear", first="") == VARIANTS
+
+
+def test_a_look_ahead_turns_the_camera_toward_the_way_the_uav_goes_and_back_onto_the_target():
+    """Across the target (the orbit's middle) the camera leads toward the direction of travel by
+    up to the look-ahead, the target never farther off the axis than that; the flight starts and
+    arrives looking as it does without one, and stays flyable, recoveries included."""
+    start, end = _start_end(0.0, -15.0)
+    plain = plan_flight(start, end, CENTRE, UAV, 10.0, variant=variants("held")[0], yaw_offset=math.radians(20.0))
+    ahead = plan_flight(start, end, CENTRE, UAV, 10.0, variant=variants("held", look_ahead_deg=25.0)[0],
+                        yaw_offset=math.radians(20.0))
+    _assert_flyable(ahead, end)
+    assert ahead.poses[0] == plain.poses[0] == start
+    P = ahead.positions
+    arrived = int(np.flatnonzero(np.linalg.norm(P - end.position, axis=1) < 1e-9)[0])   # then the turn
+    bearing = np.arctan2(CENTRE[1] - P[:arrived + 1, 1], CENTRE[0] - P[:arrived + 1, 0])
+    off = np.degrees([wrap_angle(p.yaw - b) for p, b in zip(ahead.poses, bearing)])
+    travel = np.arctan2(*np.diff(P[:arrived + 1, :2], axis=0).T[::-1])
+    mid = range(arrived * 2 // 5, arrived * 3 // 5)
+    assert all(np.sign(off[k]) == np.sign(wrap_angle(travel[k] - bearing[k])) for k in mid)
+    assert np.abs(off[mid]).max() > 15.0 and np.abs(off).max() <= 25.0 + 1e-6
+    assert abs(off[arrived]) < 1e-6 and ahead.poses[-1] == plain.poses[-1] == end
+    p = perturb_flight(ahead, end, CENTRE, UAV, PerturbationSpec(), np.random.default_rng(0))
+    assert p.variant.look_ahead_deg == 25.0
+    _assert_flyable(p, end, skip=range(p.perturbed_at))

@@ -5,7 +5,8 @@ camera on the target (``pipeline.trajectory``). Each 10 Hz segment is checked as
 UAV's sphere sweeps; a trajectory that touches scene geometry, or comes nearer to it than the
 spec's margin (``trajectory.clearance_m``), is re-tried along the other path variants of
 ``pipeline.trajectory.VARIANTS`` (arcing higher, the other way round), each with the spec's
-altitude profile (``trajectory.altitude``), then discarded and counted. A deterministic share (``perturbation.share``, 30%) of a target's
+altitude profile (``trajectory.altitude``) and look-ahead (``trajectory.look_ahead_deg``), then
+discarded and counted. A deterministic share (``perturbation.share``, 30%) of a target's
 episodes, picked by hashing their ids, get a mid-flight jolt and recover. States ``s_t``, commands
 ``u_t`` and model actions ``a~_t`` (with ``sigma_stop``, see ``pipeline.trajectory``) are
 recorded per frame, and every frame is rendered into the unit's episode MCAP.
@@ -65,7 +66,8 @@ def keeps_clear(world, points: np.ndarray, spec) -> bool:
 def fly(world, start: Pose, end: Pose, centre, spec, yaw_offset_deg: float, tried=None):
     """The flight of the first path variant that keeps clear of everything (``keeps_clear``), or
     None (discarded); the variants are ``tried`` in order, by default the spec's."""
-    for variant in tried or variants(spec.trajectory.altitude, spec.trajectory.first):
+    t = spec.trajectory
+    for variant in tried or variants(t.altitude, t.first, t.look_ahead_deg):
         f = plan_flight(start, end, centre, spec.uav, spec.output.fps, variant=variant,
                         yaw_offset=np.radians(yaw_offset_deg))
         if keeps_clear(world, f.positions, spec):
