@@ -3,6 +3,7 @@ training targets, each flown on the same unseen test targets beside the baseline
 
     python -m bench.learning_curve --run runs/learn --out runs/curve [--shares 0.25,0.5,1] [--seeds 3]
         [--config train/configs/reference.yaml] [--plot OUT/curve.png] [--workers 2] [--sampled]
+        [--label NAME] [--compare LABEL=OTHER/curve.json ...] [--plot-only]
 
 Each share's checkpoint is ``OUT/share-<s>/`` (reused when already trained, so a killed driver
 resumes; shares train in the order given, so ``--shares 1,0.5,0.25`` has the largest first); a share's targets are always among a larger share's (``train.data.target_subset``).
@@ -91,7 +92,10 @@ def table(curve: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot(curve: dict, path: Path) -> None:
+def plot(curve: dict, path: Path, label: str = "reference policy (the noise's mean)",
+         others: dict[str, dict] | None = None) -> None:
+    """The curve's three panels; ``others`` (label -> another curve record, e.g. the same recipe
+    on other recorded flights) are drawn beside it, fainter, their sizes only."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -101,7 +105,10 @@ def plot(curve: dict, path: Path) -> None:
                                        ("collision_rate", "collisions (%)"))):
         m = [p["summary"][key]["mean"] for p in curve["points"]]
         sd = [p["summary"][key]["std"] for p in curve["points"]]
-        ax.errorbar(xs, m, yerr=sd, marker="o", capsize=3, label="reference policy (the noise's mean)")
+        ax.errorbar(xs, m, yerr=sd, marker="o", capsize=3, label=label)
+        for (name, other), marker in zip((others or {}).items(), "^vD<>"):
+            ax.plot([p["train_targets"] for p in other["points"]], [p["summary"][key]["mean"] for p in other["points"]],
+                    marker=marker, ls="-", alpha=0.55, label=name)
         if all("sampled" in p for p in curve["points"]):
             ax.errorbar(xs, [p["sampled"][key]["mean"] for p in curve["points"]],
                         yerr=[p["sampled"][key]["std"] for p in curve["points"]], marker="s", ls="--",
@@ -136,13 +143,29 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=1, help="evaluation processes (fgeqa eval --workers)")
     ap.add_argument("--sampled", action="store_true",
                     help="also fly each share from Gaussian noise (@noise_scale=1), beside the config's inference")
+    ap.add_argument("--label", default="reference policy (the noise's mean)", help="the curve's name in the plot")
+    ap.add_argument("--compare", action="append", default=[], metavar="LABEL=CURVE_JSON",
+                    help="also draw another curve's sizes (its OUT/curve.json), named LABEL; repeatable")
+    ap.add_argument("--plot-only", action="store_true",
+                    help="train and fly nothing: redraw the plot (and table) from OUT/curve.json")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
     out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    curve = run(Path(a.run), out, Path(a.config), [float(s) for s in a.shares.split(",")], a.seeds, not a.quiet,
-                a.workers, a.sampled)
-    plot(curve, Path(a.plot) if a.plot else out / "curve.png")
+    others = {}
+    for c in a.compare:
+        name, sep, f = c.partition("=")
+        if not sep or not Path(f).is_file():
+            ap.error(f"--compare {c!r}: want LABEL=CURVE_JSON, an existing curve.json")
+        others[name] = json.loads(Path(f).read_text())
+    if a.plot_only:
+        if not (out / "curve.json").is_file():
+            ap.error(f"--plot-only: no {out / 'curve.json'} (run the curve first)")
+        curve = json.loads((out / "curve.json").read_text())
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        curve = run(Path(a.run), out, Path(a.config), [float(s) for s in a.shares.split(",")], a.seeds,
+                    not a.quiet, a.workers, a.sampled)
+    plot(curve, Path(a.plot) if a.plot else out / "curve.png", a.label, others)
     print(table(curve))
     return 0
 

@@ -14,7 +14,11 @@ cheap (geometry only, nothing rendered), so a shape can be judged before a run i
 Shapes: ``linear`` (``trajectory.altitude: linear``, the default), ``held`` (``held``), held
 with a 0.5 m and a 1 m margin from all geometry (``trajectory.clearance_m``), and ``lift first``
 (``trajectory.first: lift6``: the held variants with the path up, across and down onto the
-endpoint tried first), without and with the 1 m margin.
+endpoint tried first), without and with the 1 m margin, and held with the 1 m margin and a 25
+degree look-ahead (``trajectory.look_ahead_deg``: the camera leads toward the way the UAV goes).
+For each shape it also counts how often the way the UAV goes is out of its camera's view: the
+share of the recorded 10 Hz steps that move, whose horizontal direction lies outside the
+camera's horizontal field of view (a policy cannot see what it flies into there).
 """
 from __future__ import annotations
 
@@ -37,7 +41,19 @@ def shapes() -> dict:
     from pipeline.trajectory import variants
     held, lift = variants("held"), variants("held", first="lift6")
     return {"linear": (variants("linear"), 0.0), "held": (held, 0.0), "held, 0.5 m margin": (held, 0.5),
-            "held, 1 m margin": (held, 1.0), "lift first": (lift, 0.0), "lift first, 1 m margin": (lift, 1.0)}
+            "held, 1 m margin": (held, 1.0), "lift first": (lift, 0.0), "lift first, 1 m margin": (lift, 1.0),
+            "held, 1 m margin, 25 deg look-ahead": (variants("held", look_ahead_deg=25.0), 1.0)}
+
+
+def blind_steps(flight, half_fov: float) -> tuple[int, int]:
+    """(steps that move more than 5 cm across the ground, those of them whose direction lies
+    outside the camera's horizontal half field of view ``half_fov``, radians)."""
+    p = flight.positions
+    way = np.diff(p[:, :2], axis=0)
+    moving = np.hypot(way[:, 0], way[:, 1]) > 0.05
+    yaw = np.array([q.yaw for q in flight.poses[:-1]])
+    off = np.abs((np.arctan2(way[:, 1], way[:, 0]) - yaw + math.pi) % (2 * math.pi) - math.pi)
+    return int(moving.sum()), int((moving & (off > half_fov)).sum())
 
 
 def drifted(points: np.ndarray, centre: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -63,6 +79,8 @@ def measure(run: Path, split: str = "test", draws: int = DRAWS) -> dict:
     eps = [e for e in m["episodes"] if e["split"] == split and not e["perturbed"]]
     shape_variants = shapes()
     hits = {k: Counter() for k in shape_variants}
+    cam = spec.camera
+    half_fov = math.atan(math.tan(math.radians(cam.fov_deg) / 2) * cam.width / cam.height)
     frames = {k: [] for k in shape_variants}
     states_of = {}
     for shard in sorted({e["shard"] for e in eps}):
@@ -84,6 +102,9 @@ def measure(run: Path, split: str = "test", draws: int = DRAWS) -> dict:
                     hits[name]["no free path"] += 1
                     continue
                 frames[name].append(len(flight.poses))
+                moving, blind = blind_steps(flight, half_fov)
+                hits[name]["moving steps"] += moving
+                hits[name]["blind steps"] += blind
                 for k in range(draws):
                     q = drifted(flight.positions, centre, np.random.default_rng(k))
                     i = world.first_collision(q)
@@ -96,12 +117,15 @@ def measure(run: Path, split: str = "test", draws: int = DRAWS) -> dict:
 
 
 def table(res: dict) -> str:
-    lines = ["| path shape | frames a flight | drifted copies | hit an obstacle | of them trees | hit the target | hit the ground |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    lines = ["| path shape | frames a flight | the way ahead out of view | drifted copies | hit an obstacle | "
+             "of them trees | hit the target | hit the ground |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    counts = ("frames", "flights", "no free path", "target", "ground", "moving steps", "blind steps")
     for name, h in res["shapes"].items():
         n = max(h.get("flights", 0), 1)
-        obstacles = sum(v for k, v in h.items() if k not in ("frames", "flights", "no free path", "target", "ground"))
-        lines.append(f"| {name} | {h['frames']:.0f} | {h.get('flights', 0)} | {100 * obstacles / n:.1f}% | "
+        obstacles = sum(v for k, v in h.items() if k not in counts)
+        lines.append(f"| {name} | {h['frames']:.0f} | {100 * h.get('blind steps', 0) / max(h.get('moving steps', 0), 1):.0f}% | "
+                     f"{h.get('flights', 0)} | {100 * obstacles / n:.1f}% | "
                      f"{100 * h.get('tree', 0) / n:.1f}% | {100 * h.get('target', 0) / n:.1f}% | "
                      f"{100 * h.get('ground', 0) / n:.1f}% |")
     return "\n".join(lines) + "\n"

@@ -1,7 +1,7 @@
-# The learning-curve dataset as the README's curve was drawn on it: learn.yaml's scenes, targets,
-# starts, endpoints and splits (everything is seeded by `seed` and the scene ids), with flights
-# that hold their height and keep no margin beyond the UAV's radius, and no path tried before
-# the direct orbit. learn.yaml adds both; the README's curve section measures each.
+# learn.yaml without its margin: the same scenes, targets, starts, endpoints and splits
+# (everything is seeded by `seed` and the scene ids), with flights that hold their height and
+# need only miss everything by the UAV's radius. The README's curve section draws the same
+# curve on it beside learn.yaml's.
 name: learn_held
 seed: 4242
 environments:

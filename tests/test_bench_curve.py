@@ -21,5 +21,12 @@ def test_curve_table_and_plot_show_both_inference_modes(tmp_path):
     plot(curve, tmp_path / "curve.png")
     assert (tmp_path / "curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not list(tmp_path.glob("*.tmp.png"))
+    # another curve drawn beside it, and the plot redrawn from a curve record alone
+    import json
+    from bench.learning_curve import main
+    (tmp_path / "curve.json").write_text(json.dumps(curve))
+    assert main(["--out", str(tmp_path), "--plot-only", "--compare", f"held={tmp_path / 'curve.json'}",
+                 "--plot", str(tmp_path / "both.png")]) == 0
+    assert (tmp_path / "both.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     del curve["points"][0]["sampled"]       # a curve flown without --sampled: one row a size
     assert table(curve).count("from noise") == 2

@@ -14,4 +14,7 @@ def test_the_linear_shape_replans_the_smoke_runs_own_flights(smoke_run):
         assert h["flights"] == 3 * (len(eps) - h.get("no free path", 0))
     assert res["shapes"]["lift first"]["frames"] > res["shapes"]["held"]["frames"]
     rows = table(res).splitlines()
-    assert len(rows) == 2 + 6 and rows[2].startswith("| linear |")
+    assert len(rows) == 2 + 7 and rows[2].startswith("| linear |")
+    ahead = res["shapes"]["held, 1 m margin, 25 deg look-ahead"]
+    # the camera leading toward the way the UAV goes sees it more often
+    assert 0 < ahead["blind steps"] < res["shapes"]["held, 1 m margin"]["blind steps"]
