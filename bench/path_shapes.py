@@ -147,7 +147,9 @@ def main(argv=None):
     return (f"## Path shapes under a policy's drift\n\n`python -m bench path_shapes --run {shown} --split {a.split}`: "
             f"the {res['episodes']} unperturbed {a.split} episodes of `{run.name}`, each replanned with every "
             f"shape and flown {res['draws']} times with a growing error (to {ACROSS_M:g} m across, {UP_M:g} m up, "
-            f"{TURN_DEG:g} deg round the target, the same draws for every shape); geometry only.\n\n" + table(res))
+            f"{TURN_DEG:g} deg round the target, the same draws for every shape); geometry only. The way ahead "
+            f"out of view: the share of a shape's 10 Hz steps that move (more than 5 cm across the ground) whose "
+            f"direction lies outside the camera's horizontal field of view.\n\n" + table(res))
 
 
 if __name__ == "__main__":
