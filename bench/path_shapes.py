@@ -48,11 +48,12 @@ def shapes() -> dict:
 def blind_steps(flight, half_fov: float) -> tuple[int, int]:
     """(steps that move more than 5 cm across the ground, those of them whose direction lies
     outside the camera's horizontal half field of view ``half_fov``, radians)."""
+    from pipeline.geometry import wrap_angle
     p = flight.positions
     way = np.diff(p[:, :2], axis=0)
     moving = np.hypot(way[:, 0], way[:, 1]) > 0.05
     yaw = np.array([q.yaw for q in flight.poses[:-1]])
-    off = np.abs((np.arctan2(way[:, 1], way[:, 0]) - yaw + math.pi) % (2 * math.pi) - math.pi)
+    off = np.abs(wrap_angle(np.arctan2(way[:, 1], way[:, 0]) - yaw))
     return int(moving.sum()), int((moving & (off > half_fov)).sum())
 
 
@@ -79,8 +80,8 @@ def measure(run: Path, split: str = "test", draws: int = DRAWS) -> dict:
     eps = [e for e in m["episodes"] if e["split"] == split and not e["perturbed"]]
     shape_variants = shapes()
     hits = {k: Counter() for k in shape_variants}
-    cam = spec.camera
-    half_fov = math.atan(math.tan(math.radians(cam.fov_deg) / 2) * cam.width / cam.height)
+    cam = spec.camera.camera()
+    half_fov = math.atan(0.5 * cam.width / cam.focal_px)
     frames = {k: [] for k in shape_variants}
     states_of = {}
     for shard in sorted({e["shard"] for e in eps}):
