@@ -133,3 +133,26 @@ def test_start_frame_dataset_and_batches(run):
     # a smaller share of targets is inside a larger one
     small = {e.meta["target"] for e in target_subset(eps, 0.34, 0)}
     assert small and small <= {e.meta["target"] for e in target_subset(eps, 0.67, 0)}
+
+
+def test_detour_flights_repeat_in_the_epoch(run):
+    """``data.detour_repeat``: a flight that is not the direct path gives its samples that many times
+    an epoch, the same samples; the direct flights once."""
+    from train.config import DataConfig
+    from train.data import detour_repeats, load_episodes
+    m, _, tok = run
+    eps = load_episodes(m, "train")
+    eps[0].meta["variant"], eps[1].meta["variant"] = "lift6", "direct"
+    reps = detour_repeats(eps, 3)
+    assert reps[:2] == [3, 1] and set(reps[2:]) <= {1, 3}
+    once = ActionDataset(m, eps, tok.to_json(), 48, 10, 24)
+    ds = ActionDataset(m, eps, tok.to_json(), 48, 10, 24, repeats=reps)
+    n0 = len(eps[0].frames)
+    assert len(ds) == len(once) + sum((r - 1) * len(e.frames) for r, e in zip(reps, eps))
+    for k in (0, n0 - 1):
+        for copy in (1, 2):
+            a, b = once.batch([k]), ds.batch([copy * n0 + k])
+            assert all(torch.equal(a[f], b[f]) for f in ("image", "initial", "state", "actions", "action_mask"))
+    assert torch.equal(ds.batch([3 * n0])["image"], once.batch([n0])["image"])   # then the next flight
+    with pytest.raises(ValueError, match="detour_repeat"):
+        DataConfig(detour_repeat=0)

@@ -118,3 +118,17 @@ def test_init_on_another_run_trains_with_the_checkpoints_statistics(run, monkeyp
         np.testing.assert_array_equal(action_norm.scale, Normalizer(first["action"]).scale)
         np.testing.assert_array_equal(action_norm.shift, Normalizer(first["action"]).shift)
         assert not np.allclose(action_norm.scale, Normalizer(m["stats"]["action"]).scale)
+
+
+def test_init_keeps_the_checkpoints_data_encoding_and_takes_this_runs_sampling(run):
+    """What the model's inputs mean (the state frame, the normalisation) is the checkpoint's; which
+    samples this training draws (recovery flights, a share of the targets, detours repeated) is
+    the config's."""
+    manifest, root = run
+    first = tiny_config(steps=2).replace(data={"state_frame": "start", "perturbed": False})
+    train(manifest, root / "enc", first, progress=False)
+    on = tiny_config(steps=2).replace(data={"detour_repeat": 2})
+    train(manifest, root / "enc-on", on, init=root / "enc", progress=False)
+    data = json.loads((root / "enc-on" / "config.json").read_text())["config"]["data"]
+    assert data["state_frame"] == "start" and data["normalization"] == "mean_std"
+    assert data["perturbed"] is True and data["detour_repeat"] == 2

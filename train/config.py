@@ -68,12 +68,22 @@ class DataConfig:
     perturbed: bool = True            # action samples include the perturbed (recovery) episodes
     target_share: float = 1.0         # train on this share of the train split's targets (the
                                       # learning curve's sizes), chosen by train.data.target_subset
+    detour_repeat: int = 1            # action samples of a flight that is not the direct path (an
+                                      # arc, the long way round, the lift path) are drawn this many
+                                      # times an epoch: the route choices are the rare flights
 
     def __post_init__(self):
         if not 0 < self.target_share <= 1:
             raise ValueError(f"field 'target_share' must be in (0, 1], got {self.target_share}")
+        if self.detour_repeat < 1:
+            raise ValueError(f"field 'detour_repeat' must be at least 1, got {self.detour_repeat}")
         if self.state_frame not in STATE_FRAMES:
             raise ValueError(f"field 'state_frame' must be one of {', '.join(STATE_FRAMES)}, got {self.state_frame!r}")
+
+
+# DataConfig fields that say what a model's inputs and outputs mean: a model trained on from a
+# checkpoint (``--init``) keeps the checkpoint's; the other fields choose the samples drawn.
+DATA_ENCODING = ("normalization", "state_frame")
 
 
 @dataclass(frozen=True)

@@ -21,12 +21,14 @@ from pipeline.geometry import relative_state
 from pipeline.manifest import resolve
 from pipeline.shards import ShardReader, decode_jpeg, read_vqa_shard
 from pipeline.spec import derive_seed
+from pipeline.trajectory import VARIANTS
 
 from .config import STATE_FRAMES
 
 import cv2
 
 STD_FLOOR = 1e-3   # near-constant dims (e.g. cos of a yaw increment) would blow up otherwise
+DIRECT = VARIANTS[0].name   # the recorded flight's variant that goes straight at its endpoint
 
 
 class Normalizer:
@@ -184,17 +186,26 @@ def target_subset(episodes: list, share: float, seed: int) -> list:
     return [e for e in episodes if e.meta["target"] in keep]
 
 
+def detour_repeats(episodes: list, repeat: int) -> list[int]:
+    """``DataConfig.detour_repeat`` per episode: ``repeat`` for a recorded flight that is not the
+    direct path (the first of ``pipeline.trajectory.VARIANTS``), 1 for the rest."""
+    return [repeat if e.meta.get("variant", DIRECT) != DIRECT else 1 for e in episodes]
+
+
 class ActionDataset:
     """Action samples, one per frame; ``batch(keys)`` assembles a step's samples at once."""
 
     def __init__(self, manifest: dict, episodes, tokenizer_json: str, image_size: int,
                  horizon: int, max_question_tokens: int, normalization: str = "mean_std", seed: int = 0,
-                 state_frame: str = "world", frames: FrameCache | None = None, stats: dict | None = None):
+                 state_frame: str = "world", frames: FrameCache | None = None, stats: dict | None = None,
+                 repeats=None):
         """``episodes``: from :func:`load_episodes` (or a split name, to read them here); ``frames``
         their :class:`FrameCache` at ``image_size`` (built here when not given); ``stats`` the
         normalisation statistics (``observation.state`` in ``state_frame``, and ``action``) the model
         is trained and flown with: its checkpoint's, which are not the manifest's when it was
-        initialised from a model trained on another run (default: the manifest's)."""
+        initialised from a model trained on another run (default: the manifest's); ``repeats``
+        how many samples an epoch each episode's frames give (default one each;
+        :func:`detour_repeats`)."""
         self.episodes = load_episodes(manifest, episodes) if isinstance(episodes, str) else episodes
         self.frames = frames if frames is not None else FrameCache(self.episodes, image_size)
         stats = stats or manifest["stats"]
@@ -203,7 +214,9 @@ class ActionDataset:
         states = [self.state_norm(episode_states(e, state_frame)) for e in self.episodes]
         actions = [self.action_norm(e.actions) for e in self.episodes]
         self.lengths = np.array([len(a) for a in actions], np.int64)
-        self.index = np.array([(j, k) for j, n in enumerate(self.lengths) for k in range(n)], np.int64)
+        reps = [1] * len(self.lengths) if repeats is None else [int(r) for r in repeats]
+        self.index = np.array([(j, k) for j, n in enumerate(self.lengths) for _ in range(reps[j])
+                               for k in range(n)], np.int64)
         self.states = np.concatenate(states).astype(np.float32)
         self.offsets = np.concatenate([[0], np.cumsum(self.lengths)[:-1]]).astype(np.int64)
         # each episode's actions followed by ``horizon`` zero rows, so a chunk is one slice

@@ -41,9 +41,9 @@ from pipeline.manifest import load_manifest
 from pipeline.spec import derive_seed
 
 from .checkpoint import CKPT_FORMAT, TrainError, load_weights, read_checkpoint_meta
-from .config import Config
+from .config import DATA_ENCODING, Config
 from .data import (ActionDataset, FrameCache, LanguageDataset, StepBatches, action_inputs, attach_target_states,
-                   language_inputs, load_episodes, load_vqa, state_stats, target_subset)
+                   detour_repeats, language_inputs, load_episodes, load_vqa, state_stats, target_subset)
 from .lora import is_lora_param
 from .model import ScoutVLA, is_action_param, is_adapter_param
 from .tokenizer import TextTokenizer, manifest_texts, train_tokenizer
@@ -265,10 +265,12 @@ def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | P
         init = Path(init)
         init_meta = read_checkpoint_meta(init)
         tok = TextTokenizer.load(init / "tokenizer.json")
-        init_model = Config.from_dict(init_meta["config"]).model
-        # the architecture and the data encoding come from the checkpoint; only the head switch is the user's
-        cfg = cfg.replace(model={**init_model.__dict__, "lm_adapter": cfg.model.lm_adapter},
-                          data=Config.from_dict(init_meta["config"]).data.__dict__)
+        init_cfg = Config.from_dict(init_meta["config"])
+        # the architecture and the data encoding (what the model's inputs mean) come from the
+        # checkpoint; the head switch and what this training draws (DataConfig's sampling fields)
+        # are the user's
+        cfg = cfg.replace(model={**init_cfg.model.__dict__, "lm_adapter": cfg.model.lm_adapter},
+                          data={k: getattr(init_cfg.data, k) for k in DATA_ENCODING})
     else:
         tok = train_tokenizer(manifest_texts(manifest, vqa), cfg.model.vocab_size)
         cfg = cfg.replace(model={"vocab_size": tok.vocab_size})
@@ -340,9 +342,11 @@ def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | P
     for i, kind in enumerate(kinds):
         if kind in ("all", "action"):
             keep = [j for j, e in enumerate(episodes) if cfg.data.perturbed or not e.meta.get("perturbed")]
-            ds = ActionDataset(manifest, [episodes[j] for j in keep], tok.to_json(), mc.image_size,
+            kept = [episodes[j] for j in keep]
+            ds = ActionDataset(manifest, kept, tok.to_json(), mc.image_size,
                                mc.action_horizon, mc.max_question_tokens, cfg.data.normalization, tc.seed,
-                               cfg.data.state_frame, frames.subset(keep), meta["stats"])
+                               cfg.data.state_frame, frames.subset(keep), meta["stats"],
+                               detour_repeats(kept, cfg.data.detour_repeat))
         else:
             ds = LanguageDataset(manifest, episodes, tok.to_json(), mc.image_size, mc.max_question_tokens,
                                  mc.max_answer_tokens, vqa, frames)

@@ -1,0 +1,15 @@
+# target_more.yaml with the detours drawn three times as often: the samples of every recorded
+# flight that is not the direct path (an arc over, the long way round, the lift path; a quarter of
+# learn.yaml's training frames) come three times an epoch. The route choices that still collide
+# on unseen targets are these flights' (README, "The shape of the recorded flights").
+# Use: fgeqa train runs/learn/manifest.json --stage 1 --config train/configs/detour_more.yaml \
+#        --init runs/curve/share-1-more --out runs/curve/share-1-detour --steps 2000
+data:
+  detour_repeat: 3
+train:
+  init_trains: all
+  lr: 5.0e-4
+  flow_samples: 4
+  stage1_steps: 4000
+  save_every: 400
+  keep_checkpoints: 10
