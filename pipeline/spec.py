@@ -1,7 +1,8 @@
 """The dataset spec: one YAML file, typed dataclasses, validated before anything is written.
 
-Every field has a default; a spec file only states what it changes. Unknown fields, wrong types
-and out-of-range values are reported with the file and the dotted field name.
+Every field has a default; a spec file only states what it changes, and may begin from another
+spec (``extends: base.yaml``, :func:`read_layered_yaml`). Unknown fields, wrong types and
+out-of-range values are reported with the file and the dotted field name.
 
 Example (``manifests/smoke.yaml``)::
 
@@ -117,6 +118,7 @@ class EndpointSpec:
     min_completeness: float = 0.98  # share of the target's surface inside the frame (hemisphere views)
     min_legible_parts: int = 1
     max_per_target: int = 2         # endpoints flown to per target, chosen to cover distinct evidence
+    clearance_m: float = 0.3        # free space an endpoint keeps from all geometry beyond the UAV's radius
 
 
 @dataclass(frozen=True)
@@ -376,6 +378,7 @@ def _check(spec: Spec) -> None:
     need(ep.max_per_target >= 1, "endpoints.max_per_target", "must be at least 1")
     u = spec.uav
     need(0 < u.radius_m < 5, "uav.radius_m", "must be between 0 and 5")
+    need(0 <= spec.endpoints.clearance_m <= 5, "endpoints.clearance_m", "must be between 0 and 5")
     need(u.max_speed_mps > 0 and u.max_yaw_rate_dps > 0 and u.max_gimbal_rate_dps > 0, "uav.max_speed_mps",
          "speeds and rates must be positive")
     need(-90 <= u.gimbal_range_deg[0] < u.gimbal_range_deg[1] <= 90, "uav.gimbal_range_deg", "must be -90 <= min < max <= 90")
@@ -440,9 +443,36 @@ def read_yaml_mapping(p: Path, error: type[Exception], what: str) -> dict:
     return data or {}
 
 
+EXTENDS = "extends"
+
+
+def read_layered_yaml(p: Path, error: type[Exception], what: str, _seen: tuple = ()) -> dict:
+    """A YAML file of fields that may begin from another: ``extends: base.yaml`` (a path relative
+    to this file's folder) takes that file's fields, and this file's replace them, mappings merged
+    key by key, lists and values whole. A variant then states only what it changes."""
+    data = read_yaml_mapping(p, error, what)
+    if EXTENDS not in data:
+        return data
+    base = data.pop(EXTENDS)
+    if not isinstance(base, str) or not base:
+        raise error(f"{p}: {EXTENDS}: must be the path of another {what} file")
+    here = p.resolve()
+    bp = (here.parent / base).resolve()
+    if bp in _seen + (here,):
+        raise error(f"{p}: {EXTENDS}: {base} extends {p.name} again (a cycle)")
+    return merge_fields(read_layered_yaml(bp, error, what, _seen + (here,)), data)
+
+
+def merge_fields(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = merge_fields(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
 def load_spec(path: str | Path) -> Spec:
     p = Path(path)
-    return spec_from_dict(read_yaml_mapping(p, SpecError, "spec"), base_dir=str(p.parent.resolve()), source=str(p))
+    return spec_from_dict(read_layered_yaml(p, SpecError, "spec"), base_dir=str(p.parent.resolve()), source=str(p))
 
 
 def schema_markdown() -> str:
@@ -488,7 +518,13 @@ def schema_markdown() -> str:
              "Shipped: `default.yaml` (the embedded default, `make dataset`), `smoke.yaml` (all five "
              "stages in well under a minute), `paper_scale.yaml` (about 40K trajectories with the paper's "
              "flight lengths, its starts farther out than the default's; a cluster job: `fgeqa plan` it first), `plan_check.yaml` (the small spec the plan is checked against) and `paper_check.yaml` "
-             "(paper_scale's starts on nine scenes, run for real to check its flight lengths).", "",
+             "(paper_scale's starts on nine scenes, run for real to check its flight lengths); `learn.yaml` "
+             "(the learning curve's: many targets, few episodes each) and its `learn_*.yaml` variants, each "
+             "of which extends it or another variant and states only what it changes.",
+             "",
+             "`extends: FILE` (a path relative to the spec's folder) begins a spec from another's fields: "
+             "the file's own fields replace them, mappings merged key by key, lists and values whole. The run "
+             "records the spec in full (`RUN/spec.yaml`), so it is the same run as the spec written out.", "",
              "This page is generated from `pipeline/spec.py`: `python -m pipeline.spec > manifests/README.md`.", ""]
     lines += section(Spec, "top level")
     for f in dataclasses.fields(Spec):

@@ -45,3 +45,7 @@ def test_every_shipped_config_loads():
         assert "# Use:" in path.read_text(), f"{path.name} does not say how to use it"
     with pytest.raises(Exception):
         Config.from_dict({"model": {"widht": 1}}, "bad.yaml")
+    # a variant that extends another is that config with its own fields on top
+    here = Path(__file__).parents[1] / "train" / "configs"
+    more, detour = (Config.from_dict(load_config_file(here / f"{n}.yaml")) for n in ("target_more", "detour_more"))
+    assert detour.data.detour_repeat == 3 and detour.replace(data={"detour_repeat": 1}) == more

@@ -73,3 +73,34 @@ def test_answer_limit_binds_user_scenes(tmp_path):
     short = dataclasses.replace(spec, qa=dataclasses.replace(spec.qa, max_answer_chars=5))
     with pytest.raises(SceneFileError, match=r"targets\[0\]\.evidence\[0\]\.answer: .*at most 5"):
         build_scene(plan, short)
+
+
+def test_a_spec_extends_another(tmp_path):
+    """``extends:`` begins from another spec: mappings merge key by key, lists and values are
+    replaced whole, and the result is the spec written out in full (the same hash, so a run built
+    from either is the same run)."""
+    from pipeline.spec import SpecError
+    (tmp_path / "base.yaml").write_text(
+        "name: base\nseed: 5\nenvironments:\n  - {name: urban_block, scenes: 2, targets_per_scene: 1}\n"
+        "trajectory: {altitude: held, clearance_m: 1.0}\nsplits: {val: 0.1, test: 0.2}\n")
+    (tmp_path / "variant.yaml").write_text(
+        "extends: base.yaml\nname: variant\ntrajectory: {clearance_m: 0.5}\n"
+        "environments:\n  - {name: beach, scenes: 1, targets_per_scene: 1}\n")
+    (tmp_path / "full.yaml").write_text(
+        "name: variant\nseed: 5\nenvironments:\n  - {name: beach, scenes: 1, targets_per_scene: 1}\n"
+        "trajectory: {altitude: held, clearance_m: 0.5}\nsplits: {val: 0.1, test: 0.2}\n")
+    v = load_spec(tmp_path / "variant.yaml")
+    assert v.trajectory.altitude == "held" and v.trajectory.clearance_m == 0.5 and v.seed == 5
+    assert [e.name for e in v.environments] == ["beach"]
+    assert v.hash() == load_spec(tmp_path / "full.yaml").hash()
+
+    (tmp_path / "a.yaml").write_text("extends: b.yaml\nname: a\n")
+    (tmp_path / "b.yaml").write_text("extends: a.yaml\nname: b\n")
+    with pytest.raises(SpecError, match="cycle"):
+        load_spec(tmp_path / "a.yaml")
+    (tmp_path / "orphan.yaml").write_text("extends: missing.yaml\nname: orphan\n")
+    with pytest.raises(SpecError, match="missing.yaml: no such spec file"):
+        load_spec(tmp_path / "orphan.yaml")
+    (tmp_path / "bad.yaml").write_text("extends: [base.yaml]\nname: bad\n")
+    with pytest.raises(SpecError, match="bad.yaml: extends"):
+        load_spec(tmp_path / "bad.yaml")

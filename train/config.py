@@ -196,17 +196,9 @@ def _build(cls, values: dict, where: str):
 
 
 def load_config_file(path: str | Path) -> dict:
-    import yaml
-    p = Path(path)
-    try:
-        d = yaml.safe_load(p.read_text()) or {}
-    except FileNotFoundError:
-        raise ValueError(f"{p}: no such config file") from None
-    except yaml.YAMLError as e:
-        raise ValueError(f"{p}: not valid YAML ({e})") from None
-    if not isinstance(d, dict):
-        raise ValueError(f"{p}: expected a mapping with sections {'/'.join(SECTIONS)}")
-    return d
+    """A config YAML (``extends: other.yaml`` begins from another: ``pipeline.spec.read_layered_yaml``)."""
+    from pipeline.spec import read_layered_yaml
+    return read_layered_yaml(Path(path), ValueError, "config")
 
 
 def tiny_config(**train) -> Config:

@@ -4,12 +4,6 @@
 # on unseen targets are these flights' (README, "The shape of the recorded flights").
 # Use: fgeqa train runs/learn/manifest.json --stage 1 --config train/configs/detour_more.yaml \
 #        --init runs/curve/share-1-more --out runs/curve/share-1-detour --steps 2000
+extends: target_more.yaml
 data:
   detour_repeat: 3
-train:
-  init_trains: all
-  lr: 5.0e-4
-  flow_samples: 4
-  stage1_steps: 4000
-  save_every: 400
-  keep_checkpoints: 10

@@ -2,13 +2,7 @@
 # (evidence_224.yaml): the input-resolution row of the unseen-target ablation (README, "Unseen
 # targets: the learning curve"), at the curve's largest size.
 # Use: fgeqa train runs/learn/manifest.json --stage 1 --config train/configs/learning_curve_224.yaml --out runs/curve/share-1-224
+extends: learning_curve.yaml
 model:
   image_size: 224
   patch_size: 28
-data:
-  state_frame: target
-train:
-  flow_samples: 4
-  stage1_steps: 2000
-  save_every: 400
-  keep_checkpoints: 10

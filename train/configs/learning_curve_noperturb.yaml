@@ -2,11 +2,6 @@
 # its action samples: the recovery-share row of the unseen-target ablation (README, "Unseen
 # targets: the learning curve"), at the curve's largest size.
 # Use: fgeqa train runs/learn/manifest.json --stage 1 --config train/configs/learning_curve_noperturb.yaml --out runs/curve/share-1-noperturb
+extends: learning_curve.yaml
 data:
-  state_frame: target
   perturbed: false
-train:
-  flow_samples: 4
-  stage1_steps: 2000
-  save_every: 400
-  keep_checkpoints: 10
