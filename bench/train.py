@@ -6,7 +6,8 @@ on ``$FGEQA_BENCH_RUN``, else ``runs/default``, else ``runs/smoke``, else a synt
 to a temporary folder, and says which. The previous trainer (``BASELINE_COMMIT``: the last commit
 before the frame cache, whose trainer decoded each sample's JPEGs in a DataLoader worker and ran
 the model on one thread) is checked out with ``git worktree`` into a temporary folder and run on
-the same manifest, config and steps, alternating with this trainer's stage 1 for a few rounds.
+the same manifest, config and steps, alternating with this trainer's stage 1 for a few rounds, each
+side in a fresh process.
 ``bench/train_gpu.py`` runs the same measurement on a GPU.
 """
 from __future__ import annotations
@@ -54,40 +55,49 @@ def step_times(loss_csv: Path, skip: int = 6) -> dict[str, dict]:
     return out
 
 
-def train_new(manifest: Path, out: Path, cfg, device: str, steps: int, stages=(1, 2)) -> tuple[dict, float]:
-    """``stages`` (stage 1, then stage 2 from it) for ``steps`` each; per step kind: seconds per
-    step (median), data seconds and every step's seconds; and the seconds that setting up stage 1
-    and running it took."""
+def train_new(manifest: Path, out: Path, cfg, device: str, steps: int) -> tuple[dict, float]:
+    """Stage 1, then stage 2 from it, for ``steps`` each; per step kind: seconds per step (median)
+    and data seconds; and the seconds that setting up stage 1 and running it took."""
     from train.trainer import train
     B = cfg.train.batch_size
     t = time.perf_counter()
     s1 = cfg.replace(train={"stage": 1, "steps": steps, "save_every": steps, "warmup_steps": 2})
     train(manifest, out / "s1", s1, device=device, progress=False)
     setup_and_s1 = time.perf_counter() - t
-    if 2 in stages:
-        s2 = cfg.replace(train={"stage": 2, "steps": steps, "save_every": steps, "warmup_steps": 2})
-        train(manifest, out / "s2", s2, init=out / "s1", device=device, progress=False)
+    s2 = cfg.replace(train={"stage": 2, "steps": steps, "save_every": steps, "warmup_steps": 2})
+    train(manifest, out / "s2", s2, init=out / "s1", device=device, progress=False)
     res = {}
-    for stage in ("s1", "s2")[:len(stages)]:
+    for stage in ("s1", "s2"):
         for kind, v in step_times(out / stage / "loss.csv").items():
-            res[kind] = {"step_s": v["sample_s"] * B, "data_s": v["data_s"], "steps_s": [x * B for x in v["samples"]]}
+            res[kind] = {"step_s": v["sample_s"] * B, "data_s": v["data_s"]}
     return res, setup_and_s1
 
 
-BASELINE_SCRIPT = """
+STAGE1_SCRIPT = """
 import json, sys, time
 from train.config import Config
 from train.trainer import train
 cfg = Config().replace(train={"stage": 1, "steps": int(sys.argv[3]), "save_every": int(sys.argv[3]),
-                              "warmup_steps": 2})
+                              "warmup_steps": 2, "batch_size": int(sys.argv[4])})
 train(sys.argv[1], sys.argv[2], cfg, progress=False)
 """
 
 
+def trainer_process(tree: Path):
+    """A function running the trainer of the source tree ``tree`` for one stage-1 run (manifest,
+    out, steps, batch size) in a fresh process: both sides of the comparison start alike."""
+    env = dict(os.environ, PYTHONPATH=str(tree))
+
+    def run(manifest: Path, out: Path, steps: int, batch_size: int) -> None:
+        subprocess.run([sys.executable, "-c", STAGE1_SCRIPT, str(manifest), str(out), str(steps), str(batch_size)],
+                       cwd=tree, env=env, check=True)
+    return run
+
+
 @contextlib.contextmanager
 def baseline_trainer(tmp: Path):
-    """A function running the trainer at ``BASELINE_COMMIT`` for one stage-1 run (manifest, out,
-    steps), from a ``git worktree`` removed afterwards; None where git cannot check it out."""
+    """``trainer_process`` of ``BASELINE_COMMIT``, from a ``git worktree`` removed afterwards;
+    None where git cannot check it out."""
     tree = tmp / "baseline"
     r = subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), BASELINE_COMMIT],
                        capture_output=True, text=True)
@@ -95,13 +105,8 @@ def baseline_trainer(tmp: Path):
         print(f"bench train: no baseline ({r.stderr.strip()})", file=sys.stderr)
         yield None
         return
-    env = dict(os.environ, PYTHONPATH=str(tree))
-
-    def run(manifest: Path, out: Path, steps: int) -> None:
-        subprocess.run([sys.executable, "-c", BASELINE_SCRIPT, str(manifest), str(out), str(steps)],
-                       cwd=tree, env=env, check=True)
     try:
-        yield run
+        yield trainer_process(tree)
     finally:
         subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)], capture_output=True)
 
@@ -147,9 +152,10 @@ def model_profile(cfg, manifest: Path, tokenizer: Path, steps: int = 5) -> dict:
 
 
 def measure(device: str = "cpu", steps: int = 26, batch_size: int | None = None, baseline: bool = True,
-            rounds: int = 5) -> str:
-    """On a CPU, stage 1 of the baseline and of this trainer alternate for ``rounds`` rounds, so
-    that a change in the machine's load falls on both; each side's figure is the median step."""
+            rounds: int = 4, round_steps: int = 56) -> str:
+    """On a CPU, stage 1 of the baseline and of this trainer alternate for ``rounds`` rounds of
+    ``round_steps`` steps, each a fresh process, so that a change in the machine's load falls on
+    both; each side's figure is the median step (the first 6 of a round dropped)."""
     import torch
     from train.config import Config, load_config_file
     cfg = Config()
@@ -165,13 +171,14 @@ def measure(device: str = "cpu", steps: int = 26, batch_size: int | None = None,
         rates, setup_s = train_new(manifest, tmp / "r0", cfg, device, steps)
         if baseline and device == "cpu":
             with baseline_trainer(tmp) as run_baseline:
+                run_new = trainer_process(ROOT)
                 for r in range(rounds if run_baseline else 0):
-                    run_baseline(manifest, tmp / f"b{r}", steps)
-                    old = step_times(tmp / f"b{r}" / "loss.csv")["all"]
-                    new = train_new(manifest, tmp / f"r{r + 1}", cfg, device, steps, (1,))[0]["all"]
+                    run_baseline(manifest, tmp / f"b{r}", round_steps, B)
+                    run_new(manifest, tmp / f"n{r}", round_steps, B)
+                    old, new = (step_times(tmp / f"{side}{r}" / "loss.csv")["all"] for side in "bn")
                     old_steps += [x * B for x in old["samples"]]
-                    new_steps += new["steps_s"]
-                    ratios.append(old["sample_s"] * B / new["step_s"])
+                    new_steps += [x * B for x in new["samples"]]
+                    ratios.append(old["sample_s"] / new["sample_s"])
         if new_steps:
             rates["all"]["step_s"] = statistics.median(new_steps)
         old = statistics.median(old_steps) if old_steps else None
@@ -202,7 +209,8 @@ def measure(device: str = "cpu", steps: int = 26, batch_size: int | None = None,
     if old:
         lines += ["", f"Main's previous trainer (commit {BASELINE_COMMIT}: JPEGs decoded per sample in a "
                       f"DataLoader worker, the model on one thread), same manifest, config, batch and steps, "
-                      f"alternating with this trainer's stage 1 for {len(ratios)} rounds in the same run: "
+                      f"alternating with this trainer's stage 1 for {len(ratios)} rounds of {round_steps} steps in the same "
+                      f"run, each side a fresh process: "
                       f"stage 1 at {1 / old:.2f} steps/s ({old:.3f} s/step, the median of {len(old_steps)} steps); "
                       f"this trainer {1 / rates['all']['step_s']:.2f} steps/s (median of {len(new_steps)}): "
                       f"**{old / rates['all']['step_s']:.2f}x** (round by round "
