@@ -7,20 +7,24 @@ import pytest
 
 from pipeline.geometry import Camera, Pose
 from pipeline.spec import Spec
-from pipeline.stages.endpoints import ENDPOINT_CLEARANCE_M, candidates, hidden_from_starts, select
+from pipeline.stages.endpoints import candidates, hover_distance, hidden_from_starts, select
 from pipeline.world.evidence import PIXEL_RULES, foreshortening
 from pipeline.world.targets import TARGET_LIBRARY, build_target
 
 
+@pytest.mark.parametrize("clearance", [0.3, 0.6])
 @pytest.mark.parametrize("category", sorted(TARGET_LIBRARY))
-def test_the_evidence_ring_frames_each_part_at_its_legible_size(category):
+def test_the_evidence_ring_frames_each_part_at_its_legible_size(category, clearance):
+    """Each part at its legible size, never nearer than the UAV's radius and the endpoints' clearance allow."""
+    import dataclasses
     spec, cam = Spec(), Camera()
+    spec = dataclasses.replace(spec, endpoints=dataclasses.replace(spec.endpoints, clearance_m=clearance))
     _, t = build_target(category, np.random.default_rng(5), "s/t0", (0, 0, 0), 0.3)
     cands = candidates(t, spec, cam)
     hemi = [c for c in cands if c.ring == "hemisphere"]
     assert len(hemi) == len(spec.hemisphere.elevations_deg) * round(360 / spec.hemisphere.azimuth_step_deg)
     ring = spec.evidence_ring
-    nearest = spec.uav.radius_m + ENDPOINT_CLEARANCE_M + 0.1
+    nearest = hover_distance(spec) + 0.1
     for e in t.evidence:
         mine = [c for c in cands if c.part == e.name]
         assert len(mine) == len(ring.azimuths_deg) * len(ring.elevations_deg)

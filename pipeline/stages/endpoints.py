@@ -30,8 +30,6 @@ from ..views import save_view, view_record
 from ..world import WORLD_READS
 from ..world.evidence import PIXEL_RULES, foreshortening
 
-ENDPOINT_CLEARANCE_M = 0.3    # free space around an endpoint beyond the UAV's radius
-
 
 @dataclass(frozen=True)
 class Candidate:
@@ -79,7 +77,7 @@ def evidence_ring(target, spec, camera, free=None) -> list[Candidate]:
     ring = spec.evidence_ring
     if not ring.enabled:
         return []
-    nearest = spec.uav.radius_m + ENDPOINT_CLEARANCE_M + 0.1
+    nearest = hover_distance(spec) + 0.1
     farthest = spec.hemisphere.radius(target.radius)
     centre = np.asarray(target.centre, dtype=np.float64)
     out = []
@@ -110,9 +108,15 @@ def candidates(target, spec, camera, free=None) -> list[Candidate]:
     return hemisphere(target, spec) + evidence_ring(target, spec, camera, free)
 
 
+def hover_distance(spec) -> float:
+    """How near any geometry an endpoint's centre may be: the UAV's radius and the endpoints'
+    clearance (``endpoints.clearance_m``)."""
+    return spec.uav.radius_m + spec.endpoints.clearance_m
+
+
 def is_blocked(world, pos, spec) -> bool:
     """A candidate too close to scene geometry for the UAV to hover at."""
-    return bool(world.clearance(pos) < spec.uav.radius_m + ENDPOINT_CLEARANCE_M)
+    return bool(world.clearance(pos) < hover_distance(spec))
 
 
 def auto_accept(c: dict, spec) -> bool:
@@ -163,7 +167,7 @@ class Endpoints(Stage):
     name = ENDPOINTS
     title = "endpoints + review"
     # what the renders depend on; the review thresholds (``endpoints``) only decide among them
-    render_reads = WORLD_READS + ("camera", "hemisphere", "evidence_ring", "uav.radius_m")
+    render_reads = WORLD_READS + ("camera", "hemisphere", "evidence_ring", "uav.radius_m", "endpoints.clearance_m")
     reads = render_reads + ("endpoints",)
     code = WORLD_CODE
     inputs = (INITIAL_VIEWS,)     # the start views: what they already show is not worth flying to
