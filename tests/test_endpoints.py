@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pipeline.geometry import Camera, Pose
-from pipeline.spec import Spec
+from pipeline.spec import EndpointSpec, Spec
 from pipeline.stages.endpoints import candidates, hover_distance, hidden_from_starts, select
 from pipeline.world.evidence import PIXEL_RULES, foreshortening
 from pipeline.world.targets import TARGET_LIBRARY, build_target
@@ -16,9 +16,7 @@ from pipeline.world.targets import TARGET_LIBRARY, build_target
 @pytest.mark.parametrize("category", sorted(TARGET_LIBRARY))
 def test_the_evidence_ring_frames_each_part_at_its_legible_size(category, clearance):
     """Each part at its legible size, never nearer than the UAV's radius and the endpoints' clearance allow."""
-    import dataclasses
-    spec, cam = Spec(), Camera()
-    spec = dataclasses.replace(spec, endpoints=dataclasses.replace(spec.endpoints, clearance_m=clearance))
+    spec, cam = Spec(endpoints=EndpointSpec(clearance_m=clearance)), Camera()
     _, t = build_target(category, np.random.default_rng(5), "s/t0", (0, 0, 0), 0.3)
     cands = candidates(t, spec, cam)
     hemi = [c for c in cands if c.ring == "hemisphere"]
