@@ -236,6 +236,9 @@ def test_losing_a_node_mid_run_finishes_on_the_rest_with_identical_bytes(spec, r
     log = proc.stdout.read()
     assert rc == 0, log[-3000:]
     assert node.proc.wait(timeout=60) is not None        # that node's ray start ended with it
+    t0 = time.time()    # the GCS marks the node dead only after its health checks fail (seconds)
+    while cluster.alive_nodes() != 2 and time.time() - t0 < 60:
+        time.sleep(1)
     assert cluster.alive_nodes() == 2
     assert tree_digest(out) == tree_digest(reference)
     assert_complete_once(out, UNITS)
