@@ -137,7 +137,7 @@ def cmd_run(args) -> int:
     executor = make_executor(args.executor, args.workers, args.ray_address, shared_storage=args.shared_storage)
     executor.connect()      # an unreachable cluster fails here, before the run folder is made
     t0 = time.perf_counter()
-    runner = Runner(spec, out, default_steps(), executor, progress=not args.quiet, retry_failed=args.retry_failed,
+    runner = Runner(spec, out, default_steps(spec), executor, progress=not args.quiet, retry_failed=args.retry_failed,
                     rebuild=args.rebuild)
     try:
         reports = runner.run(only_stage=args.stage)

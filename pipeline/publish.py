@@ -21,7 +21,7 @@ import numpy as np
 
 from .files import sha256_file, write_json_atomic
 from .manifest import FORMAT
-from .run_folder import ENDPOINTS, QA, STAGE_FOLDERS, TRAJECTORIES
+from .run_folder import AGGREGATE, ENDPOINTS, QA, STAGE_FOLDERS, TRAJECTORIES
 from .shards import ShardReader, ShardWriter
 from .spec import derive_seed
 from .stage import CODE_VERSION, RunContext, StageReport, Step, record_digest, source_digest
@@ -97,13 +97,17 @@ def publish(ctx: RunContext, units, step: Publish) -> dict:
     spec, folder = ctx.spec, ctx.folder
     recs4 = {u.id: ctx.record(TRAJECTORIES, u.id) for u in units}
     recs5 = {u.id: ctx.record(QA, u.id) for u in units}
+    # the expert corrections of visited states (``pipeline.stages.aggregate``), where the spec asks
+    recs6 = {u.id: ctx.record(AGGREGATE, u.id) or {} for u in units} if spec.aggregate.states else {}
     review = ctx.decisions("episodes")
     vqa_key = ""
     if spec.generic_vqa.json:
         vqa_key = sha256_file(Path(spec.base_dir) / spec.generic_vqa.json)
+    digests = [(u.id, record_digest(recs4[u.id]), record_digest(recs5[u.id])) for u in units]
+    if recs6:
+        digests = [d + (record_digest(recs6[d[0]]),) for d in digests]
     key = hashlib.sha256(json.dumps([CODE_VERSION, source_digest(("pipeline.publish", "pipeline.shards")),
-                                     spec.part_hash(*step.reads),
-                                     [(u.id, record_digest(recs4[u.id]), record_digest(recs5[u.id])) for u in units],
+                                     spec.part_hash(*step.reads), digests,
                                      review.digest(), vqa_key]).encode()).hexdigest()
     manifest_path = folder.manifest_path
     if manifest_path.is_file():
@@ -116,25 +120,28 @@ def publish(ctx: RunContext, units, step: Publish) -> dict:
                     "frames": sum(s["frames"] for s in old["shards"]), "dropped": old.get("publish_dropped", {})}
 
     dropped: dict[str, int] = {}
-    chosen = []   # (episode id, unit id, episode meta, qa)
+    chosen = []   # (episode id, unit id, episode meta, qa, review decision, stage of its recording)
     for u in units:
-        qa = recs5[u.id]["qa"]
-        for e in recs4[u.id]["episodes"]:
-            d = review.get(e["id"], e.get("trajectory_sha256"))
-            if d is not None and d["decision"] == "defective":
-                dropped["defective"] = dropped.get("defective", 0) + 1
-            elif not qa.get(e["id"]):
-                dropped["no_qa_left"] = dropped.get("no_qa_left", 0) + 1
-            else:
-                chosen.append((e["id"], u.id, e, qa[e["id"]], d))
+        sources = [(TRAJECTORIES, recs4[u.id], recs5[u.id]["qa"])]
+        if recs6.get(u.id):
+            sources.append((AGGREGATE, recs6[u.id], recs6[u.id]["qa"]))
+        for stage, rec, qa in sources:
+            for e in rec["episodes"]:
+                d = review.get(e["id"], e.get("trajectory_sha256"))
+                if d is not None and d["decision"] == "defective":
+                    dropped["defective"] = dropped.get("defective", 0) + 1
+                elif not qa.get(e["id"]):
+                    dropped["no_qa_left"] = dropped.get("no_qa_left", 0) + 1
+                else:
+                    chosen.append((e["id"], u.id, e, qa[e["id"]], d, stage))
     chosen.sort(key=lambda c: c[0])
     # only targets with an episode to publish take a place in the split
     # a physical target takes one place in the split: the copies of a user scene's target (a
     # scene_file with scenes > 1 is the same geometry each time) all fall in one split
     group = {u.id: physical_target(u) for u in units}
-    by_group = {group[uid]: e.get("target_category", "") for _, uid, e, _, _ in chosen}
+    by_group = {group[uid]: e.get("target_category", "") for _, uid, e, *_ in chosen}
     group_split = assign_splits(by_group, spec)
-    splits = {uid: group_split[group[uid]] for _, uid, _, _, _ in chosen}
+    splits = {uid: group_split[group[uid]] for _, uid, *_ in chosen}
     copies = {}
     for uid in sorted(splits):
         copies.setdefault(group[uid], []).append(uid)
@@ -156,10 +163,11 @@ def publish(ctx: RunContext, units, step: Publish) -> dict:
             nframes = 0
             batch = chosen[s0:s0 + per]
             with ShardWriter(new_dir / name, ctx.camera(), spec.output.fps) as w:
-                for eid, uid, e, qa, d in batch:
-                    if uid not in readers:
-                        readers[uid] = ShardReader(folder.path(TRAJECTORIES, recs4[uid]["mcap"]))
-                    ep = readers[uid].episode(eid)
+                for eid, uid, e, qa, d, stage in batch:
+                    if (stage, uid) not in readers:
+                        rec = recs4[uid] if stage == TRAJECTORIES else recs6[uid]
+                        readers[(stage, uid)] = ShardReader(folder.path(stage, rec["mcap"]))
+                    ep = readers[(stage, uid)].episode(eid)
                     clean_qa = [{k: q[k] for k in ("id", "category", "question", "answer", "reasoning", "evidence", "reviewer")}
                                 for q in qa]
                     ep.qa = clean_qa
@@ -171,8 +179,10 @@ def publish(ctx: RunContext, units, step: Publish) -> dict:
                                          domain=e.get("domain", "sim"),
                                          endpoint_reviewer=reviewers[e["endpoint"]],
                                          episode_reviewer=",".join(d.get("reviewers", [])) if d else "auto"))
-                    (states_train if splits[uid] == "train" else states_all).append(ep.states)
-                    (actions_train if splits[uid] == "train" else actions_all).append(ep.actions)
+                    # a correction's first frame is the flight's start, not a labelled state
+                    lf = int(e.get("label_from", 0))
+                    (states_train if splits[uid] == "train" else states_all).append(ep.states[lf:])
+                    (actions_train if splits[uid] == "train" else actions_all).append(ep.actions[lf:])
             shards.append({"path": rel, "episodes": len(batch), "frames": nframes})
     finally:
         for r in readers.values():
@@ -203,6 +213,12 @@ def publish(ctx: RunContext, units, step: Publish) -> dict:
             report.merge((ctx.record(stage, u.id) or {}).get("summary", {}))
         stage_counts[stage] = {"kept": report.kept, "dropped": report.dropped, "failed": report.failed,
                                **report.tallies}
+    if recs6:
+        report = StageReport(AGGREGATE)
+        for rec in recs6.values():
+            report.merge(rec.get("summary", {}))
+        stage_counts[AGGREGATE] = {"kept": report.kept, "dropped": report.dropped, "failed": report.failed,
+                                   **report.tallies}
     stage_counts["publish"] = {"kept": len(episodes), "dropped": dropped}
     manifest = {"format": FORMAT, "name": spec.name, "spec": spec.to_dict(), "spec_hash": spec.hash(),
                 "spec_dir": spec.base_dir,

@@ -5,7 +5,7 @@
       .lock                              held while a run writes
       stages/<stage>/<unit>.json         one record per (stage, unit): a record that exists is finished
       stages/<stage>/<unit>/...          a unit's rendered views (JPEG)
-      stages/<stage>/<unit>.mcap         stage 4: the unit's episodes
+      stages/<stage>/<unit>.mcap         stage 4: the unit's episodes (and 6_aggregate: its corrections)
       reviews/<kind>.jsonl               the review decision logs (``pipeline.decisions``)
       reviews/review.yaml                the reviewers' quorum
       reviews/sheets/, reviews/plots/    what the review screens draw
@@ -34,6 +34,7 @@ ENDPOINTS = "3_endpoints"
 TRAJECTORIES = "4_trajectories"
 QA = "5_qa"
 STAGE_FOLDERS = (INITIAL_VIEWS, VISIBILITY, ENDPOINTS, TRAJECTORIES, QA)
+AGGREGATE = "6_aggregate"      # expert corrections of visited states, only where a spec asks (``aggregate``)
 
 REVIEW_KINDS = ("endpoints", "qa", "episodes")
 

@@ -40,11 +40,16 @@ def lock_folder(folder: RunFolder):
     return lock
 
 
-def default_steps() -> list:
-    """The five stages in the paper's order, then publish."""
+def default_steps(spec: Spec | None = None) -> list:
+    """The five stages in the paper's order, then publish; with a spec that aggregates visited
+    states (``aggregate.states``), the expert corrections before publish."""
     from .publish import Publish
     from .stages import STAGES
-    return [*STAGES, Publish()]
+    extra = []
+    if spec is not None and spec.aggregate.states:
+        from .stages.aggregate import Aggregate
+        extra = [Aggregate()]
+    return [*STAGES, *extra, Publish()]
 
 
 class Runner:

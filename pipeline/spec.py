@@ -190,6 +190,28 @@ class GenericVQASpec:
 
 
 @dataclass(frozen=True)
+class AggregateSpec:
+    """On-policy data aggregation (DAgger): expert corrections of the states a policy visited.
+
+    ``states`` are files of ``fgeqa eval --record-states`` (relative to the spec's folder); the
+    k-th file is round k. From each recorded flight a state is taken every ``every_s`` seconds,
+    and the last free pose of a flight that collided; states within ``min_offset_m`` of the
+    target's recorded flights (or of the endpoint) are left out, as they add little. From each,
+    stage 4's planner flies to the episode's endpoint under the same margin and UAV limits; where
+    it finds no clear route, the state backs off along the flown path, up to ``backoff_s``. Each
+    correction keeps the planner's first ``horizon_s`` seconds from its state (0: all the way to
+    the endpoint, whose approach the recorded flights already teach). A round adds at most
+    ``max_frames_share`` of each target's recorded frames: collided flights' states first, then
+    those farthest from the recorded flights."""
+    states: tuple[str, ...] = ()    # states files, one a round, in order
+    every_s: float = 1.0            # a visited state every this many seconds of a flight
+    horizon_s: float = 4.0          # each correction flown this long from its state (0: to the endpoint)
+    min_offset_m: float = 0.5       # nearer than this to a recorded flight or the endpoint: left out
+    backoff_s: float = 3.0          # how far back along the flown path a blocked state may go
+    max_frames_share: float = 0.5   # of a target's recorded frames, at most this many added a round
+
+
+@dataclass(frozen=True)
 class OutputSpec:
     episodes_per_shard: int = 64
     fps: float = 10.0
@@ -214,6 +236,7 @@ class Spec:
     annotators: AnnotatorsConfig = field(default_factory=AnnotatorsConfig)  # who answers each question
     generic_vqa: GenericVQASpec = field(default_factory=GenericVQASpec)  # LLaVA-Instruct mix-in
     output: OutputSpec = field(default_factory=OutputSpec)            # shards
+    aggregate: AggregateSpec = field(default_factory=AggregateSpec, metadata={"omit_default": True})  # DAgger rounds
     base_dir: str = field(default="", metadata={"internal": True})  # folder of the spec file
 
     # -- derived -------------------------------------------------------------------------
@@ -230,6 +253,11 @@ class Spec:
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d.pop("base_dir")
+        # a section added after datasets were built is left out while it is off, so their spec
+        # hashes (and every record's key) stay what they were
+        for f in dataclasses.fields(self):
+            if f.metadata.get("omit_default") and getattr(self, f.name) == f.default_factory():
+                d.pop(f.name)
         return d
 
     def part_hash(self, *paths: str) -> str:
@@ -406,6 +434,16 @@ def _check(spec: Spec) -> None:
         need((Path(spec.base_dir) / g.json).is_file(), "generic_vqa.json", f"no such file '{g.json}'")
         need(bool(g.images) and (Path(spec.base_dir) / g.images).is_dir(), "generic_vqa.images",
              f"no such folder '{g.images}'")
+    a = spec.aggregate
+    for i, f in enumerate(a.states):
+        need((Path(spec.base_dir) / f).is_file(), f"aggregate.states[{i}]",
+             f"no such file '{f}' (write one with fgeqa eval --record-states)")
+    need(a.every_s > 0, "aggregate.every_s", "must be positive")
+    need(a.horizon_s >= 0, "aggregate.horizon_s", "must not be negative (0: to the endpoint)")
+    need(a.min_offset_m >= 0, "aggregate.min_offset_m", "must not be negative")
+    need(a.backoff_s >= 0, "aggregate.backoff_s", "must not be negative")
+    need(0 < a.max_frames_share <= 0.5, "aggregate.max_frames_share",
+         "must be above 0 and at most 0.5 (a round adds at most half of the recorded frames)")
     need(spec.output.episodes_per_shard >= 1, "output.episodes_per_shard", "must be at least 1")
     need(spec.output.fps > 0, "output.fps", "must be positive")
 

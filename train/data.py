@@ -131,7 +131,7 @@ def attach_target_states(manifest: dict, episodes: list) -> None:
 
 def state_stats(episodes: list, frame: str) -> dict:
     """Normalisation statistics of the states in ``frame``, as the manifest stores them."""
-    x = np.concatenate([episode_states(e, frame) for e in episodes])
+    x = np.concatenate([episode_states(e, frame)[int(e.meta.get("label_from", 0)):] for e in episodes])
     q = lambda p: np.quantile(x, p, axis=0).tolist()
     return {"mean": x.mean(0).tolist(), "std": x.std(0).tolist(), "min": x.min(0).tolist(),
             "max": x.max(0).tolist(), "q01": q(0.01), "q99": q(0.99)}
@@ -215,8 +215,10 @@ class ActionDataset:
         actions = [self.action_norm(e.actions) for e in self.episodes]
         self.lengths = np.array([len(a) for a in actions], np.int64)
         reps = [1] * len(self.lengths) if repeats is None else [int(r) for r in repeats]
+        # an expert correction's frames before ``label_from`` (the flight's start) carry no label
+        first = [int(e.meta.get("label_from", 0)) for e in self.episodes]
         self.index = np.array([(j, k) for j, n in enumerate(self.lengths) for _ in range(reps[j])
-                               for k in range(n)], np.int64)
+                               for k in range(first[j], n)], np.int64)
         self.states = np.concatenate(states).astype(np.float32)
         self.offsets = np.concatenate([[0], np.cumsum(self.lengths)[:-1]]).astype(np.int64)
         # each episode's actions followed by ``horizon`` zero rows, so a chunk is one slice

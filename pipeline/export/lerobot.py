@@ -10,6 +10,8 @@ with pyarrow, pandas and PyAV, following the facts in the project's LEROBOT_V3 n
 - ``meta/episodes/chunk-000/file-000.parquet``: one row per episode with its data and video
   locations, per-episode stats, and FG-EQA's own columns (``episode_id``, ``split``,
   ``environment``, ``scene``, ``target``, ``target_category``, ``perturbed``, ``path_length_m``,
+  ``source`` ("planner", or "aggregated" for an expert correction of a state a policy visited,
+  with its ``round``; its frames before ``label_from`` are the flight's start, not labelled),
   ``qa``: the kept QA pairs as a list of structs).
 - ``meta/tasks.parquet`` (pandas index = task string), ``meta/stats.json``, ``meta/info.json``.
 
@@ -563,6 +565,10 @@ def _write(manifest: dict, mpath: str, episodes: list[dict], root: Path, config:
             for key in ("environment", "scene", "target", "target_category"):
                 row[key] = str(entry.get(key, meta.get(key, "")))
             row["perturbed"] = bool(entry.get("perturbed", False))
+            # "planner" (stage 4), or "aggregated": an expert correction of a state a policy visited
+            row["source"] = str(entry.get("source", "planner"))
+            row["round"] = int(entry.get("round", 0))
+            row["label_from"] = int(entry.get("label_from", 0))
             row["path_length_m"] = float(entry.get("path_length_m", float("nan")))
             row["qa"] = _qa_rows(entry.get("qa") or ep.qa)
             ep_rows.append(row)

@@ -62,6 +62,12 @@ def register(subparsers) -> None:
                         "the numbers are the same for any count")
     p.add_argument("--plots", type=int, default=4, help="items in the trajectory plot (default 4)")
     p.add_argument("--gif", type=int, default=2, help="items in the rollout GIF (default 2; 0 = none)")
+    p.add_argument("--record-states", default="", metavar="FILE",
+                   help="write every flight's visited states (poses, re-plan steps, what a collision hit) to FILE, "
+                        "for the pipeline's expert corrections (spec field aggregate.states; docs/dagger.md)")
+    p.add_argument("--fresh-starts", type=int, default=0, metavar="N",
+                   help="with --record-states: fly each item and seed from N fresh start locations too, recorded in "
+                        "FILE only (the metrics stay those of the recorded starts)")
     p.add_argument("--open-loop", action="store_true",
                    help="no simulator (real flights): compare one CKPT_DIR's chunks with the recorded commands, and "
                         "answer each kept QA on the terminal frame (train/eval/open_loop.py)")
@@ -84,7 +90,8 @@ def run_eval(args) -> int:
     try:
         cfg = EvalConfig(split=args.split, seeds=args.seeds, max_steps=args.max_steps, episodes=args.episodes,
                          qa=args.qa, plot_episodes=max(0, args.plots), gif_episodes=max(0, args.gif),
-                         workers=args.workers)
+                         workers=args.workers, record_states=bool(args.record_states),
+                         fresh_starts=args.fresh_starts)
     except ValueError as e:
         raise UserError(f"--{str(e).split(':')[0].replace('_', '-')}: {str(e).split(': ', 1)[-1]}") from None
     if args.device.startswith("cuda"):
@@ -110,6 +117,13 @@ def run_eval(args) -> int:
     except (EvalError, ManifestError) as e:
         raise UserError(str(e)) from None
     out = write_report(result, args.out)
+    if args.record_states:
+        from pipeline.manifest import load_manifest
+        from pipeline.visited import write_visited
+        path = write_visited(args.record_states, load_manifest(args.run), cfg.split,
+                             {p.name: (p.source[0] if getattr(p, "source", None) else type(p).__name__)
+                              for p in policies}, result.states)
+        print(f"fgeqa eval: {len(result.states)} flights' visited states in {path}")
     print(table1(result.metrics))
     lost = result.metrics["lost"]
     own = ", ".join(f"{n} {what}" for what, n in (

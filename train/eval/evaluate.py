@@ -62,6 +62,8 @@ class EvalConfig:
     plot_episodes: int = 4       # items drawn in the top-down trajectory plots
     gif_episodes: int = 2        # items flown in the rollout GIF (seed 0)
     workers: int = 1             # processes flying scenes in parallel (the numbers do not change)
+    record_states: bool = False  # keep every flight's visited states (``pipeline.visited``)
+    fresh_starts: int = 0        # per item and seed, flights from this many fresh starts too (states only)
 
     def __post_init__(self):
         if self.split not in SPLITS:
@@ -72,6 +74,10 @@ class EvalConfig:
             raise ValueError(f"workers: must be at least 1, got {self.workers}")
         if self.max_steps < 0 or self.episodes < 0:
             raise ValueError("max_steps, episodes: must not be negative")
+        if self.fresh_starts < 0:
+            raise ValueError(f"fresh_starts: must not be negative, got {self.fresh_starts}")
+        if self.fresh_starts and not self.record_states:
+            raise ValueError("fresh_starts: fresh starts are flown only to record their states (record_states)")
         if self.qa not in ("first", "all"):
             raise ValueError(f"qa: must be 'first' or 'all', got {self.qa!r}")
 
@@ -81,11 +87,13 @@ class EvalResult:
     metrics: dict                                   # what metrics.json holds
     plots: list = field(default_factory=list)       # per plotted item: scene footprints, paths
     gif: list = field(default_factory=list)         # per GIF item: {policy: [frames]}
+    states: list = field(default_factory=list)      # with ``record_states``: every flight's visited states
 
 
 def select_items(manifest: dict, cfg: EvalConfig) -> list[tuple[dict, dict]]:
     eps = [e for e in manifest["episodes"] if cfg.split == "all" or e["split"] == cfg.split]
-    eps = [e for e in eps if e.get("qa")]
+    # expert corrections (``source: aggregated``) are training data, not flights to evaluate
+    eps = [e for e in eps if e.get("qa") and e.get("source", "planner") != "aggregated"]
     eps.sort(key=lambda e: e["id"])
     if cfg.episodes:
         eps = eps[: cfg.episodes]
@@ -218,106 +226,30 @@ class SceneResult:
     gifs: list = field(default_factory=list)
     answers_failed: int = 0
     flights: int = 0
+    states: list = field(default_factory=list)          # with ``record_states``: the visited states' flights
 
 
 def fly_scene(ctx: FlightContext, scene_id: str, item_ids: list[int], policies: list[EvalPolicy], answerer,
               tick=lambda: None) -> SceneResult:
     """Fly items ``item_ids`` (all of scene ``scene_id``) with every policy and seed, and answer
     each terminal view; ``tick()`` after each flight."""
-    from annotators.base import View
     from pipeline.world import build_scene, open_world
 
-    m, spec, cfg, camera = ctx.m, ctx.spec, ctx.cfg, ctx.camera
-    plan = ctx.plans[scene_id]
-    own_heads = [p for p in policies if p.answers]
-    seeds = list(range(cfg.seeds))
-    scale = min(1.0, GIF_TILE_PX / camera.width)
-    gif_camera = Camera(max(16, round(camera.width * scale)), max(16, round(camera.height * scale)), camera.fov_deg)
     out = SceneResult(records={p.name: [] for p in policies},
                       t3={p.name: defaultdict(list) for p in policies if not p.blind},
                       t3_cat={p.name: defaultdict(lambda: defaultdict(list)) for p in policies if not p.blind})
     readers: dict[str, ShardReader] = {}
-    scene = build_scene(plan, spec)
+    scene = build_scene(ctx.plans[scene_id], ctx.spec)
     try:
-        with open_world(scene, spec) as world:
+        with open_world(scene, ctx.spec) as world:
             for i in item_ids:
-                ep, qa = ctx.items[i]
-                k = _target_index(ep)
-                if k >= len(scene.targets):
-                    raise EvalError(f"manifest.json: episode {ep['id']}: target {ep['target']!r} not in the scene")
-                target = scene.targets[k]
-                if ep["shard"] not in readers:
-                    readers[ep["shard"]] = ShardReader(resolve(m, ep["shard"]))
-                episode = readers[ep["shard"]].episode(ep["id"])
-                initial_rgb = episode.rgb(0)
-                info = episode_info(ep, episode, scene, target, camera, spec, ctx.fps)
-                max_steps = cfg.max_steps or 3 * info.expert_frames
-                views: dict[tuple, tuple] = {}
-
-                def terminal(pose: Pose):
-                    key = (pose.x, pose.y, pose.z, pose.yaw, pose.pitch)
-                    if key not in views:
-                        views[key] = terminal_view(world, pose, camera, target.id)
-                    return views[key]
-
-                item_paths = {}
-                flown: list[tuple[EvalPolicy, int, object, tuple, str]] = []
-                for policy in policies:
-                    for seed in seeds:
-                        s = flight_seed(seed, ep, qa)
-                        ro = fly(policy, info, qa["question"], world, initial_rgb, s, max_steps)
-                        flown.append((policy, seed, ro, terminal(ro.terminal), collided_with(world, scene, ro, target)))
-                        if seed == 0 and policy.navigates:
-                            item_paths[policy.name] = ro
-                        out.flights += 1
-                        tick()
-
-                # answers: shared answerer (batched per item), own heads, Table 3 panel
-                shared_in = [(None if p.blind else View(rgb=tv[1], pose=ro.terminal, camera=camera,
-                                                        target=target, evidence=tv[2],
-                                                        view_id=f"{ep['id']}/{p.name}/seed{seed}"),
-                              qa["question"]) for p, seed, ro, tv, _ in flown]
-                shared = answerer.answer(shared_in)
-                out.answers_failed += len(getattr(answerer, "failures", ()))
-                blind_answer = answerer.answer([(None, qa["question"])])[0]
-                out.answers_failed += len(getattr(answerer, "failures", ()))
-                own_blind = {h.name: h.answer(None, qa["question"]) for h in own_heads}
-                for (p, seed, ro, tv, hit), ans_shared in zip(flown, shared):
-                    ev = tv[2]
-                    rgb_seen = decode_jpeg(tv[0])
-                    own = p.answer(rgb_seen, qa["question"]) if p.answers else None
-                    rec = {
-                        "episode": ep["id"], "qa": qa["id"], "category": qa["category"],
-                        "question": qa["question"], "reference": qa["answer"], "seed": seed,
-                        **flight_record(ro, ev, qa, info, hit),
-                        "answer": own if p.answers else ans_shared,
-                        "answer_source": "own" if p.answers else ("blind" if p.blind else "shared"),
-                        "answer_shared": ans_shared,
-                    }
-                    out.records[p.name].append(rec)
-                    if p.blind:
-                        continue
-                    answers = {"shared": ans_shared, "blind": blind_answer}
-                    for h in own_heads:
-                        answers[h.name] = own if h is p else h.answer(rgb_seen, qa["question"])
-                        answers[f"{h.name}:blind"] = own_blind[h.name]
-                    for col, a in answers.items():
-                        out.t3[p.name][col].append((qa["question"], qa["answer"], a))
-                        out.t3_cat[p.name][qa["category"]][col].append((qa["question"], qa["answer"], a))
+                item = _open_item(ctx, scene, readers, i)
+                flown, paths = _fly_item(ctx, world, scene, item, policies, out, tick)
+                _answer_item(ctx, item, flown, policies, answerer, out)
                 if i in ctx.plot_ids:
-                    out.plots.append({"episode": ep["id"], "question": qa["question"],
-                                      "target": [float(c) for c in target.centre],
-                                      "footprints": _footprints(scene),
-                                      "expert": np.asarray(episode.states)[:, :3].tolist(),
-                                      "paths": {n: [list(q.position) for q in ro.poses] for n, ro in item_paths.items()},
-                                      "ends": {n: ro.end for n, ro in item_paths.items()}})
+                    out.plots.append(_plot_entry(scene, item, paths))
                 if i in ctx.gif_ids:
-                    frames = {}
-                    stride = max(1, math.ceil(max(len(ro.poses) for ro in item_paths.values()) / GIF_FRAMES))
-                    for n, ro in item_paths.items():
-                        poses = ro.poses[::stride] + ([ro.poses[-1]] if (len(ro.poses) - 1) % stride else [])
-                        frames[n] = [world.render(q, gif_camera).rgb for q in poses]
-                    out.gifs.append({"episode": ep["id"], "question": qa["question"], "frames": frames})
+                    out.gifs.append(_gif_entry(ctx, world, item, paths))
     finally:
         for r in readers.values():
             r.close()
@@ -325,6 +257,146 @@ def fly_scene(ctx: FlightContext, scene_id: str, item_ids: list[int], policies: 
     out.t3 = {n: dict(cols) for n, cols in out.t3.items()}
     out.t3_cat = {n: {c: dict(cols) for c, cols in cats.items()} for n, cats in out.t3_cat.items()}
     return out
+
+
+@dataclass
+class Item:
+    """One item being flown: its manifest episode and QA, the target, the recording and the
+    terminal views rendered so far (one per distinct terminal pose)."""
+    ep: dict
+    qa: dict
+    target: object
+    episode: object
+    info: EpisodeInfo
+    max_steps: int
+    world: object = None
+    views: dict = field(default_factory=dict)
+
+    def terminal(self, pose: Pose, camera: Camera):
+        key = (pose.x, pose.y, pose.z, pose.yaw, pose.pitch)
+        if key not in self.views:
+            self.views[key] = terminal_view(self.world, pose, camera, self.target.id)
+        return self.views[key]
+
+
+def _open_item(ctx: FlightContext, scene, readers: dict, i: int) -> Item:
+    ep, qa = ctx.items[i]
+    k = _target_index(ep)
+    if k >= len(scene.targets):
+        raise EvalError(f"manifest.json: episode {ep['id']}: target {ep['target']!r} not in the scene")
+    target = scene.targets[k]
+    if ep["shard"] not in readers:
+        readers[ep["shard"]] = ShardReader(resolve(ctx.m, ep["shard"]))
+    episode = readers[ep["shard"]].episode(ep["id"])
+    info = episode_info(ep, episode, scene, target, ctx.camera, ctx.spec, ctx.fps)
+    return Item(ep, qa, target, episode, info, ctx.cfg.max_steps or 3 * info.expert_frames)
+
+
+def fresh_start(world, spec, target, info: EpisodeInfo, seed: int) -> EpisodeInfo | None:
+    """``info`` from a fresh start: a new phase-1 start location of the target (drawn as the
+    pipeline draws its starts, seeded by ``seed``, with a line of sight to it) and one of the
+    spec's yaw offsets; None where no free start is found."""
+    import dataclasses
+
+    from pipeline.stages.initial_views import start_positions, view_poses
+    one = dataclasses.replace(spec, starts=dataclasses.replace(spec.starts, per_target=1, line_of_sight=True))
+    rng = np.random.default_rng(seed)
+    starts = start_positions(world, target, one, rng)
+    if not starts:
+        return None
+    poses = view_poses(starts[0], target, one)
+    _off, pose = poses[int(rng.integers(len(poses)))]
+    return dataclasses.replace(info, start=pose)
+
+
+def _fly_item(ctx: FlightContext, world, scene, item: Item, policies, out: SceneResult, tick):
+    """Every policy and seed flies the item (and, with ``fresh_starts``, that many fresh starts
+    more, kept for the states file only); the flights to answer, and seed 0's paths to draw."""
+    from pipeline.visited import flight_entry
+    from .rollout import observe
+    cfg, camera, ep, qa = ctx.cfg, ctx.camera, item.ep, item.qa
+    item.world = world
+    initial_rgb = item.episode.rgb(0)
+    flown, paths = [], {}
+    for policy in policies:
+        for seed in range(cfg.seeds):
+            s = flight_seed(seed, ep, qa)
+            ro = fly(policy, item.info, qa["question"], world, initial_rgb, s, item.max_steps)
+            hit = collided_with(world, scene, ro, item.target)
+            flown.append((policy, seed, ro, item.terminal(ro.terminal, camera), hit))
+            if seed == 0 and policy.navigates:
+                paths[policy.name] = ro
+            if cfg.record_states and policy.navigates:
+                out.states.append(flight_entry(policy.name, ep, qa, seed, "recorded", ro, hit))
+            out.flights += 1
+            tick()
+            for k in range(cfg.fresh_starts if policy.navigates else 0):
+                fs = derive_seed(s, "fresh-start", k)
+                info = fresh_start(world, ctx.spec, item.target, item.info, fs)
+                if info is None:
+                    continue
+                start_rgb = observe(world.render(info.start, camera).rgb)
+                fro = fly(policy, info, qa["question"], world, start_rgb, fs & 0x7FFF_FFFF, item.max_steps)
+                out.states.append(flight_entry(policy.name, ep, qa, seed, "fresh", fro,
+                                               collided_with(world, scene, fro, item.target)))
+    return flown, paths
+
+
+def _answer_item(ctx: FlightContext, item: Item, flown: list, policies, answerer, out: SceneResult) -> None:
+    """The shared answerer (batched per item), the own heads and Table 3's panel on each flight's
+    terminal view; the flight records into ``out``."""
+    from annotators.base import View
+    camera, ep, qa, target = ctx.camera, item.ep, item.qa, item.target
+    own_heads = [p for p in policies if p.answers]
+    shared_in = [(None if p.blind else View(rgb=tv[1], pose=ro.terminal, camera=camera, target=target,
+                                            evidence=tv[2], view_id=f"{ep['id']}/{p.name}/seed{seed}"),
+                  qa["question"]) for p, seed, ro, tv, _ in flown]
+    shared = answerer.answer(shared_in)
+    out.answers_failed += len(getattr(answerer, "failures", ()))
+    blind_answer = answerer.answer([(None, qa["question"])])[0]
+    out.answers_failed += len(getattr(answerer, "failures", ()))
+    own_blind = {h.name: h.answer(None, qa["question"]) for h in own_heads}
+    for (p, seed, ro, tv, hit), ans_shared in zip(flown, shared):
+        rgb_seen = decode_jpeg(tv[0])
+        own = p.answer(rgb_seen, qa["question"]) if p.answers else None
+        out.records[p.name].append({
+            "episode": ep["id"], "qa": qa["id"], "category": qa["category"],
+            "question": qa["question"], "reference": qa["answer"], "seed": seed,
+            **flight_record(ro, tv[2], qa, item.info, hit),
+            "answer": own if p.answers else ans_shared,
+            "answer_source": "own" if p.answers else ("blind" if p.blind else "shared"),
+            "answer_shared": ans_shared,
+        })
+        if p.blind:
+            continue
+        answers = {"shared": ans_shared, "blind": blind_answer}
+        for h in own_heads:
+            answers[h.name] = own if h is p else h.answer(rgb_seen, qa["question"])
+            answers[f"{h.name}:blind"] = own_blind[h.name]
+        for col, a in answers.items():
+            out.t3[p.name][col].append((qa["question"], qa["answer"], a))
+            out.t3_cat[p.name][qa["category"]][col].append((qa["question"], qa["answer"], a))
+
+
+def _plot_entry(scene, item: Item, paths: dict) -> dict:
+    return {"episode": item.ep["id"], "question": item.qa["question"],
+            "target": [float(c) for c in item.target.centre],
+            "footprints": _footprints(scene),
+            "expert": np.asarray(item.episode.states)[:, :3].tolist(),
+            "paths": {n: [list(q.position) for q in ro.poses] for n, ro in paths.items()},
+            "ends": {n: ro.end for n, ro in paths.items()}}
+
+
+def _gif_entry(ctx: FlightContext, world, item: Item, paths: dict) -> dict:
+    camera = ctx.camera
+    scale = min(1.0, GIF_TILE_PX / camera.width)
+    gif_camera = Camera(max(16, round(camera.width * scale)), max(16, round(camera.height * scale)), camera.fov_deg)
+    frames = {}
+    stride = max(1, math.ceil(max(len(ro.poses) for ro in paths.values()) / GIF_FRAMES))
+    for n, ro in paths.items():
+        poses = ro.poses[::stride] + ([ro.poses[-1]] if (len(ro.poses) - 1) % stride else [])
+        frames[n] = [world.render(q, gif_camera).rgb for q in poses]
+    return {"episode": item.ep["id"], "question": item.qa["question"], "frames": frames}
 
 
 # -- flights in worker processes: each loads the policies again from their --policy text ---------
@@ -390,7 +462,6 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
               opened: list) -> EvalResult:
     import annotators
     from pipeline.errors import manifest_failures
-    from tqdm import tqdm
 
     names = [p.name for p in policies]
     dup = [n for n, c in Counter(names).items() if c > 1]
@@ -402,61 +473,88 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
     if not items:
         raise EvalError(f"{Path(m['_root']) / 'manifest.json'}: no episodes with QA in split {cfg.split!r}")
     camera = spec.camera.camera()
-    fps = float(m.get("fps", spec.output.fps))
     cache = Path(m["_root"]) / "cache" / "vlm.sqlite"
     answerer = annotators.build("answerer", spec.annotators.answerer, cache)
     opened.append(answerer)
     panel = annotators.build_panel(spec.annotators.judges, cache)
     opened.append(panel)
-    plans = {p.id: p for p in spec.scene_plans()}
-    own_heads = [p for p in policies if p.answers]
-    seeds = list(range(cfg.seeds))
-
-    ctx = FlightContext(m=m, spec=spec, cfg=cfg, items=items, camera=camera, fps=fps, plans=plans,
+    ctx = FlightContext(m=m, spec=spec, cfg=cfg, items=items, camera=camera, fps=float(m.get("fps", spec.output.fps)),
+                        plans={p.id: p for p in spec.scene_plans()},
                         plot_ids=frozenset(_spread(items, cfg.plot_episodes)),
                         gif_ids=frozenset(_spread(items, cfg.gif_episodes)))
+    merged = _fly_all(ctx, policies, answerer, progress)
+    scored = _judge(merged.records, merged.t3, panel)
+    seeds = list(range(cfg.seeds))
+    out_policies = {p.name: _policy_entry(p, merged.records[p.name], scored, seeds) for p in policies}
+    answerer_label = spec.annotators.answerer.label
+    result = {
+        "format": FORMAT, "run": m.get("name", ""), "spec_hash": m.get("spec_hash", ""),
+        "split": cfg.split, "seeds": seeds, "qa": cfg.qa,
+        "max_steps": cfg.max_steps or "3x expert frames", "items": len(items),
+        "episodes": len({e["id"] for e, _ in items}),
+        "answerer": answerer_label, "judges": [j.name for j in panel.judges],
+        "stop_threshold": STOP_THRESHOLD,
+        "policies": out_policies,
+        "terminal_view_answerability": _t3_table(merged, scored, [p for p in policies if p.answers], answerer_label),
+        # work that failed and counts against the figures: a rerun retries it (replies that
+        # succeeded come from the cache), and ``fgeqa eval`` exits non-zero while any is left
+        "lost": {"answers_failed": merged.answers_failed,
+                 # distinct answers judged: those no quorum of the panel scored, and those some judge failed on
+                 "unscored_answers": sum(not ps.scored for ps in scored.values()),
+                 "panel_incomplete_answers": sum(bool(ps.incomplete) for ps in scored.values()),
+                 "run_failed_items": manifest_failures(m)},
+    }
+    agreement = panel.agreement(list(scored.values()))
+    if agreement:
+        result["judge_agreement"] = _round_tree(agreement)
+    return EvalResult(metrics=result, plots=merged.plots, gif=merged.gifs, states=merged.states)
+
+
+def _fly_all(ctx: FlightContext, policies: list[EvalPolicy], answerer, progress: bool) -> SceneResult:
+    """Every scene's flights (in worker processes with ``workers`` > 1), merged in item order,
+    whatever the workers: the same bytes out."""
+    import torch
+    from tqdm import tqdm
     by_scene: dict[str, list[int]] = defaultdict(list)
-    for i, (ep, _qa) in enumerate(items):
+    for i, (ep, _qa) in enumerate(ctx.items):
         by_scene[ep["scene"]].append(i)
-    unknown = [s for s in sorted(by_scene) if s not in plans]
+    unknown = [s for s in sorted(by_scene) if s not in ctx.plans]
     if unknown:
         raise EvalError(f"manifest.json: scene {unknown[0]!r} is not in the run's spec")
-
-    records: dict[str, list[dict]] = {p.name: [] for p in policies}
-    # Table 3: for each view source, answers of each answerer on the same frozen terminal views
-    t3: dict[str, dict[str, list[tuple]]] = {p.name: defaultdict(list) for p in policies if not p.blind}
-    # the same, per question category: {view source: {category: {answerer: [triples]}}}
-    t3_cat: dict[str, dict] = {p.name: defaultdict(lambda: defaultdict(list)) for p in policies if not p.blind}
-    plots, gifs = [], []
-    answers_failed = 0       # shared answerer requests that failed (a VLM that was down): answered ""
-    bar = tqdm(total=len(items) * len(policies) * len(seeds), desc="eval", unit="flight", disable=not progress)
-    import torch
+    merged = SceneResult(records={p.name: [] for p in policies},
+                         t3={p.name: defaultdict(list) for p in policies if not p.blind},
+                         t3_cat={p.name: defaultdict(lambda: defaultdict(list)) for p in policies if not p.blind})
+    bar = tqdm(total=len(ctx.items) * len(policies) * ctx.cfg.seeds, desc="eval", unit="flight", disable=not progress)
     threads = torch.get_num_threads()
     torch.set_num_threads(FLIGHT_THREADS)
     try:
-        jobs = scene_jobs(by_scene, cfg.workers)
-        if cfg.workers > 1 and len(jobs) > 1:
+        jobs = scene_jobs(by_scene, ctx.cfg.workers)
+        if ctx.cfg.workers > 1 and len(jobs) > 1:
             done = _fly_in_workers(policies, ctx, jobs, bar)
         else:
             done = (fly_scene(ctx, scene_id, ids, policies, answerer, lambda: bar.update(1)) for scene_id, ids in jobs)
-        for res in done:     # in item order, whatever the workers: the same bytes out
+        for res in done:
             for name, recs in res.records.items():
-                records[name].extend(recs)
+                merged.records[name].extend(recs)
             for name, cols in res.t3.items():
                 for col, lst in cols.items():
-                    t3[name][col].extend(lst)
+                    merged.t3[name][col].extend(lst)
             for name, cats in res.t3_cat.items():
                 for cat, cols in cats.items():
                     for col, lst in cols.items():
-                        t3_cat[name][cat][col].extend(lst)
-            plots += res.plots
-            gifs += res.gifs
-            answers_failed += res.answers_failed
+                        merged.t3_cat[name][cat][col].extend(lst)
+            merged.plots += res.plots
+            merged.gifs += res.gifs
+            merged.states += res.states
+            merged.answers_failed += res.answers_failed
     finally:
         torch.set_num_threads(threads)
         bar.close()
+    return merged
 
-    # -- judging: every distinct (question, reference, answer) once -------------------------------
+
+def _judge(records: dict, t3: dict, panel) -> dict:
+    """The panel's score of every distinct (question, reference, answer) triple, each once."""
     triples = set()
     for recs in records.values():
         for r in recs:
@@ -466,43 +564,53 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
         for lst in row.values():
             triples.update(lst)
     order = sorted(triples)
-    scored = dict(zip(order, panel.score(order))) if order else {}
+    return dict(zip(order, panel.score(order))) if order else {}
 
-    out_policies = {}
-    for p in policies:
-        recs = records[p.name]
-        for r in recs:
-            ps = scored[(r["question"], r["reference"], r["answer"])]
-            r["score"], r["scores"], r["correct"] = _r(ps.value), list(ps.scores), bool(ps.correct)
-            r["scored"], r["panel_incomplete"] = ps.scored, ps.incomplete
-            r["success"] = bool(r["detected"] and r["correct"])
-            sh = scored[(r["question"], r["reference"], r["answer_shared"])]
-            r["score_shared"], r["correct_shared"] = _r(sh.value), bool(sh.correct)
-            r["scored_shared"], r["panel_incomplete_shared"] = sh.scored, sh.incomplete
-        per_seed = [metrics.summarize([r for r in recs if r["seed"] == s], p.navigates) for s in seeds]
-        entry = {"type": _policy_type(p), "navigates": p.navigates, "answers": "own" if p.answers else
-                 ("blind" if p.blind else "shared"),
-                 "per_seed": [{k: _r(v) if isinstance(v, float) else v for k, v in s.items()} for s in per_seed],
-                 "summary": _round_tree(metrics.aggregate(per_seed)),
-                 "per_category": _round_tree(metrics.per_category(recs)),
-                 "end_reasons": dict(sorted(Counter(r["end"] for r in recs).items())),
-                 "collided_with": dict(sorted(Counter(r["collided_with"] for r in recs if r["collided"]).items())),
-                 "episodes": recs}
-        if p.answers:
-            alt = [dict(r, score=r["score_shared"], correct=r["correct_shared"], scored=r["scored_shared"],
-                        panel_incomplete=r["panel_incomplete_shared"]) for r in recs]
-            alt_seed = [metrics.summarize([r for r in alt if r["seed"] == s], p.navigates) for s in seeds]
-            entry["shared_answerer"] = {"per_seed": [{k: _r(v) if isinstance(v, float) else v for k, v in s.items()}
-                                                     for s in alt_seed],
-                                        "summary": _round_tree(metrics.aggregate(alt_seed))}
-        out_policies[p.name] = entry
 
-    answerer_label = spec.annotators.answerer.label
+def _policy_entry(p: EvalPolicy, recs: list[dict], scored: dict, seeds: list[int]) -> dict:
+    """A policy's scored flights, per-seed and aggregated metrics (and, for a policy with its own
+    answer head, the same with the shared answerer's answers)."""
+    for r in recs:
+        ps = scored[(r["question"], r["reference"], r["answer"])]
+        r["score"], r["scores"], r["correct"] = _r(ps.value), list(ps.scores), bool(ps.correct)
+        r["scored"], r["panel_incomplete"] = ps.scored, ps.incomplete
+        r["success"] = bool(r["detected"] and r["correct"])
+        sh = scored[(r["question"], r["reference"], r["answer_shared"])]
+        r["score_shared"], r["correct_shared"] = _r(sh.value), bool(sh.correct)
+        r["scored_shared"], r["panel_incomplete_shared"] = sh.scored, sh.incomplete
+
+    def per_seed(rs):
+        return [metrics.summarize([r for r in rs if r["seed"] == s], p.navigates) for s in seeds]
+
+    def rounded(ss):
+        return [{k: _r(v) if isinstance(v, float) else v for k, v in s.items()} for s in ss]
+
+    ps_ = per_seed(recs)
+    entry = {"type": _policy_type(p), "navigates": p.navigates, "answers": "own" if p.answers else
+             ("blind" if p.blind else "shared"),
+             "per_seed": rounded(ps_),
+             "summary": _round_tree(metrics.aggregate(ps_)),
+             "per_category": _round_tree(metrics.per_category(recs)),
+             "end_reasons": dict(sorted(Counter(r["end"] for r in recs).items())),
+             "collided_with": dict(sorted(Counter(r["collided_with"] for r in recs if r["collided"]).items())),
+             "episodes": recs}
+    if p.answers:
+        alt = [dict(r, score=r["score_shared"], correct=r["correct_shared"], scored=r["scored_shared"],
+                    panel_incomplete=r["panel_incomplete_shared"]) for r in recs]
+        alt_seed = per_seed(alt)
+        entry["shared_answerer"] = {"per_seed": rounded(alt_seed), "summary": _round_tree(metrics.aggregate(alt_seed))}
+    return entry
+
+
+def _t3_table(merged: SceneResult, scored: dict, own_heads: list, answerer_label: str) -> dict:
+    """Table 3: for each view source, the answers of each answerer on the same frozen terminal
+    views, overall and per question category."""
     t3_out = {"answerers": ["shared", "blind"] + [c for h in own_heads for c in (h.name, f"{h.name}:blind")],
               "answerer_labels": {"shared": answerer_label, "blind": f"{answerer_label}, no image",
                                   **{h.name: f"{h.name} (own head)" for h in own_heads},
                                   **{f"{h.name}:blind": f"{h.name} (own head), no image" for h in own_heads}},
               "rows": {}}
+
     def t3_cols(row):
         cols = {a: metrics.answer_summary([scored[t] for t in lst]) for a, lst in row.items()}
         seeing = [c for a, c in cols.items() if a != "blind" and not a.endswith(":blind") and c["qas"] is not None]
@@ -510,32 +618,11 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
                         "qac": sum(c["qac"] for c in seeing) / len(seeing) if seeing else None}
         return _round_tree(cols)
 
-    for src, row in t3.items():
+    for src, row in merged.t3.items():
         t3_out["rows"][src] = t3_cols(row)
     t3_out["by_category"] = {src: {cat: t3_cols(row) for cat, row in sorted(cats.items())}
-                             for src, cats in t3_cat.items()}
-
-    result = {
-        "format": FORMAT, "run": m.get("name", ""), "spec_hash": m.get("spec_hash", ""),
-        "split": cfg.split, "seeds": seeds, "qa": cfg.qa,
-        "max_steps": cfg.max_steps or "3x expert frames", "items": len(items),
-        "episodes": len({e["id"] for e, _ in items}),
-        "answerer": answerer_label, "judges": [j.name for j in panel.judges],
-        "stop_threshold": STOP_THRESHOLD,
-        "policies": out_policies,
-        "terminal_view_answerability": t3_out,
-        # work that failed and counts against the figures: a rerun retries it (replies that
-        # succeeded come from the cache), and ``fgeqa eval`` exits non-zero while any is left
-        "lost": {"answers_failed": answers_failed,
-                 # distinct answers judged: those no quorum of the panel scored, and those some judge failed on
-                 "unscored_answers": sum(not ps.scored for ps in scored.values()),
-                 "panel_incomplete_answers": sum(bool(ps.incomplete) for ps in scored.values()),
-                 "run_failed_items": manifest_failures(m)},
-    }
-    agreement = panel.agreement(list(scored.values()))
-    if agreement:
-        result["judge_agreement"] = _round_tree(agreement)
-    return EvalResult(metrics=result, plots=plots, gif=gifs)
+                             for src, cats in merged.t3_cat.items()}
+    return t3_out
 
 
 def _round_tree(x, nd=4):

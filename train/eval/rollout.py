@@ -27,7 +27,7 @@ over openpi's websocket protocol and pass ``--policy NAME=ws://HOST:PORT`` (``tr
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -112,6 +112,7 @@ class Rollout:
     renders: int = 0             # views rendered for the policy
     chunks: int = 0
     blocked: Pose | None = None  # after a collision: the pose the colliding command was flying to
+    chunk_starts: list[int] = field(default_factory=list)   # the steps at which the policy re-planned
 
     @property
     def terminal(self) -> Pose:
@@ -232,6 +233,7 @@ def fly(policy: EvalPolicy, episode: EpisodeInfo, question: str, world, initial_
     policy.reset(episode, question, seed)
     flight = Flight(episode, question, world, initial_rgb, seed, max_steps)
     while not flight.done:
+        flight.rollout.chunk_starts.append(flight.rollout.steps)
         chunk = policy.act(flight.observation(policy.needs_image))
         flight.rollout.chunks += 1
         stops = np.asarray(chunk.get("stop", []), dtype=np.float64).reshape(-1)
