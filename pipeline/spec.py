@@ -519,8 +519,9 @@ def schema_markdown() -> str:
              "stages in well under a minute), `paper_scale.yaml` (about 40K trajectories with the paper's "
              "flight lengths, its starts farther out than the default's; a cluster job: `fgeqa plan` it first), `plan_check.yaml` (the small spec the plan is checked against) and `paper_check.yaml` "
              "(paper_scale's starts on nine scenes, run for real to check its flight lengths); `learn.yaml` "
-             "(the learning curve's: many targets, few episodes each) and its `learn_*.yaml` variants, each "
-             "of which extends it or another variant and states only what it changes.",
+             "(the learning curve's: many targets, few episodes each). `experiments/` holds the closed-loop "
+             "study's variants of it (`experiments/learn_*.yaml`, measured in docs/experiments/closed_loop.md), "
+             "each of which extends it or another variant and states only what it changes.",
              "",
              "`extends: FILE` (a path relative to the spec's folder) begins a spec from another's fields: "
              "the file's own fields replace them, mappings merged key by key, lists and values whole. The run "

@@ -4,8 +4,11 @@
 # the pixel rule's 9 (the car's and the truck's plates stay legible); a road sign's plate, legible
 # only within 0.98 m, can no longer be flown to, and its other evidence is. The own-target
 # collisions of learn.yaml's largest models are nearly all against plates, whose endpoints left
-# 0.3 m to spare. The README's curve section measures it at the largest size.
-extends: learn.yaml
+# 0.3 m to spare. docs/experiments/closed_loop.md measures it at the largest size.
+extends: ../learn.yaml
 name: learn_standoff
 endpoints:
   clearance_m: 0.5  # the only difference from learn.yaml
+generic_vqa:  # learn.yaml's mix-in, its paths written from this folder (a spec's paths are relative to its own file)
+  json: ../../annotators/fixtures/llava_mini/llava_instruct_mini.json
+  images: ../../annotators/fixtures/llava_mini/images

@@ -3,8 +3,8 @@
 # first 40 scenes of each environment are learn.yaml's. It extends the learning curve past
 # learn.yaml's largest size, where the unseen-target collisions left are route choices round
 # obstacles the policy has not met. It builds past the hour on 2 cores (`fgeqa plan` gives its
-# cost), so it is a variant, not the curve's spec. The README's curve section measures it.
-extends: learn.yaml
+# cost), so it is a variant, not the curve's spec. docs/experiments/closed_loop.md measures it.
+extends: ../learn.yaml
 name: learn_wide
 environments:
   - {name: urban_block,         scenes: 80, targets_per_scene: 1}
@@ -16,3 +16,6 @@ environments:
   - {name: beach,               scenes: 80, targets_per_scene: 1}
   - {name: snow_field,          scenes: 80, targets_per_scene: 1}
   - {name: informal_settlement, scenes: 80, targets_per_scene: 1}
+generic_vqa:  # learn.yaml's mix-in, its paths written from this folder (a spec's paths are relative to its own file)
+  json: ../../annotators/fixtures/llava_mini/llava_instruct_mini.json
+  images: ../../annotators/fixtures/llava_mini/images
