@@ -134,9 +134,9 @@ def test_sight_lines_predict_the_starts_that_see_their_target():
     assert starts and all(sees(world, p, target) for p in starts)
 
 
-@pytest.mark.parametrize("name", sorted(p.name for p in (ROOT / "manifests").glob("*.yaml")))
+@pytest.mark.parametrize("name", sorted(str(p.relative_to(ROOT / "manifests")) for p in (ROOT / "manifests").rglob("*.yaml")))
 def test_every_shipped_spec_loads(name):
-    """Each spec in manifests/ passes the same checks ``fgeqa run`` makes before writing anything,
+    """Each spec in manifests/ (experiments/ included) passes the same checks ``fgeqa run`` makes before writing anything,
     and is named after its file (the name is the run folder's default, runs/<name>)."""
     from pipeline.spec import load_spec
     assert load_spec(ROOT / "manifests" / name).name == Path(name).stem
