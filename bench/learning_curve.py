@@ -138,8 +138,8 @@ def main(argv=None) -> int:
     ap.add_argument("--config", default=str(REFERENCE), help="the training config (default the reference recipe)")
     ap.add_argument("--shares", default="0.25,0.5,1", help="shares of the training targets (default 0.25,0.5,1)")
     ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--plot", help="where the plot goes (default OUT/curve.png; the README's curve is "
-                                    "docs/learning_curve.png)")
+    ap.add_argument("--plot", help="where the plot goes (default OUT/curve.png; the study's curve, "
+                                    "docs/experiments/closed_loop.md, is docs/learning_curve.png)")
     ap.add_argument("--workers", type=int, default=1, help="evaluation processes (fgeqa eval --workers)")
     ap.add_argument("--sampled", action="store_true",
                     help="also fly each share from Gaussian noise (@noise_scale=1), beside the config's inference")

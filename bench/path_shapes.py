@@ -8,7 +8,7 @@ has flown. Each drifted copy here carries a position error that grows linearly a
 to N(0, 1 m) across and N(0, 0.5 m) up, and a turn about the target's vertical axis that grows to
 N(0, 10 deg); its first swept-capsule collision is counted by what it touches (an obstacle by its
 kind, the flight's own target, the ground). The same draws fall on every shape, so the shapes
-differ only in the path. This is a proxy for the closed loop, which the README measures; it is
+differ only in the path. This is a proxy for the closed loop, which docs/experiments/closed_loop.md measures; it is
 cheap (geometry only, nothing rendered), so a shape can be judged before a run is rebuilt with it.
 
 Shapes: ``linear`` (``trajectory.altitude: linear``, the default), ``held`` (``held``), held

@@ -1,7 +1,7 @@
 """A lerobot-train checkpoint flown closed-loop: export the smoke run, train ACT a few steps with
 LeRobot's own ``lerobot-train`` on the CPU, serve it (``train.serving.lerobot_server``), and
 ``fgeqa eval --policy act=ws://...``. Needs a Python with lerobot 0.4 in ``$FGEQA_LEROBOT_PYTHON``
-(a venv of its own: lerobot pins torch < 2.11; README, "Your policy in the loop")."""
+(a venv of its own: lerobot pins torch < 2.11; docs/policy.md, "LeRobot checkpoints")."""
 import json
 import os
 import subprocess

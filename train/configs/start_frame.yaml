@@ -1,4 +1,4 @@
-# The previous reference recipe (README, "Closed loop", the `ref` rows of the ablation): the compact
+# The previous reference recipe (docs/experiments/closed_loop.md, the `ref` rows of the ablation): the compact
 # model with its state in the frame of the episode's start pose (so a flight looks the same
 # wherever its scene lies and whichever way its start faces), four flow-matching draws per sample
 # sharing one prefix pass, and a longer stage 1.
