@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .run_folder import ENDPOINTS, INITIAL_VIEWS, QA, STAGE_FOLDERS, TRAJECTORIES, VISIBILITY
+from .run_folder import AGGREGATE, ENDPOINTS, INITIAL_VIEWS, QA, STAGE_FOLDERS, TRAJECTORIES, VISIBILITY
 
 COSTS_PATH = Path(__file__).with_name("costs.json")
 SAMPLE_SCENES = 4           # scenes per environment planned in full
@@ -176,7 +176,7 @@ class Costs:
 
 # What each stage's cost is counted in: rendered frames, views annotated, episodes annotated.
 COST_UNITS = {INITIAL_VIEWS: "frames", VISIBILITY: "views", ENDPOINTS: "frames", TRAJECTORIES: "frames",
-              QA: "episodes", "publish": "published frames"}
+              QA: "episodes", AGGREGATE: "frames, at most", "publish": "published frames"}
 
 
 # Stages whose units open the scene's World (build it and load it into the renderer); the others
@@ -282,6 +282,7 @@ class EnvPlan:
     frames: float = 0.0             # stage 4
     published: float = 0.0          # episodes
     published_frames: float = 0.0
+    aggregate_frames: float = 0.0   # expert corrections (``aggregate.states``), at most
     length_m: float = 0.0           # published episodes x their mean path length (m), summed
     core_s: dict = field(default_factory=dict)      # stage -> core-seconds
     bytes: dict = field(default_factory=dict)       # stage folder or "shards" -> bytes
@@ -329,7 +330,7 @@ class Plan:
                  TRAJECTORIES: by.get(TRAJECTORIES, 0)}
         bps = self.costs.driver_write_bytes_per_s or math.inf
         wall = 0.0
-        for stage in STAGE_FOLDERS:
+        for stage in (*STAGE_FOLDERS, AGGREGATE):
             wall += max(cs.get(stage, 0.0) / max(1, cores), moved.get(stage, 0.0) / bps)
         return wall + cs.get("publish", 0.0)
 
@@ -348,6 +349,7 @@ def plan_spec(spec, costs: Costs, sample: int = SAMPLE_SCENES, pairs: int = PAIR
     scale = (spec.camera.width * spec.camera.height) / float(costs.camera[0] * costs.camera[1])
     k = spec.endpoints.max_per_target
     share = spec.perturbation.share
+    flights_by_env = aggregate_flights(spec) if spec.aggregate.states else {}
     envs = []
     for env, (n_scenes, n_surveyed, targets) in survey(spec, sample, pairs).items():
         e = EnvPlan(env, n_scenes, n_surveyed)
@@ -383,8 +385,37 @@ def plan_spec(spec, costs: Costs, sample: int = SAMPLE_SCENES, pairs: int = PAIR
         e.bytes = {INITIAL_VIEWS: e.views * b[INITIAL_VIEWS] * scale, ENDPOINTS: e.candidates * b[ENDPOINTS] * scale,
                    TRAJECTORIES: e.frames * b[TRAJECTORIES] * scale, "records": e.targets * b["records"],
                    "shards": e.published_frames * b["shards"] * scale}
+        if spec.aggregate.states:
+            _price_aggregate(e, spec, flights_by_env.get(env, []), sec(TRAJECTORIES), b[TRAJECTORIES] * scale, b["shards"] * scale)
         envs.append(e)
     return Plan(spec.name, envs, costs, scale, sample, share)
+
+
+def aggregate_flights(spec) -> dict[str, list]:
+    """The recorded flights of the spec's ``aggregate.states`` files, by environment."""
+    from .visited import read_visited
+    env_of = {p.id: p.environment for p in spec.scene_plans()}
+    out: dict[str, list] = {}
+    for f in spec.aggregate.states:
+        for v in read_visited(Path(spec.base_dir) / f):
+            out.setdefault(env_of.get(v.target.split("/")[0], ""), []).append(v)
+    return out
+
+
+def _price_aggregate(e: EnvPlan, spec, flights: list, frame_s: float, frame_bytes: float, shard_bytes: float) -> None:
+    """The expert corrections' frames at most (``pipeline.stages.aggregate``): every candidate
+    state of every flight corrected for ``horizon_s``, capped by ``max_frames_share`` of the
+    environment's stage-4 frames a round; priced as stage 4's frames."""
+    a = spec.aggregate
+    stride = max(1, int(round(a.every_s * spec.output.fps)))
+    per = (a.horizon_s * spec.output.fps + 2) if a.horizon_s > 0 else (e.frames / e.trajectories if e.trajectories else 0)
+    rounds = len(a.states)
+    wanted = sum((len(range(0, len(f.poses) - 1, stride)) + f.collided) * per for f in flights)
+    e.aggregate_frames = min(wanted, a.max_frames_share * e.frames * rounds)
+    e.core_s[AGGREGATE] = e.aggregate_frames * frame_s
+    e.bytes[AGGREGATE] = e.aggregate_frames * frame_bytes
+    e.bytes["shards"] += e.aggregate_frames * shard_bytes
+    e.published_frames += e.aggregate_frames
 
 
 # -- printing --------------------------------------------------------------------------------------
@@ -435,11 +466,12 @@ def render_plan(plan: Plan, cores=DEFAULT_CORES, source: str = "") -> str:
                   + (f"; scaled x{plan.scale:.2f} by pixel count" if abs(plan.scale - 1) > 1e-9 else "") + ").", "",
               "| stage | counted in | items | core-hours |", "| --- | --- | ---: | ---: |"]
     items = {INITIAL_VIEWS: plan.total("views"), VISIBILITY: plan.total("views"), ENDPOINTS: plan.total("candidates"),
-             TRAJECTORIES: plan.total("frames"), QA: plan.total("trajectories"), "publish": plan.total("published_frames")}
-    for st in (*STAGE_FOLDERS, "publish"):
+             TRAJECTORIES: plan.total("frames"), QA: plan.total("trajectories"), AGGREGATE: plan.total("aggregate_frames"),
+             "publish": plan.total("published_frames")}
+    for st in (*STAGE_FOLDERS, *((AGGREGATE,) if AGGREGATE in cs else ()), "publish"):
         lines.append(f"| {st} | {COST_UNITS[st]} | {_n(items[st])} | {cs.get(st, 0) / 3600:.2f} |")
     lines += [f"| **all** | | | **{plan.core_hours():.1f}** |", "",
-              f"Disk: stage folders {_size(by[INITIAL_VIEWS] + by[ENDPOINTS] + by[TRAJECTORIES] + by['records'])} "
+              f"Disk: stage folders {_size(by[INITIAL_VIEWS] + by[ENDPOINTS] + by[TRAJECTORIES] + by['records'] + by.get(AGGREGATE, 0))} "
               f"(stage 4's episode MCAPs {_size(by[TRAJECTORIES])}), published shards {_size(by['shards'])}; "
               f"in all **{_size(sum(by.values()))}**.", "",
               "| cores | wall time |", "| ---: | ---: |"]

@@ -15,6 +15,7 @@ says ``source: aggregated``, the round (the states file's place in the list) and
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import time
@@ -27,7 +28,7 @@ from ..files import sha256_file
 from ..geometry import Pose, encode_action, wrap_angle
 from ..run_folder import AGGREGATE, ENDPOINTS, QA, TRAJECTORIES
 from ..shards import Episode, ShardReader, ShardWriter
-from ..stage import WORLD_CODE, Stage
+from ..stage import CODE_VERSION, WORLD_CODE, Stage, source_digest
 from ..views import pose_from_list
 from ..visited import read_visited
 from ..world import WORLD_READS
@@ -107,27 +108,64 @@ class Aggregate(Stage):
     reads = WORLD_READS + ("camera", "uav", "trajectory", "output.fps", "aggregate")
     code = WORLD_CODE + ("pipeline.trajectory", "pipeline.shards", "pipeline.visited", "pipeline.stages.trajectories")
     inputs = (ENDPOINTS, TRAJECTORIES, QA)
+    reuses_record = True        # a round whose flights did not change keeps its corrections
 
     def extra_key(self, ctx, unit):
         # what the unit's flights were: a states file re-recorded by a changed policy reruns it
         return json.dumps([[r, i, f.digest()] for r, i, f in unit_flights(ctx.spec, unit.id)])
 
+    def round_keys(self, ctx, unit, flights: list) -> dict[str, str]:
+        """Per round, what its corrections depend on: the stage's key but for the other rounds'
+        flights. A round keeps its previous corrections exactly when its key is unchanged."""
+        ins = [self.fingerprint(s, ctx.record(s, unit.id)) for s in self.inputs]
+        base = json.dumps([CODE_VERSION, source_digest(self.code + (type(self).__module__,)), self.name,
+                           ctx.spec.part_hash(*self.reads), ins, unit.plan.seed, unit.id])
+        out = {}
+        for r in sorted({r for r, _, _ in flights}):
+            digest = [[i, f.digest()] for r_, i, f in flights if r_ == r]
+            out[str(r)] = hashlib.sha256(json.dumps([base, r, digest]).encode()).hexdigest()
+        return out
+
     def run_unit(self, ctx, unit, inputs):
         rec4, qa = inputs[TRAJECTORIES], inputs[QA]["qa"]
         base = {e["id"]: e for e in rec4["episodes"]}
         cands = {c["id"]: c for c in inputs[ENDPOINTS]["candidates"]}
-        dropped: dict[str, int] = {}
-        chosen = self._choose(ctx, unit, base, qa, cands, dropped)
-        if not chosen:
-            return {"episodes": [], "qa": {}, "mcap": None,
-                    "summary": {"kept": 0, "frames": 0, "dropped": dropped, "rounds": {}}}
-        return self._render(ctx, unit, base, qa, chosen, dropped)
+        flights = unit_flights(ctx.spec, unit.id)
+        keys = self.round_keys(ctx, unit, flights)
+        prev = ctx.record(self.name, unit.id) or {}
+        kept = {r for r, k in keys.items() if prev.get("round_keys", {}).get(r) == k and prev.get("mcap")}
+        rounds: dict[str, dict] = {r: prev["rounds"][r] for r in kept}
+        fresh = [(r, i, f) for r, i, f in flights if str(r) not in kept]
+        chosen = self._choose(ctx, unit, base, qa, cands, fresh, rounds)
+        old = self._previous_episodes(ctx, prev, kept)
+        if not chosen and not old:
+            return {"episodes": [], "qa": {}, "mcap": None, "round_keys": keys, "rounds": rounds,
+                    "summary": self._summary(rounds)}
+        out = self._write(ctx, unit, base, qa, chosen, old, rounds)
+        return dict(out, round_keys=keys, rounds=rounds, summary=self._summary(rounds))
 
-    def _choose(self, ctx, unit, base: dict, qa: dict, cands: dict, dropped: dict) -> list:
+    @staticmethod
+    def _summary(rounds: dict) -> dict:
+        dropped: dict[str, int] = {}
+        for r in rounds.values():
+            for k, n in r["dropped"].items():
+                _count(dropped, k, n)
+        return {"kept": sum(r["kept"] for r in rounds.values()), "frames": sum(r["frames"] for r in rounds.values()),
+                "dropped": dropped, "round_frames": {k: r["frames"] for k, r in sorted(rounds.items())}}
+
+    def _previous_episodes(self, ctx, prev: dict, kept: set) -> list:
+        """The previous record's corrections of the rounds it keeps, as written (no render)."""
+        if not kept:
+            return []
+        ids = [(e, str(e["round"])) for e in prev["episodes"] if str(e["round"]) in kept]
+        with ShardReader(ctx.folder.path(self.name, prev["mcap"])) as rd:
+            return [(e, rd.episode(e["id"]), prev["qa"][e["id"]]) for e, _ in ids]
+
+    def _choose(self, ctx, unit, base: dict, qa: dict, cands: dict, flights: list, rounds: dict) -> list:
         """(round, file index, flight, step flown from, planned flight) of each correction, a
-        round at a time within its frame budget, in a deterministic order."""
+        round at a time within its frame budget, in a deterministic order; each round's counts
+        into ``rounds``."""
         spec = ctx.spec
-        flights = unit_flights(spec, unit.id)
         if not flights:
             return []
         world, target = ctx.world(unit.plan), ctx.target(unit)
@@ -135,6 +173,7 @@ class Aggregate(Stage):
         budget = spec.aggregate.max_frames_share * sum(e["frames"] for e in base.values())
         chosen = []
         for r in sorted({r for r, _, _ in flights}):
+            dropped: dict[str, int] = {}
             ranked = []
             for r_, i, f in flights:
                 if r_ != r:
@@ -145,7 +184,7 @@ class Aggregate(Stage):
                 end = pose_from_list(cands[base[f.episode]["endpoint"]]["pose"])
                 ranked += [(prio, i, k, f, end) for prio, k in candidate_states(f, recorded, end.position, spec)]
             ranked.sort(key=lambda c: (c[0], c[1], c[2]))
-            used, seen = 0, set()
+            used, seen, n = 0, set(), 0
             for _prio, i, k, f, end in ranked:
                 at = tuple(np.round(f.poses[k], 2))
                 if (f.episode, at) in seen:        # the same state flown again (another seed)
@@ -161,43 +200,59 @@ class Aggregate(Stage):
                 if used + frames > budget:
                     _count(dropped, "over_frame_budget")
                     continue
-                used += frames
+                used, n = used + frames, n + 1
                 chosen.append((r, i, f, j, flight))
+            rounds[str(r)] = {"kept": n, "frames": used, "dropped": dropped}
         return chosen
 
-    def _render(self, ctx, unit, base: dict, qa: dict, chosen: list, dropped: dict) -> dict:
+    def _write(self, ctx, unit, base: dict, qa: dict, chosen: list, old: list, rounds: dict) -> dict:
+        """The unit's corrections in one MCAP, in round order: kept rounds copied from the
+        previous one, the others rendered."""
         spec, camera = ctx.spec, ctx.camera()
-        world, target = ctx.world(unit.plan), ctx.target(unit)
         rel = ctx.folder.unit_file(self.name, unit.id, suffix=".mcap")
         path = ctx.folder.path(self.name, rel)
-        episodes, out_qa, rounds, frames, render_s = [], {}, {}, 0, 0.0
+        made = [(int(e["round"]), e["id"], ("old", e, ep, q)) for e, ep, q in old]
+        made += [(c[0], "", ("new", c)) for c in chosen]
+        made.sort(key=lambda m: m[0])
+        episodes, out_qa, render_s = [], {}, 0.0
         with ShardWriter(path, camera, spec.output.fps) as w:
-            for r, i, f, j, flight in chosen:
-                b = base[f.episode]
-                prefix = [Pose(*(float(v) for v in f.poses[0]))] if j > 0 else []
-                poses = prefix + list(flight.poses)
+            for _r, _id, item in made:
+                if item[0] == "old":
+                    _, e, ep, q = item
+                    ep.meta = {k: v for k, v in ep.meta.items() if k not in ("frames", "fps", "t0_ns")}
+                    w.write_episode(ep)
+                    episodes.append(e)
+                    out_qa[e["id"]] = q
+                    continue
                 t0 = time.perf_counter()
-                images = [world.render(p, camera).rgb for p in poses]
+                e, ep = self._correction_episode(ctx, unit, base, item[1])
                 render_s += time.perf_counter() - t0
-                commands = np.concatenate([np.zeros((len(prefix), 5)), flight.commands])
-                actions = np.concatenate([np.array([encode_action(np.zeros(5), 0.0)] * len(prefix)).reshape(-1, 7),
-                                          flight.actions])
-                eid = f"{f.episode}/r{r}-f{i:05d}-k{j:03d}"
-                meta = {"id": eid, "scene": unit.plan.id, "environment": unit.plan.environment,
-                        "target": unit.id, "target_category": target.category, "start": b["start"],
-                        "yaw_offset_deg": b["yaw_offset_deg"], "endpoint": b["endpoint"],
-                        "perturbed": False, "perturbed_at": -1, "variant": flight.variant.name,
-                        "path_length_m": round(flight.path_length(), 6),
-                        "source": SOURCE, "round": r, "policy": f.policy, "base_episode": f.episode,
-                        "flight_seed": f.seed, "flight_start": f.start, "flight_end": f.end,
-                        "visited_step": j, "label_from": len(prefix)}
-                states = np.array([p.state() for p in poses])
-                w.write_episode(Episode(meta=meta, frames=images, states=states, commands=commands, actions=actions))
-                episodes.append(dict(meta, frames=len(images),
-                                     trajectory_sha256=trajectory_hash(states, commands, actions)))
-                out_qa[eid] = qa[f.episode]
-                _count(rounds, str(r))
-                frames += len(images)
+                w.write_episode(ep)
+                episodes.append(e)
+                out_qa[e["id"]] = qa[e["base_episode"]]
         return {"episodes": episodes, "qa": out_qa, "mcap": rel, "sha256": sha256_file(path),
-                "timing": {"render_s": render_s},
-                "summary": {"kept": len(episodes), "frames": frames, "dropped": dropped, "rounds": rounds}}
+                "timing": {"render_s": render_s}}
+
+    @staticmethod
+    def _correction_episode(ctx, unit, base: dict, chosen) -> tuple[dict, Episode]:
+        """A correction rendered: the flight's start, then the planner's flight from its state."""
+        r, i, f, j, flight = chosen
+        camera, world, target = ctx.camera(), ctx.world(unit.plan), ctx.target(unit)
+        b = base[f.episode]
+        prefix = [Pose(*(float(v) for v in f.poses[0]))] if j > 0 else []
+        poses = prefix + list(flight.poses)
+        images = [world.render(p, camera).rgb for p in poses]
+        commands = np.concatenate([np.zeros((len(prefix), 5)), flight.commands])
+        actions = np.concatenate([np.array([encode_action(np.zeros(5), 0.0)] * len(prefix)).reshape(-1, 7),
+                                  flight.actions])
+        meta = {"id": f"{f.episode}/r{r}-f{i:05d}-k{j:03d}", "scene": unit.plan.id,
+                "environment": unit.plan.environment, "target": unit.id, "target_category": target.category,
+                "start": b["start"], "yaw_offset_deg": b["yaw_offset_deg"], "endpoint": b["endpoint"],
+                "perturbed": False, "perturbed_at": -1, "variant": flight.variant.name,
+                "path_length_m": round(flight.path_length(), 6),
+                "source": SOURCE, "round": r, "policy": f.policy, "base_episode": f.episode,
+                "flight_seed": f.seed, "flight_start": f.start, "flight_end": f.end,
+                "visited_step": j, "label_from": len(prefix)}
+        states = np.array([p.state() for p in poses])
+        ep = Episode(meta=meta, frames=images, states=states, commands=commands, actions=actions)
+        return dict(meta, frames=len(images), trajectory_sha256=trajectory_hash(states, commands, actions)), ep
