@@ -21,7 +21,7 @@ def fgeqa(*args, check=True, **kw) -> subprocess.CompletedProcess:
 
 
 STAGE_ROWS = ("initial views", "visibility filter", "endpoints + review", "trajectories", "QA + filters",
-              "publish shards + manifest")
+              "expert corrections", "publish shards + manifest")
 
 
 def copy_run(src: Path, dst: Path, lock: bool = True) -> Path:

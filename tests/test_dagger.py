@@ -127,7 +127,7 @@ def test_a_changed_states_file_gives_a_new_round_not_a_stale_one(served_round, s
     fgeqa("eval", smoke_run, "--split", "train", "--policy", "stay,random", "--seeds", "1", "--record-states",
           tmp_path / "r2.json", "--out", tmp_path / "eval2", "--gif", "0", "--plots", "0", "--quiet")
     r = fgeqa("run", spec2, "--out", run, "--workers", "1", "--quiet")
-    assert "expert corrections | 2 |" in r.stdout.replace("  ", " ")
+    assert steps_done(r.stdout)["expert corrections"] == 2
     again = _aggregated(run)
     assert {e["id"]: e["trajectory_sha256"] for e in again if e["round"] == 1} == before
     assert {e["id"] for e in again if e["round"] == 2} != {e["id"] for e in agg if e["round"] == 2}
