@@ -38,7 +38,7 @@ ACROSS_M, UP_M, TURN_DEG = 1.0, 0.5, 10.0
 
 def shapes() -> dict:
     """name -> (the variants tried in order, ``trajectory.clearance_m``)."""
-    from pipeline.trajectory import variants
+    from pipeline.variants import variants
     held, lift = variants("held"), variants("held", first="lift6")
     return {"linear": (variants("linear"), 0.0), "held": (held, 0.0), "held, 0.5 m margin": (held, 0.5),
             "held, 1 m margin": (held, 1.0), "lift first": (lift, 0.0), "lift first, 1 m margin": (lift, 1.0),

@@ -25,7 +25,7 @@ from pathlib import Path
 import yaml
 
 from annotators.config import AnnotatorsConfig
-from .trajectory import VARIANT_NAMES
+from .variants import VARIANT_NAMES
 from .world.scene import CATEGORIES, ENVIRONMENTS, MAX_ANSWER_CHARS
 
 ALTITUDE_PROFILES = ("linear", "held")      # TrajectorySpec.altitude
@@ -148,7 +148,7 @@ class TrajectorySpec:
     heights is kept through the middle, climbing early and descending late, so the UAV crosses
     what stands outside the target's clear zone above it and comes down inside the zone.
 
-    ``first``: the path variant tried before the others (``pipeline.trajectory.VARIANT_NAMES``;
+    ``first``: the path variant tried before the others (``pipeline.variants.VARIANT_NAMES``;
     "lift6" rises 6 m above the higher end, crosses and comes straight down onto the endpoint),
     "" for the fixed order, the direct orbit first.
 

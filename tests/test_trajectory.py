@@ -7,7 +7,8 @@ import pytest
 
 from pipeline.geometry import Pose, wrap_angle
 from pipeline.spec import PerturbationSpec, UAVSpec
-from pipeline.trajectory import HOVER_FRAMES, VARIANTS, perturb_flight, plan_flight, variants
+from pipeline.trajectory import HOVER_FRAMES, perturb_flight, plan_flight
+from pipeline.variants import VARIANTS, variants
 from train.eval.rollout import Limits
 
 UAV = UAVSpec()

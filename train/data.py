@@ -21,7 +21,7 @@ from pipeline.geometry import relative_state
 from pipeline.manifest import resolve
 from pipeline.shards import ShardReader, decode_jpeg, read_vqa_shard
 from pipeline.spec import derive_seed
-from pipeline.trajectory import VARIANTS
+from pipeline.variants import VARIANTS
 
 from .config import STATE_FRAMES
 
@@ -188,7 +188,7 @@ def target_subset(episodes: list, share: float, seed: int) -> list:
 
 def detour_repeats(episodes: list, repeat: int) -> list[int]:
     """``DataConfig.detour_repeat`` per episode: ``repeat`` for a recorded flight that is not the
-    direct path (the first of ``pipeline.trajectory.VARIANTS``), 1 for the rest."""
+    direct path (the first of ``pipeline.variants.VARIANTS``), 1 for the rest."""
     return [repeat if e.meta.get("variant", DIRECT) != DIRECT else 1 for e in episodes]
 
 

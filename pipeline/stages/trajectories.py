@@ -4,7 +4,7 @@ From every valid initial view to every selected endpoint, a kinematic flight at 
 camera on the target (``pipeline.trajectory``). Each 10 Hz segment is checked as the capsule the
 UAV's sphere sweeps; a trajectory that touches scene geometry, or comes nearer to it than the
 spec's margin (``trajectory.clearance_m``), is re-tried along the other path variants of
-``pipeline.trajectory.VARIANTS`` (arcing higher, the other way round), each with the spec's
+``pipeline.variants.VARIANTS`` (arcing higher, the other way round), each with the spec's
 altitude profile (``trajectory.altitude``) and look-ahead (``trajectory.look_ahead_deg``), then
 discarded and counted. A deterministic share (``perturbation.share``, 30%) of a target's
 episodes, picked by hashing their ids, get a mid-flight jolt and recover. States ``s_t``, commands
@@ -24,7 +24,8 @@ from ..run_folder import ENDPOINTS, INITIAL_VIEWS, TRAJECTORIES, VISIBILITY
 from ..shards import Episode, ShardWriter
 from ..spec import derive_seed
 from ..stage import WORLD_CODE, Stage
-from ..trajectory import perturb_flight, plan_flight, variants
+from ..trajectory import perturb_flight, plan_flight
+from ..variants import variants
 from ..views import pose_from_list
 from ..world import WORLD_READS
 

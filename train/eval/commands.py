@@ -84,7 +84,8 @@ def run_eval(args) -> int:
     from pipeline.manifest import ManifestError
 
     from .baselines import BASELINES, PolicyLoadError, load_policy, policy_values, split_policy
-    from .evaluate import EvalConfig, EvalError, evaluate
+    from .errors import EvalError
+    from .evaluate import EvalConfig, evaluate
     from .report import table1, write_report
 
     try:

@@ -38,6 +38,7 @@ from pipeline.shards import ShardReader, decode_jpeg, encode_jpeg
 from pipeline.spec import derive_seed, spec_from_manifest
 
 from . import metrics
+from .errors import EvalError
 from .rollout import EpisodeInfo, EvalPolicy, fly
 
 FORMAT = "fgeqa-eval/1"
@@ -46,10 +47,6 @@ GIF_FRAMES = 40             # at most this many frames per GIF item (the flights
 GIF_TILE_PX = 96            # tile width in the GIF
 FLIGHT_THREADS = 1          # torch threads the policies fly with, in this process or in each worker: a
                             # model's float sums, hence its flights, then do not depend on --workers
-
-
-class EvalError(ValueError):
-    pass
 
 
 @dataclass(frozen=True)

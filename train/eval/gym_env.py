@@ -64,7 +64,7 @@ class FGEQAEnv(gym.Env):
         from pipeline.manifest import load_manifest
         from pipeline.spec import spec_from_manifest
 
-        from .evaluate import EvalError
+        from .errors import EvalError
         self.cfg = EvalConfig(split=split, seeds=1, max_steps=max_steps, episodes=episodes, qa=qa)
         self.manifest = load_manifest(run)
         self.run_spec = spec_from_manifest(self.manifest)
@@ -102,7 +102,7 @@ class FGEQAEnv(gym.Env):
         from pipeline.shards import ShardReader
         from pipeline.world import build_scene, open_world
 
-        from .evaluate import EvalError
+        from .errors import EvalError
         if ep["scene"] != self._scene_id:
             self._close_world()
             plan = self._plans.get(ep["scene"])

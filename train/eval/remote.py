@@ -14,7 +14,7 @@ import os
 from train.serving import protocol
 from train.serving.client import PolicyClient, PolicyServerError
 
-from .evaluate import EvalError
+from .errors import EvalError
 from .rollout import EvalPolicy
 
 API_KEY_ENV = "FGEQA_POLICY_API_KEY"
