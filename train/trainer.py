@@ -32,6 +32,7 @@ import math
 import os
 import shutil
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -233,74 +234,81 @@ def keep_freed_memory() -> None:
     mallopt(M_TOP_PAD, 64 << 20)
 
 
-def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | Path | None = None,
-          resume: bool = False, device: str = "cpu", progress: bool = True,
-          stop_after: int | None = None) -> Path:
-    """Train one stage into ``out``; returns the folder of the last checkpoint.
+@dataclass(frozen=True)
+class Start:
+    """Where a training begins: from nothing, from a checkpoint (``--init``) or from OUT's own last
+    checkpoint (``--resume``), and the config that holds once that is decided."""
+    cfg: Config
+    tok: TextTokenizer
+    init: Path | None = None            # --init's checkpoint (kept on resume: it decides the trainable set)
+    init_meta: dict | None = None       # its config.json, when its weights are loaded (not on resume)
+    resume_from: Path | None = None
+    resume_meta: dict | None = None
+    step: int = 0                       # the first step to take
 
-    ``stop_after`` ends the process's work early (after that many steps of this call) without
-    changing the schedule -- the test of resumption uses it like a kill."""
-    out = Path(out)
-    tc = cfg.train
-    rank, world = dist_setup(device)
-    keep_freed_memory()
-    if tc.threads:
-        torch.set_num_threads(tc.threads)
-    try:
-        manifest = load_manifest(manifest_path)
-    except Exception as e:
-        raise TrainError(str(e)) from None
-    vqa = load_vqa(manifest)
 
-    start_step = 0
+def starting_point(out: Path, cfg: Config, manifest: dict, vqa: list, init, resume: bool) -> Start:
+    """Set-up, part 1: the config, the tokenizer and the step a training starts from. A resumed
+    run is its checkpoint's config; from ``--init`` the architecture and the data encoding (what
+    the model's inputs mean) are the checkpoint's, the head switch and what this training draws
+    (DataConfig's sampling fields) the user's."""
+    init = Path(init) if init is not None else None
     resume_from = latest_checkpoint(out) if resume else None
     if resume and resume_from is None and (out / "checkpoints").exists():
         raise TrainError(f"{out}: --resume given but no complete checkpoint under checkpoints/")
+    start = {}
     if resume_from is not None:
         meta = read_checkpoint_meta(resume_from)
         cfg = Config.from_dict(meta["config"])
-        tc = cfg.train
         tok = TextTokenizer.load(resume_from / "tokenizer.json")
+        state = json.loads((resume_from / "trainer_state.json").read_text())
+        start = dict(resume_from=resume_from, resume_meta=meta, step=state["step"])
     elif init is not None:
-        init = Path(init)
         init_meta = read_checkpoint_meta(init)
         tok = TextTokenizer.load(init / "tokenizer.json")
         init_cfg = Config.from_dict(init_meta["config"])
-        # the architecture and the data encoding (what the model's inputs mean) come from the
-        # checkpoint; the head switch and what this training draws (DataConfig's sampling fields)
-        # are the user's
         cfg = cfg.replace(model={**init_cfg.model.__dict__, "lm_adapter": cfg.model.lm_adapter},
                           data={k: getattr(init_cfg.data, k) for k in DATA_ENCODING})
+        start = dict(init_meta=init_meta)
     else:
         tok = train_tokenizer(manifest_texts(manifest, vqa), cfg.model.vocab_size)
         cfg = cfg.replace(model={"vocab_size": tok.vocab_size})
-    if tc.stage == 2 and init is None and resume_from is None:
+    if cfg.train.stage == 2 and init is None and resume_from is None:
         raise TrainError("stage 2 needs --init CKPT (a stage-1 checkpoint folder)")
     if not cfg.train.steps:   # the stage's default length, recorded concretely in the checkpoint
         cfg = cfg.replace(train={"steps": cfg.train.stage1_steps if cfg.train.stage == 1 else cfg.train.stage2_steps})
-    tc = cfg.train
+    return Start(cfg=cfg, tok=tok, init=init, **start)
 
+
+def build_model(start: Start, world: int, device: str) -> ScoutVLA:
+    """Set-up, part 2: the model, its weights from the seed, ``--init``'s checkpoint or OUT's last."""
+    cfg, tc = start.cfg, start.cfg.train
     torch.manual_seed(tc.seed)
     model = ScoutVLA(cfg.model)
-    if init is not None and resume_from is None:
-        if init_meta.get("lora"):
-            model.enable_lora(*init_meta["lora"])
-        load_weights(model, init / "model.safetensors")
+    if start.init_meta is not None:
+        if start.init_meta.get("lora"):
+            model.enable_lora(*start.init_meta["lora"])
+        load_weights(model, start.init / "model.safetensors")
     if tc.stage == 2 and tc.lora:
         torch.manual_seed(tc.seed + 1)
         model.enable_lora(tc.lora_rank, tc.lora_alpha)
-    if resume_from is not None:
-        load_weights(model, resume_from / "live.safetensors")
+    if start.resume_from is not None:
+        load_weights(model, start.resume_from / "live.safetensors")
     if world > 1:  # identical starting weights on every rank
         import torch.distributed as dist
         for p in model.parameters():
             dist.broadcast(p.data, 0)
-    model.to(device)
+    return model.to(device)
 
+
+def build_optimizers(model: ScoutVLA, start: Start, device: str) -> tuple[dict[str, list], dict, EMA]:
+    """Set-up, part 3: for each step kind its trainable parameters and its AdamW, and the EMA;
+    a resumed run's moments and EMA are its checkpoint's."""
+    cfg, tc = start.cfg, start.cfg.train
     sets = param_sets(model, tc.stage, tc.lora, tc.knowledge_insulation, cfg.model.lm_adapter,
-                      action_only=tc.stage == 1 and init is not None and tc.init_trains == "action")
+                      action_only=tc.stage == 1 and start.init is not None and tc.init_trains == "action")
     params = dict(model.named_parameters())
-    peak = tc.lr if tc.stage == 1 else tc.stage2_lr
+    peak = peak_lr(tc)
     mult = {"base": 1.0, "shared": 1.0, "adapter": tc.lm_adapter_lr_mult}
     optims = {kind: torch.optim.AdamW(
         [{"params": [params[n] for n in names], "lr_mult": mult[g], "lr": peak * mult[g]}
@@ -308,17 +316,24 @@ def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | P
         lr=peak, betas=tuple(tc.betas), eps=tc.eps, weight_decay=tc.weight_decay, fused=True)
         for kind, groups in sets.items()}
     ema = EMA(model, tc.ema_decay)
-    if resume_from is not None:
-        state = json.loads((resume_from / "trainer_state.json").read_text())
-        start_step = state["step"]
-        load_optimizers(optims, resume_from / "optimizer.safetensors", state["optimizer_groups"])
-        ema.shadow = {k: v.to(device) for k, v in load_file(str(resume_from / "model.safetensors")).items()}
-    if tc.batch_size % world:
-        raise TrainError(f"train.batch_size {tc.batch_size} is not divisible by WORLD_SIZE {world}")
-    B = tc.batch_size // world
-    mc = cfg.model
-    ratio = tc.action_per_language
-    kinds = ["all"] if tc.stage == 1 else ["action", "language"]
+    if start.resume_from is not None:
+        state = json.loads((start.resume_from / "trainer_state.json").read_text())
+        load_optimizers(optims, start.resume_from / "optimizer.safetensors", state["optimizer_groups"])
+        ema.shadow = {k: v.to(device) for k, v in load_file(str(start.resume_from / "model.safetensors")).items()}
+    trainable = {kind: [params[n] for names in groups.values() for n in names] for kind, groups in sets.items()}
+    return trainable, optims, ema
+
+
+def peak_lr(tc) -> float:
+    return tc.lr if tc.stage == 1 else tc.stage2_lr
+
+
+def build_data(manifest: dict, vqa: list, start: Start, model: ScoutVLA, rank: int, world: int,
+               progress: bool) -> tuple[dict, dict, dict]:
+    """Set-up, part 4: the episodes, the normalisation statistics (the checkpoint's when there is
+    one), each step kind's dataset and its batches from ``start.step`` on, and the checkpoints'
+    config.json."""
+    cfg, tc, mc = start.cfg, start.cfg.train, start.cfg.model
     try:
         episodes = load_episodes(manifest, "train", progress=progress and rank == 0)
     except ValueError as e:
@@ -330,100 +345,150 @@ def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | P
             attach_target_states(manifest, episodes)
         except ValueError as e:
             raise TrainError(f"{manifest['_root']}/manifest.json: data.state_frame 'target': {e}") from None
-    if resume_from is not None:
-        stats = meta["stats"]
-    elif init is not None:
-        stats = init_meta["stats"]
-    else:
-        stats = normalization_stats(manifest, episodes, cfg.data.state_frame)
+    known = start.resume_meta if start.resume_meta is not None else start.init_meta
+    stats = known["stats"] if known is not None else normalization_stats(manifest, episodes, cfg.data.state_frame)
     meta = checkpoint_meta(cfg, model, manifest, tc.stage, stats)
     frames = FrameCache(episodes, mc.image_size, progress=progress and rank == 0)
     datasets, samplers = {}, {}
-    for i, kind in enumerate(kinds):
+    for i, kind in enumerate(["all"] if tc.stage == 1 else ["action", "language"]):
         if kind in ("all", "action"):
             keep = [j for j, e in enumerate(episodes) if cfg.data.perturbed or not e.meta.get("perturbed")]
             kept = [episodes[j] for j in keep]
-            ds = ActionDataset(manifest, kept, tok.to_json(), mc.image_size,
+            ds = ActionDataset(manifest, kept, start.tok.to_json(), mc.image_size,
                                mc.action_horizon, mc.max_question_tokens, cfg.data.normalization, tc.seed,
                                cfg.data.state_frame, frames.subset(keep), meta["stats"],
                                detour_repeats(kept, cfg.data.detour_repeat))
         else:
-            ds = LanguageDataset(manifest, episodes, tok.to_json(), mc.image_size, mc.max_question_tokens,
+            ds = LanguageDataset(manifest, episodes, start.tok.to_json(), mc.image_size, mc.max_question_tokens,
                                  mc.max_answer_tokens, vqa, frames)
         datasets[kind] = ds
         meta.setdefault("samples", {})[kind] = len(ds)     # per step kind (language: QA views + generic VQA)
-        samplers[kind] = iter(StepBatches(len(ds), B, tc.seed, steps_of_kind_before(tc.stage, start_step, ratio, kind),
+        ratio = tc.action_per_language
+        samplers[kind] = iter(StepBatches(len(ds), tc.batch_size // world, tc.seed,
+                                          steps_of_kind_before(tc.stage, start.step, ratio, kind),
                                           steps_of_kind_before(tc.stage, tc.steps, ratio, kind), rank, world, stream=i))
+    return datasets, samplers, meta
 
-    log_path = out / "loss.csv"
-    if rank == 0:
-        out.mkdir(parents=True, exist_ok=True)
-        _truncate_log(log_path, start_step)
-    log = open(log_path, "a", newline="") if rank == 0 else None
-    writer = csv.writer(log) if log else None
-    if log and log.tell() == 0:
-        writer.writerow(["step", "kind", "loss", "lr", "grad_norm", "samples_per_s", "data_s"])
+
+def optimiser_step(model: ScoutVLA, opt: torch.optim.Optimizer, trainable: list, ema: EMA, batch: dict,
+                   kind: str, step: int, cfg: Config, rank: int, world: int, device: str) -> tuple[float, float, float]:
+    """One optimiser step of ``kind``: only ``trainable`` take gradients, at the schedule's rate;
+    the flow's noise and time are keyed by (seed, step, rank). Returns (loss, grad norm, lr)."""
+    tc, mc = cfg.train, cfg.model
+    for p in model.parameters():
+        p.requires_grad_(False)
+    for p in trainable:
+        p.requires_grad_(True)
+    lr = lr_at(step, peak_lr(tc), tc.warmup_steps, tc.steps)
+    for g in opt.param_groups:
+        g["lr"] = lr * g["lr_mult"]
+    gen = step_generator(tc.seed, step, rank)
+    if kind == "language":
+        loss = model.language_loss(language_inputs(batch, mc.image_slots, device))
+    else:
+        ki = tc.stage == 2 and tc.knowledge_insulation
+        loss = model.flow_loss(action_inputs(batch, mc.image_slots, device), gen, ki, tc.flow_samples)
+    loss.backward()
+    allreduce_grads(trainable, world)
+    gnorm = torch.nn.utils.clip_grad_norm_(trainable, tc.clip_norm, foreach=True)
+    opt.step()
+    opt.zero_grad(set_to_none=True)
+    ema.update(model)
+    return float(loss.detach()), float(gnorm), lr
+
+
+class LossLog:
+    """``OUT/loss.csv``, written by rank 0: a row per ``log_every`` steps and the last. A resumed
+    run first drops the rows it will write again."""
+    HEADER = ["step", "kind", "loss", "lr", "grad_norm", "samples_per_s", "data_s"]
+
+    def __init__(self, path: Path, start_step: int, active: bool):
+        self.path, self.file = path, None
+        if not active:
+            return
+        path.parent.mkdir(parents=True, exist_ok=True)
+        _truncate_log(path, start_step)
+        self.file = open(path, "a", newline="")
+        self.writer = csv.writer(self.file)
+        if self.file.tell() == 0:
+            self.writer.writerow(self.HEADER)
+
+    def write(self, step: int, kind: str, loss: float, lr: float, gnorm: float, sps: float, data_s: float) -> None:
+        if self.file:
+            self.writer.writerow([step, kind, f"{loss:.6f}", f"{lr:.3e}", f"{gnorm:.4f}", f"{sps:.1f}", f"{data_s:.4f}"])
+            self.file.flush()
+
+    def close(self) -> None:
+        if self.file:
+            self.file.close()
+
+
+def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | Path | None = None,
+          resume: bool = False, device: str = "cpu", progress: bool = True,
+          stop_after: int | None = None) -> Path:
+    """Train one stage into ``out``; returns the folder of the last checkpoint.
+
+    ``stop_after`` ends the process's work early (after that many steps of this call) without
+    changing the schedule -- the test of resumption uses it like a kill."""
+    out = Path(out)
+    rank, world = dist_setup(device)
+    keep_freed_memory()
+    if cfg.train.threads:
+        torch.set_num_threads(cfg.train.threads)
+    try:
+        manifest = load_manifest(manifest_path)
+    except Exception as e:
+        raise TrainError(str(e)) from None
+    vqa = load_vqa(manifest)
+    start = starting_point(out, cfg, manifest, vqa, init, resume)
+    cfg, tc = start.cfg, start.cfg.train
+    model = build_model(start, world, device)
+    trainable, optims, ema = build_optimizers(model, start, device)
+    if tc.batch_size % world:
+        raise TrainError(f"train.batch_size {tc.batch_size} is not divisible by WORLD_SIZE {world}")
+    datasets, samplers, meta = build_data(manifest, vqa, start, model, rank, world, progress)
+    log = LossLog(out / "loss.csv", start.step, rank == 0)
 
     from tqdm import tqdm
-    bar = tqdm(range(start_step, tc.steps), initial=start_step, total=tc.steps, disable=not progress or rank != 0,
+    bar = tqdm(range(start.step, tc.steps), initial=start.step, total=tc.steps, disable=not progress or rank != 0,
                desc=f"stage {tc.stage}", dynamic_ncols=True)
-    last = resume_from
-    done_here = 0
-    t_last = time.perf_counter()
+    last, done_here, t_last = start.resume_from, 0, time.perf_counter()
     model.train()
     for step in bar:
-        kind = step_kind(tc.stage, step, ratio)
+        kind = step_kind(tc.stage, step, tc.action_per_language)
         t0 = time.perf_counter()
         batch = datasets[kind].batch(next(samplers[kind]))
         data_s = time.perf_counter() - t0
-        trainable = [params[n] for names in sets[kind].values() for n in names]
-        for p in model.parameters():
-            p.requires_grad_(False)
-        for p in trainable:
-            p.requires_grad_(True)
-        lr = lr_at(step, peak, tc.warmup_steps, tc.steps)
-        opt = optims[kind]
-        for g in opt.param_groups:
-            g["lr"] = lr * g["lr_mult"]
-        gen = step_generator(tc.seed, step, rank)
-        if kind == "language":
-            loss = model.language_loss(language_inputs(batch, mc.image_slots, device))
-        else:
-            ki = tc.stage == 2 and tc.knowledge_insulation
-            loss = model.flow_loss(action_inputs(batch, mc.image_slots, device), gen, ki, tc.flow_samples)
-        loss.backward()
-        allreduce_grads(trainable, world)
-        gnorm = torch.nn.utils.clip_grad_norm_(trainable, tc.clip_norm, foreach=True)
-        opt.step()
-        opt.zero_grad(set_to_none=True)
-        ema.update(model)
+        loss, gnorm, lr = optimiser_step(model, optims[kind], trainable[kind], ema, batch, kind, step, cfg,
+                                         rank, world, device)
         now = time.perf_counter()
-        sps = B * world / max(now - t_last, 1e-9)
-        t_last = now
-        lv = float(loss.detach())
-        if writer and (step % tc.log_every == 0 or step == tc.steps - 1):
-            writer.writerow([step, kind, f"{lv:.6f}", f"{lr:.3e}", f"{float(gnorm):.4f}", f"{sps:.1f}", f"{data_s:.4f}"])
-            log.flush()
-        bar.set_postfix(kind=kind[:4], loss=f"{lv:.4f}", refresh=False)
-        done = step + 1
-        if rank == 0 and (done % tc.save_every == 0 or done == tc.steps):
-            last = write_checkpoint(out, done, model, ema, optims, meta, tok.to_json(),
+        sps, t_last = tc.batch_size / max(now - t_last, 1e-9), now
+        if step % tc.log_every == 0 or step == tc.steps - 1:
+            log.write(step, kind, loss, lr, gnorm, sps, data_s)
+        bar.set_postfix(kind=kind[:4], loss=f"{loss:.4f}", refresh=False)
+        if rank == 0 and ((step + 1) % tc.save_every == 0 or step + 1 == tc.steps):
+            last = write_checkpoint(out, step + 1, model, ema, optims, meta, start.tok.to_json(),
                                     {"stage": tc.stage, "seed": tc.seed, "world": world}, tc.keep_checkpoints)
         done_here += 1
         if stop_after is not None and done_here >= stop_after:
             break
     bar.close()
-    if log:
-        log.close()
+    log.close()
+    finish(out, last, model, tc, rank, world)
+    return last
+
+
+def finish(out: Path, last: Path | None, model: ScoutVLA, tc, rank: int, world: int) -> None:
+    """After the last step: the ranks agree, and a finished training's inference files and loss
+    plot are in OUT/."""
     if world > 1:
         _check_ranks_agree(model)
     if rank == 0 and last is not None and last.name == f"step-{tc.steps:06d}":
         export_final(last, out)
         try:
-            plot_losses(log_path, out / "loss.png", tc.stage)
+            plot_losses(out / "loss.csv", out / "loss.png", tc.stage)
         except Exception as e:  # the plot is a convenience; the CSV is the record
             print(f"fgeqa train: could not plot losses ({e})")
-    return last
 
 
 def _check_ranks_agree(model) -> None:
