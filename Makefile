@@ -30,14 +30,12 @@ test: venv
 bench: venv
 	$(BIN)/python -m bench
 
-# The reference checkpoint (README, "Does the data teach?"): 4,000 stage-1 steps of the reference recipe,
-# then 4,000, 2,000 and 2,000 more at half the peak rate (12,000 in all; about 2 h on 2 cores), then stage 2.
-TRAIN1 := $(BIN)/fgeqa train $(RUN)/manifest.json --stage 1
+# The reference checkpoint (README, "Does the data teach?"): one call per stage. train/configs/reference.yaml
+# states the whole stage-1 schedule, 4,000 steps at the peak rate, then 4,000, 2,000 and 2,000 more at half
+# of it, each phase trained from the one before as --init would (12,000 in all; about 2 h on 2 cores; each
+# phase's checkpoints under runs/train-stage1/phases/; a killed run continues with --resume), then stage 2.
 train: venv
-	$(TRAIN1) --config train/configs/reference.yaml --out runs/reference-a-stage1
-	$(TRAIN1) --config train/configs/target_more.yaml --init runs/reference-a-stage1 --out runs/reference-b-stage1
-	$(TRAIN1) --config train/configs/target_more.yaml --init runs/reference-b-stage1 --out runs/reference-c-stage1 --steps 2000
-	$(TRAIN1) --config train/configs/target_more.yaml --init runs/reference-c-stage1 --out runs/train-stage1 --steps 2000
+	$(BIN)/fgeqa train $(RUN)/manifest.json --stage 1 --config train/configs/reference.yaml --out runs/train-stage1
 	$(BIN)/fgeqa train $(RUN)/manifest.json --stage 2 --init runs/train-stage1 --out runs/train-stage2
 
 eval: venv

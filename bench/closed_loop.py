@@ -43,7 +43,7 @@ VARIANTS = {
 }
 
 REF = "runs/ref-stage1"     # fgeqa train ... --config train/configs/start_frame.yaml --out runs/ref-stage1
-TARGET = "runs/target-stage1"   # fgeqa train ... --config train/configs/reference.yaml --out runs/target-stage1
+TARGET = "runs/target-stage1"   # 4,000 steps: reference.yaml's first phase (after `make train`: runs/train-stage1/phases/1-reference)
 RECIPE = "runs/train-stage1"   # make train
 SAMPLED = {"noise_scale": 1.0}   # the flow from Gaussian noise (InferConfig flies the noise's mean)
 

@@ -1,8 +1,8 @@
-"""How the closed loop grows with data: the reference recipe trained on growing shares of a run's
-training targets, each flown on the same unseen test targets beside the baselines.
+"""How the closed loop grows with data: the learning curve's recipe trained on growing shares of a
+run's training targets, each flown on the same unseen test targets beside the baselines.
 
     python -m bench.learning_curve --run runs/learn --out runs/curve [--shares 0.25,0.5,1] [--seeds 3]
-        [--config train/configs/reference.yaml] [--plot OUT/curve.png] [--workers 2] [--sampled]
+        [--config train/configs/learning_curve.yaml] [--plot OUT/curve.png] [--workers 2] [--sampled]
         [--label NAME] [--compare LABEL=OTHER/curve.json ...] [--plot-only]
 
 Each share's checkpoint is ``OUT/share-<s>/`` (reused when already trained, so a killed driver
@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-REFERENCE = ROOT / "train" / "configs" / "reference.yaml"
+RECIPE = ROOT / "train" / "configs" / "learning_curve.yaml"
 BASELINES = ("expert", "stay", "random", "blind")
 
 
@@ -36,7 +36,7 @@ def train_share(manifest: Path, out: Path, config: Path, share: float, progress:
     ckpt = out / f"share-{share:g}"
     if not (ckpt / "model.safetensors").is_file():
         t = time.perf_counter()
-        train(manifest, ckpt, cfg, resume=(ckpt / "checkpoints").exists(), progress=progress)
+        train(manifest, ckpt, cfg, resume=True, progress=progress)   # a phased recipe's phases too
         (ckpt / "bench_time.json").write_text(json.dumps({"seconds": time.perf_counter() - t}))
     eps = load_episodes(load_manifest(manifest), "train")
     return ckpt, len({e.meta["target"] for e in target_subset(eps, share, cfg.train.seed)})
@@ -135,7 +135,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.learning_curve", description=__doc__.splitlines()[0])
     ap.add_argument("--run", default=str(ROOT / "runs/learn"))
     ap.add_argument("--out", default=str(ROOT / "runs/curve"))
-    ap.add_argument("--config", default=str(REFERENCE), help="the training config (default the reference recipe)")
+    ap.add_argument("--config", default=str(RECIPE), help="the training config (default the learning curve's "
+                    "recipe; a phased one, e.g. train/configs/detour_more.yaml, trains its phases on each share)")
     ap.add_argument("--shares", default="0.25,0.5,1", help="shares of the training targets (default 0.25,0.5,1)")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--plot", help="where the plot goes (default OUT/curve.png; the study's curve, "

@@ -11,8 +11,11 @@ Train the compact ScoutVLA on a run's manifest, one stage per call.
   stage 2: base frozen, 3 action batches (action expert only, knowledge insulation) for every
            language batch (rank-16 LoRA + LMAdapter at 2.5x lr, next-token loss on the short answer)
 
+A config may state a whole stage-1 schedule as phases: (train/configs/reference.yaml): each phase
+trains from the one before as --init does, into OUT/phases/<k>-<name>/; OUT gets the last one's.
+
 Example:
-  fgeqa train runs/default/manifest.json --stage 1 --out runs/train-stage1
+  fgeqa train runs/default/manifest.json --stage 1 --config train/configs/reference.yaml --out runs/train-stage1
   fgeqa train runs/default/manifest.json --stage 2 --init runs/train-stage1 --out runs/train-stage2
 
 OUT gets model.safetensors (EMA weights), config.json, tokenizer.json, loss.csv, loss.png and
@@ -29,7 +32,7 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--init", help="checkpoint folder to start from (required for stage 2; with stage 1 it "
                    "fine-tunes the action expert only)")
-    p.add_argument("--steps", type=int, help="optimiser steps (default: train.steps of the config)")
+    p.add_argument("--steps", type=int, help="optimiser steps (default: train.steps of the config; not with phases:)")
     p.add_argument("--device", default="cpu", help="cpu, cuda or cuda:N")
     p.add_argument("--config", help="YAML overriding config fields by section (model:, data:, train:)")
     p.add_argument("--resume", action="store_true", help="continue from OUT's latest checkpoint")
@@ -61,6 +64,10 @@ def run_train(args) -> int:
         cfg = Config.from_dict(load_config_file(args.config), args.config) if args.config else Config()
     except ValueError as e:
         raise UserError(str(e)) from None
+    if cfg.phases and args.steps is not None:
+        raise UserError(f"--steps: {args.config} states each phase's steps (phases:); change them there")
+    if cfg.phases and args.stage != 1:
+        raise UserError(f"--stage: {args.config} states a stage-1 schedule (phases:); stage 2 takes a config without phases")
     changes = {"stage": args.stage}
     for field, value in (("steps", args.steps), ("batch_size", args.batch_size), ("threads", args.threads),
                          ("seed", args.seed)):

@@ -1,11 +1,13 @@
 """Typed configs for the compact ScoutVLA trainer (frozen dataclasses, openpi style).
 
 Every size is a field, so the same code runs the CPU-sized default and larger models; a YAML file
-given with ``--config`` overrides fields by section (``model:``, ``data:``, ``train:``).
+given with ``--config`` overrides fields by section (``model:``, ``data:``, ``train:``, ``infer:``)
+and may state a whole stage-1 schedule as ``phases:`` (:class:`Phase`).
 """
 from __future__ import annotations
 
 import dataclasses
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -141,34 +143,113 @@ class InferConfig:
                              "'noise_scale' not negative")
 
 
+# What a phase of a schedule may set: its length and rates, and which samples it draws. The
+# architecture, the data encoding and the run's own fields (seed, batch, threads, stage 2's) are
+# the recipe's, the same in every phase.
+PHASE_FIELDS = {"train": ("steps", "lr", "warmup_steps", "weight_decay", "ema_decay", "init_trains",
+                          "flow_samples", "save_every", "keep_checkpoints"),
+                "data": ("perturbed", "target_share", "detour_repeat")}
+
+
+@dataclass(frozen=True)
+class Phase:
+    """One phase of a stage-1 schedule (``phases:``, a list of ``{name: N, steps: S, ...}`` with
+    any of ``PHASE_FIELDS`` on top of the recipe's ``train:`` and ``data:``). The first trains
+    from nothing (or ``--init``); each next one from the one before, exactly as ``--init`` does:
+    that checkpoint's EMA weights, tokenizer, statistics and data encoding; fresh AdamW moments,
+    EMA and step count, so its own warm-up and cosine decay. ``train`` and ``data`` are the whole
+    sections the phase trains with."""
+    name: str
+    train: TrainConfig
+    data: DataConfig
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, **{k: getattr(self.train, k) for k in PHASE_FIELDS["train"]},
+                **{k: getattr(self.data, k) for k in PHASE_FIELDS["data"]}}
+
+
 @dataclass(frozen=True)
 class Config:
     model: ModelConfig = field(default_factory=ModelConfig)
     data: DataConfig = field(default_factory=DataConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     infer: InferConfig = field(default_factory=InferConfig)
+    phases: tuple[Phase, ...] = ()
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        d = {name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS}
+        if self.phases:
+            d["phases"] = [p.to_dict() for p in self.phases]
+        return d
 
     @staticmethod
     def from_dict(d: dict, where: str = "config") -> "Config":
         parts = {}
         for name, cls in SECTIONS.items():
             parts[name] = _build(cls, d.get(name) or {}, f"{where}: {name}")
-        unknown = set(d) - set(SECTIONS)
+        unknown = set(d) - set(SECTIONS) - {"phases"}
         if unknown:
             raise ValueError(f"{where}: unknown section(s) {sorted(unknown)}")
-        return Config(**parts)
+        cfg = Config(**parts)
+        if "phases" in d:
+            cfg = dataclasses.replace(cfg, phases=_phases(cfg, d["phases"], f"{where}: phases"))
+        return cfg
 
     def replace(self, **sections) -> "Config":
+        """These fields changed, in every phase too (``train={"seed": 1}`` reseeds the whole schedule)."""
         out = self
         for name, changes in sections.items():
             out = dataclasses.replace(out, **{name: dataclasses.replace(getattr(out, name), **changes)})
+            if name in ("train", "data") and out.phases:
+                out = dataclasses.replace(out, phases=tuple(
+                    dataclasses.replace(p, **{name: dataclasses.replace(getattr(p, name), **changes)})
+                    for p in out.phases))
         return out
+
+    def phase_config(self, i: int) -> "Config":
+        """The config phase ``i`` trains with: a plain one-phase config."""
+        p = self.phases[i]
+        return dataclasses.replace(self, train=p.train, data=p.data, phases=())
 
 
 SECTIONS = {"model": ModelConfig, "data": DataConfig, "train": TrainConfig, "infer": InferConfig}
+
+
+def _phases(cfg: Config, items, where: str) -> tuple[Phase, ...]:
+    if not isinstance(items, list) or not items:
+        raise ValueError(f"{where}: must be a list of phases, each {{name: ..., steps: ..., ...}}")
+    section_of = {k: sec for sec, keys in PHASE_FIELDS.items() for k in keys}
+    phases = []
+    for i, item in enumerate(items, 1):
+        at = f"{where}[{i}]"
+        if not isinstance(item, dict):
+            raise ValueError(f"{at}: must be a mapping of fields, got {item!r}")
+        name = item.get("name")
+        if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", name):
+            raise ValueError(f"{at}: field 'name' must be a name of letters, digits, '-', '_' or '.', got {name!r}")
+        if name in (p.name for p in phases):
+            raise ValueError(f"{at}: field 'name': a phase before is named {name!r} too")
+        at = f"{where}[{i}] ({name})"
+        if "steps" not in item:
+            raise ValueError(f"{at}: field 'steps' is missing (each phase states its length)")
+        values = {"train": {}, "data": {}}
+        for k, v in item.items():
+            if k == "name":
+                continue
+            if k not in section_of:
+                raise ValueError(f"{at}: field '{k}' is not one a phase sets (those are "
+                                 f"{', '.join(k for keys in PHASE_FIELDS.values() for k in keys)}; "
+                                 f"the rest is the recipe's, under train: or data:)")
+            values[section_of[k]][k] = v
+        typed = {sec: {k: getattr(_build(SECTIONS[sec], vals, at), k) for k in vals} for sec, vals in values.items()}
+        if typed["train"]["steps"] < 1:
+            raise ValueError(f"{at}: field 'steps' must be at least 1, got {typed['train']['steps']}")
+        try:
+            phases.append(Phase(name, dataclasses.replace(cfg.train, **typed["train"]),
+                                dataclasses.replace(cfg.data, **typed["data"])))
+        except ValueError as e:
+            raise ValueError(f"{at}: {e}") from None
+    return tuple(phases)
 
 
 def _build(cls, values: dict, where: str):

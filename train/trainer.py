@@ -38,6 +38,7 @@ from pathlib import Path
 import torch
 from safetensors.torch import load_file, save_file
 
+from pipeline.files import read_format_json
 from pipeline.manifest import load_manifest
 from pipeline.spec import derive_seed
 
@@ -426,11 +427,14 @@ class LossLog:
 def train(manifest_path: str | Path, out: str | Path, cfg: Config, init: str | Path | None = None,
           resume: bool = False, device: str = "cpu", progress: bool = True,
           stop_after: int | None = None) -> Path:
-    """Train one stage into ``out``; returns the folder of the last checkpoint.
+    """Train one stage into ``out``; returns the folder of the last checkpoint. A config with
+    ``phases`` trains them one after the other (:func:`train_phases`).
 
     ``stop_after`` ends the process's work early (after that many steps of this call) without
     changing the schedule -- the test of resumption uses it like a kill."""
     out = Path(out)
+    if cfg.phases or (resume and (out / PHASES_FILE).is_file()):
+        return train_phases(manifest_path, out, cfg, init, resume, device, progress, stop_after)
     rank, world = dist_setup(device)
     keep_freed_memory()
     if cfg.train.threads:
@@ -489,6 +493,82 @@ def finish(out: Path, last: Path | None, model: ScoutVLA, tc, rank: int, world: 
             plot_losses(out / "loss.csv", out / "loss.png", tc.stage)
         except Exception as e:  # the plot is a convenience; the CSV is the record
             print(f"fgeqa train: could not plot losses ({e})")
+
+
+# ---- a phased schedule ----------------------------------------------------------------------
+PHASES_FILE = "phases.json"
+PHASES_FORMAT = "fgeqa-phases/1"
+
+
+def phase_dir(out: Path, i: int, cfg: Config) -> Path:
+    return out / "phases" / f"{i + 1}-{cfg.phases[i].name}"
+
+
+def train_phases(manifest_path, out: Path, cfg: Config, init, resume: bool, device: str, progress: bool,
+                 stop_after: int | None) -> Path:
+    """Train a stage-1 schedule's phases (``Config.phases``), each a training of its own into
+    ``OUT/phases/<k>-<name>/``, the first from nothing (or ``init``) and each next one from the
+    last checkpoint of the one before, as ``--init`` trains: so one call gives the bytes of the
+    chain of calls. ``OUT/phases.json`` records the schedule; ``--resume`` reads it, skips the
+    phases that finished and resumes the one that did not. The last phase's inference files, and
+    every phase's losses (``loss.csv``, steps counted across phases), end in OUT/."""
+    record = out / PHASES_FILE
+    if resume and record.is_file():
+        saved = read_format_json(record, PHASES_FORMAT, TrainError, "phased schedule")
+        cfg, init = Config.from_dict(saved["config"], str(record)), saved["init"]
+    elif resume and latest_checkpoint(out) is not None:
+        raise TrainError(f"{out}: --resume: the config has phases, but OUT holds a one-phase training "
+                         f"(checkpoints/, no {PHASES_FILE})")
+    if cfg.train.stage != 1:
+        raise TrainError("phases: a phased schedule is stage 1's; stage 2 trains one phase")
+    rank, _ = dist_setup(device)
+    if rank == 0 and not (resume and record.is_file()):
+        (out / "phases").mkdir(parents=True, exist_ok=True)
+        _write_json(record, {"format": PHASES_FORMAT, "config": cfg.to_dict(),
+                             "init": str(init) if init is not None else None})
+    left = stop_after
+    for i in range(len(cfg.phases)):
+        pcfg, pout = cfg.phase_config(i), phase_dir(out, i, cfg)
+        final = pout / "checkpoints" / f"step-{pcfg.train.steps:06d}"
+        if not (resume and (final / "trainer_state.json").is_file()):
+            begun = latest_checkpoint(pout) if resume else None
+            todo = pcfg.train.steps - (json.loads((begun / "trainer_state.json").read_text())["step"] if begun else 0)
+            last = train(manifest_path, pout, pcfg, init=init, resume=begun is not None, device=device,
+                         progress=progress, stop_after=left)
+            if left is not None:
+                left -= todo
+                if left < 0 or (left == 0 and i + 1 < len(cfg.phases)):   # stopped early, as by a kill
+                    return last
+        init = final   # what the next phase starts from; written before the ranks last agreed
+    if rank == 0:
+        export_final(final, out)
+        _join_losses(out, cfg)
+    return final
+
+
+def _write_json(path: Path, obj: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=1))
+    os.replace(tmp, path)
+
+
+def _join_losses(out: Path, cfg: Config) -> None:
+    """OUT/loss.csv: every phase's rows, named by phase, their steps counted from the schedule's start."""
+    rows, offset = [], 0
+    for i, phase in enumerate(cfg.phases):
+        for r in csv.DictReader((phase_dir(out, i, cfg) / "loss.csv").open()):
+            rows.append({**r, "step": str(int(r["step"]) + offset), "phase": phase.name})
+        offset += phase.train.steps
+    tmp = out / ".loss.csv.tmp"
+    with tmp.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=LossLog.HEADER + ["phase"])
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, out / "loss.csv")
+    try:
+        plot_losses(out / "loss.csv", out / "loss.png", 1)
+    except Exception as e:  # the plot is a convenience; the CSV is the record
+        print(f"fgeqa train: could not plot losses ({e})")
 
 
 def _check_ranks_agree(model) -> None:

@@ -1,7 +1,8 @@
-# Training on: 4,000 more stage-1 steps of everything from a train/configs/reference.yaml checkpoint
-# (its data config and statistics), at half the peak learning rate.
+# Training on from a stage-1 checkpoint (`--init`; its data encoding and statistics): everything
+# trainable, at half the peak learning rate, 4,000 steps unless --steps says otherwise. The later
+# phases of reference.yaml and detour_more.yaml are this.
 # Use: fgeqa train runs/default/manifest.json --stage 1 --config train/configs/target_more.yaml \
-#        --init runs/target-stage1 --out runs/target2-stage1
+#        --init runs/train-stage1 --out runs/train-more-stage1
 train:
   init_trains: all
   lr: 5.0e-4
