@@ -55,110 +55,137 @@ class QAAnnotation(Stage):
         return repr(who) + ctx.decisions("qa").digest(unit.id)
 
     def run_unit(self, ctx, unit, inputs):
-        spec = ctx.spec
         target = ctx.target(unit)
         cands = inputs[ENDPOINTS]["candidates"]
         endpoints = {cands[i]["id"]: cands[i] for i in inputs[ENDPOINTS]["selected"]}
-        dropped: dict[str, int] = {}
-        failed = 0
-        failures = []   # candidates whose generation request still failed after its retries
-        # -- generation on the terminal views -----------------------------------------------
-        ids = sorted(endpoints)
-        terminal = {cid: annotator_view(ctx, ENDPOINTS, endpoints[cid], target) for cid in ids}
-        generated = ctx.annotator("qa_generation").generate([terminal[c] for c in ids]) if ids else []
-        pool = []   # (endpoint id, QA, verdicts)
-        disagree: dict[str, int] = {}   # per filter: QA where the geometry and the pixel reader differ
-        content: dict[str, str] = {}
-        for cid, res in zip(ids, generated):
-            if not isinstance(res, list):   # that candidate fails; the target's other QA go on
-                failed += 1
-                _count(dropped, "generation_failed")
-                failures.append({"endpoint": cid, "step": "generation", "reason": res.reason, "source": res.source})
-                continue
-            n = 0
-            for qa in res:
-                if qa.category not in spec.qa.categories:
-                    _count(dropped, "category_not_requested")
-                elif len(qa.answer) > spec.qa.max_answer_chars or not qa.answer.strip():
-                    _count(dropped, "answer_too_long")
-                elif n >= spec.qa.max_per_endpoint:
-                    _count(dropped, "over_max_per_endpoint")
-                else:
-                    pool.append((cid, qa, {}))
-                    # what a reviewer judges: the QA as generated (a correction replaces the answer later)
-                    content[qa.id] = content_hash(qa.question, qa.answer)
-                    n += 1
-        # -- filter 1: self-consistency on the terminal view ----------------------------------
-        verdicts = ctx.annotator("qa_verification").verify([(terminal[c], qa) for c, qa, _ in pool]) if pool else []
-        survivors = []
-        for (cid, qa, v), verdict in zip(pool, verdicts):
-            v["self_consistency"] = _verdict(verdict)
-            _disagreement(disagree, "self_consistency", verdict)
-            if verdict.failed:
-                failed += 1
-                _count(dropped, "verification_failed")
-            elif not verdict.ok:
-                _count(dropped, "not_self_consistent")
-            else:
-                survivors.append((cid, qa, v))
-        # -- filter 3 (per QA): human validation ------------------------------------------------
-        human = ctx.decisions("qa")
-        validated = []
-        for cid, qa, v in survivors:
-            d = human.get(qa.id, content[qa.id])
-            if d is None:
-                v["human"] = {"decision": "auto"}
-                reviewer = "auto"
-            else:
-                v["human"] = dict(d)
-                reviewer = ",".join(d.get("reviewers", [])) or "human"
-                if d["decision"] == "reject":
-                    _count(dropped, "rejected_by_reviewer")
-                    continue
-                if d["decision"] == "correct" and d.get("answer"):
-                    qa.answer = d["answer"]
-            validated.append((cid, qa, v, reviewer))
-        # -- filter 2 (per episode): counterfactual on the initial view ---------------------------
-        starts = {r["id"]: r for r in inputs[INITIAL_VIEWS]["views"]}
-        episodes = inputs[TRAJECTORIES]["episodes"]
-        items, where = [], []
-        initial_views = {}
-        for e in episodes:
-            if e["start"] not in initial_views:
-                initial_views[e["start"]] = annotator_view(ctx, INITIAL_VIEWS, starts[e["start"]], target)
-            for j, (cid, qa, v, reviewer) in enumerate(validated):
-                if cid == e["endpoint"]:
-                    items.append((initial_views[e["start"]], qa))
-                    where.append((e["id"], j))
-        cf = ctx.annotator("counterfactual").answerable(items) if items else []
-        per_episode: dict[str, list] = {e["id"]: [] for e in episodes}
-        cf_dropped = {}
-        by_category: dict[str, list[int]] = {}   # category -> [checked, answerable from the initial view]
-        for (eid, j), verdict in zip(where, cf):
-            cid, qa, v, reviewer = validated[j]
-            if verdict.failed:
-                failed += 1
-                _count(cf_dropped, "counterfactual_failed")
-                continue
-            _disagreement(disagree, "counterfactual", verdict)
-            tally = by_category.setdefault(qa.category, [0, 0])
-            tally[0] += 1
-            if verdict.ok:
-                tally[1] += 1
-                _count(cf_dropped, "answerable_from_initial_view")
-                continue
-            per_episode[eid].append({"id": qa.id, "category": qa.category, "question": qa.question,
-                                     "answer": qa.answer, "reasoning": qa.reasoning, "evidence": qa.evidence,
-                                     "reviewer": reviewer,
-                                     "filters": dict(v, counterfactual=_verdict(verdict))})
-        for k, n in cf_dropped.items():
-            _count(dropped, k, n)
-        kept = sum(len(q) for q in per_episode.values())
+        terminal = {cid: annotator_view(ctx, ENDPOINTS, endpoints[cid], target) for cid in sorted(endpoints)}
+        tally = _Tally()
+        pool, content = _generate(ctx, terminal, tally)
+        survivors = _self_consistency(ctx, terminal, pool, tally)
+        validated = _human_validation(ctx, survivors, content, tally)
+        per_episode, by_category = _counterfactual(ctx, inputs, target, validated, tally)
         return {"qa": per_episode,
                 "generated": [{"endpoint": cid, "id": qa.id, "category": qa.category, "question": qa.question,
                                "answer": qa.answer, "reasoning": qa.reasoning, "filters": v,
                                "content": content[qa.id]}
                               for cid, qa, v in pool],
-                "failures": failures,
-                "summary": {"kept": kept, "dropped": dropped, "failed": failed,
-                            "counterfactual": by_category, "reader_disagreements": disagree}}
+                "failures": tally.failures,
+                "summary": {"kept": sum(len(q) for q in per_episode.values()), "dropped": tally.dropped,
+                            "failed": tally.failed, "counterfactual": by_category,
+                            "reader_disagreements": tally.disagree}}
+
+
+class _Tally:
+    """What a target's QA lost on the way, as its summary reports it."""
+
+    def __init__(self):
+        self.dropped: dict[str, int] = {}   # reason -> QA dropped
+        self.failed = 0                     # annotator requests that failed after their retries
+        self.failures: list[dict] = []      # the candidates whose generation request failed
+        self.disagree: dict[str, int] = {}  # per filter: QA where the geometry and the pixel reader differ
+
+
+def _generate(ctx, terminal: dict, tally: _Tally) -> tuple[list, dict]:
+    """QA proposed on each endpoint's terminal view, those the spec does not ask for dropped.
+    Returns the pool of (endpoint id, QA, verdicts) and each QA's content hash (what a reviewer
+    judges: the QA as generated; a correction replaces the answer later)."""
+    spec = ctx.spec
+    ids = list(terminal)
+    generated = ctx.annotator("qa_generation").generate([terminal[c] for c in ids]) if ids else []
+    pool, content = [], {}
+    for cid, res in zip(ids, generated):
+        if not isinstance(res, list):   # that candidate fails; the target's other QA go on
+            tally.failed += 1
+            _count(tally.dropped, "generation_failed")
+            tally.failures.append({"endpoint": cid, "step": "generation", "reason": res.reason, "source": res.source})
+            continue
+        n = 0
+        for qa in res:
+            if qa.category not in spec.qa.categories:
+                _count(tally.dropped, "category_not_requested")
+            elif len(qa.answer) > spec.qa.max_answer_chars or not qa.answer.strip():
+                _count(tally.dropped, "answer_too_long")
+            elif n >= spec.qa.max_per_endpoint:
+                _count(tally.dropped, "over_max_per_endpoint")
+            else:
+                pool.append((cid, qa, {}))
+                content[qa.id] = content_hash(qa.question, qa.answer)
+                n += 1
+    return pool, content
+
+
+def _self_consistency(ctx, terminal: dict, pool: list, tally: _Tally) -> list:
+    """Filter 1: the verifier checks each QA against the same terminal view."""
+    verdicts = ctx.annotator("qa_verification").verify([(terminal[c], qa) for c, qa, _ in pool]) if pool else []
+    survivors = []
+    for (cid, qa, v), verdict in zip(pool, verdicts):
+        v["self_consistency"] = _verdict(verdict)
+        _disagreement(tally.disagree, "self_consistency", verdict)
+        if verdict.failed:
+            tally.failed += 1
+            _count(tally.dropped, "verification_failed")
+        elif not verdict.ok:
+            _count(tally.dropped, "not_self_consistent")
+        else:
+            survivors.append((cid, qa, v))
+    return survivors
+
+
+def _human_validation(ctx, survivors: list, content: dict, tally: _Tally) -> list:
+    """Filter 3 (per QA): a reviewer's decision, where there is one, accepts, rejects or corrects
+    the answer; without one the automated verdicts stand (reviewer ``auto``)."""
+    human = ctx.decisions("qa")
+    validated = []
+    for cid, qa, v in survivors:
+        d = human.get(qa.id, content[qa.id])
+        if d is None:
+            v["human"] = {"decision": "auto"}
+            reviewer = "auto"
+        else:
+            v["human"] = dict(d)
+            reviewer = ",".join(d.get("reviewers", [])) or "human"
+            if d["decision"] == "reject":
+                _count(tally.dropped, "rejected_by_reviewer")
+                continue
+            if d["decision"] == "correct" and d.get("answer"):
+                qa.answer = d["answer"]
+        validated.append((cid, qa, v, reviewer))
+    return validated
+
+
+def _counterfactual(ctx, inputs, target, validated: list, tally: _Tally) -> tuple[dict, dict]:
+    """Filter 2 (per episode): each episode's initial view is asked its endpoint's questions; one
+    it already answers is dropped for that episode. Returns each episode's QA records and, per
+    category, [QA checked, answerable from the initial view]."""
+    starts = {r["id"]: r for r in inputs[INITIAL_VIEWS]["views"]}
+    episodes = inputs[TRAJECTORIES]["episodes"]
+    items, where, initial_views = [], [], {}
+    for e in episodes:
+        if e["start"] not in initial_views:
+            initial_views[e["start"]] = annotator_view(ctx, INITIAL_VIEWS, starts[e["start"]], target)
+        for j, (cid, qa, v, reviewer) in enumerate(validated):
+            if cid == e["endpoint"]:
+                items.append((initial_views[e["start"]], qa))
+                where.append((e["id"], j))
+    cf = ctx.annotator("counterfactual").answerable(items) if items else []
+    per_episode: dict[str, list] = {e["id"]: [] for e in episodes}
+    cf_dropped, by_category = {}, {}
+    for (eid, j), verdict in zip(where, cf):
+        cid, qa, v, reviewer = validated[j]
+        if verdict.failed:
+            tally.failed += 1
+            _count(cf_dropped, "counterfactual_failed")
+            continue
+        _disagreement(tally.disagree, "counterfactual", verdict)
+        checked = by_category.setdefault(qa.category, [0, 0])
+        checked[0] += 1
+        if verdict.ok:
+            checked[1] += 1
+            _count(cf_dropped, "answerable_from_initial_view")
+            continue
+        per_episode[eid].append({"id": qa.id, "category": qa.category, "question": qa.question,
+                                 "answer": qa.answer, "reasoning": qa.reasoning, "evidence": qa.evidence,
+                                 "reviewer": reviewer, "filters": dict(v, counterfactual=_verdict(verdict))})
+    for k, n in cf_dropped.items():
+        _count(tally.dropped, k, n)
+    return per_episode, by_category
