@@ -136,7 +136,7 @@ def main(argv=None) -> int:
     ap.add_argument("--run", default=str(ROOT / "runs/learn"))
     ap.add_argument("--out", default=str(ROOT / "runs/curve"))
     ap.add_argument("--config", default=str(RECIPE), help="the training config (default the learning curve's "
-                    "recipe; a phased one, e.g. train/configs/detour_more.yaml, trains its phases on each share)")
+                    "recipe; a phased one, e.g. train/configs/learning_curve_6000.yaml, trains its phases on each share)")
     ap.add_argument("--shares", default="0.25,0.5,1", help="shares of the training targets (default 0.25,0.5,1)")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--plot", help="where the plot goes (default OUT/curve.png; the study's curve, "

@@ -120,8 +120,6 @@ def test_packages_import_downwards_only():
 
 
 MAX_FUNCTION_LINES = 80
-# train/eval/evaluate.py's two long functions are being split on main by the file's owner
-LONG_FOR_NOW = {"train/eval/evaluate.py:fly_scene", "train/eval/evaluate.py:_evaluate"}
 
 
 def _long_functions(*folders: str, root: Path = ROOT) -> dict[str, int]:
@@ -137,7 +135,7 @@ def _long_functions(*folders: str, root: Path = ROOT) -> dict[str, int]:
 
 
 def test_no_long_functions_in_the_trainer_or_the_stages():
-    long = {k: v for k, v in _long_functions("train", "pipeline/stages").items() if k not in LONG_FOR_NOW}
+    long = _long_functions("train", "pipeline/stages")
     assert not long, f"functions over {MAX_FUNCTION_LINES} lines: {long}"
 
 

@@ -35,8 +35,6 @@ def test_bad_input(tmp_path, capsys):
 def test_every_shipped_config_loads():
     """Each YAML under train/configs/ names only fields that exist, with valid values, and says
     how to use it."""
-    import dataclasses
-
     import pytest
     from train.config import Config, load_config_file
     configs = sorted((Path(__file__).parents[1] / "train" / "configs").glob("*.yaml"))
@@ -49,5 +47,5 @@ def test_every_shipped_config_loads():
         Config.from_dict({"model": {"widht": 1}}, "bad.yaml")
     # a variant that extends another is that config with its own fields on top
     here = Path(__file__).parents[1] / "train" / "configs"
-    curve, detour = (Config.from_dict(load_config_file(here / f"{n}.yaml")) for n in ("learning_curve", "detour_more"))
-    assert detour.phases and dataclasses.replace(detour, phases=()) == curve
+    more, detour = (Config.from_dict(load_config_file(here / f"{n}.yaml")) for n in ("target_more", "detour_more"))
+    assert detour.data.detour_repeat == 3 and detour.replace(data={"detour_repeat": 1}) == more

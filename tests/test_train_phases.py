@@ -121,19 +121,17 @@ def _what_trains(cfg: Config) -> Config:
     # `make train` before: reference.yaml; then target_more.yaml --init, 4,000, 2,000 and 2,000 steps
     ("reference.yaml", [("reference.yaml", 4000), ("target_more.yaml", 4000), ("target_more.yaml", 2000),
                         ("target_more.yaml", 2000)]),
-    # the learning curve's 6,000 steps: learning_curve.yaml; target_more.yaml --init --steps 2000;
-    # then the same with the detours drawn three times as often (detour_more.yaml was that)
-    ("detour_more.yaml", [("learning_curve.yaml", 2000), ("target_more.yaml", 2000), ("detour_three.yaml", 2000)]),
+    # the learning curve's 6,000 steps: learning_curve.yaml (bench.learning_curve's share 1);
+    # target_more.yaml --init --steps 2000; detour_more.yaml --init --steps 2000
+    ("learning_curve_6000.yaml", [("learning_curve.yaml", 2000), ("target_more.yaml", 2000),
+                                  ("detour_more.yaml", 2000)]),
 ])
-def test_the_shipped_phased_recipes_are_their_chains(recipe, chain, tmp_path):
+def test_the_shipped_phased_recipes_are_their_chains(recipe, chain):
     """Each phase of the shipped recipe trains with exactly the config the chain's call did."""
-    three = tmp_path / "detour_three.yaml"
-    three.write_text(f"extends: {CONFIGS / 'target_more.yaml'}\ndata:\n  detour_repeat: 3\n")
     cfg = Config.from_dict(load_config_file(CONFIGS / recipe), recipe).replace(train={"stage": 1})
     assert len(cfg.phases) == len(chain)
     before = None
     for i, (path, steps) in enumerate(chain):
-        path = str(three) if path == "detour_three.yaml" else path
         old = _chain_config(path, steps, before)
         assert _what_trains(cfg.phase_config(i)) == _what_trains(old), f"{recipe}: phase {i + 1} is not {path}"
         before = old
