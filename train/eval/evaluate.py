@@ -411,6 +411,8 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
     plans = {p.id: p for p in spec.scene_plans()}
     own_heads = [p for p in policies if p.answers]
     seeds = list(range(cfg.seeds))
+    for p in policies:
+        p.plan_flights(len(items) * len(seeds))
 
     ctx = FlightContext(m=m, spec=spec, cfg=cfg, items=items, camera=camera, fps=fps, plans=plans,
                         plot_ids=frozenset(_spread(items, cfg.plot_episodes)),

@@ -96,6 +96,10 @@ class EvalPolicy:
     def reset(self, episode: EpisodeInfo, question: str, seed: int = 0) -> None:
         """Called before each episode (and each seed of it)."""
 
+    def plan_flights(self, flights: int) -> None:
+        """Told once, before the first flight, how many flights this evaluation asks of the policy
+        (a remote policy's messages say how far it got)."""
+
     def act(self, observation: dict) -> dict:
         raise NotImplementedError
 

@@ -25,6 +25,11 @@ class PolicyServerError(RuntimeError):
     pass
 
 
+class PolicyServerLost(PolicyServerError):
+    """A server that answered earlier went away and could not be reached again (it stopped or
+    was killed): not the same failure as one that was never there."""
+
+
 class PolicyClient:
     def __init__(self, url: str, api_key: str | None = None, connect_timeout_s: float = CONNECT_TIMEOUT_S,
                  reply_timeout_s: float = REPLY_TIMEOUT_S, retries: int = 1):
@@ -88,10 +93,18 @@ class PolicyClient:
     def request(self, msg: dict) -> dict:
         """Send one request, return the server's reply (a map)."""
         data = protocol.packb(msg)
+        lost = None         # why the connection that served earlier is gone
         for attempt in range(self.retries + 1):
             try:
                 if self._ws is None:
-                    self._connect()
+                    try:
+                        self._connect()
+                    except PolicyServerError as e:
+                        if lost is None:
+                            raise
+                        raise PolicyServerLost(f"{self.url}: the connection was lost ({lost}) and the server "
+                                               f"cannot be reached again ({str(e).removeprefix(self.url + ': ')})"
+                                               ) from None
                 self._ws.poll()             # pings and a close that came while idle
                 self._ws.send(data)
                 reply = self._ws.recv(timeout=self.reply_timeout_s)
@@ -99,16 +112,18 @@ class PolicyClient:
             except TimeoutError:
                 self._ws.abort()
                 self._ws = None
+                lost = f"no reply within {self.reply_timeout_s:g} s"
                 if attempt == self.retries:
                     raise PolicyServerError(f"{self.url}: no reply within {self.reply_timeout_s:g} s") from None
-            except ConnectionClosed as e:
+            except (ConnectionClosed, OSError) as e:
                 self._ws = None
-                if e.rcvd is not None and e.rcvd.code == 1009:
+                if isinstance(e, ConnectionClosed) and e.rcvd is not None and e.rcvd.code == 1009:
                     raise PolicyServerError(f"{self.url}: the server refused a message of {len(data)} bytes "
                                             "as too big (close 1009)") from None
+                lost = str(e) or type(e).__name__
                 if attempt == self.retries:
-                    raise PolicyServerError(f"{self.url}: connection lost ({e}); reconnected "
-                                            f"{self.retries} time(s)") from None
+                    raise PolicyServerLost(f"{self.url}: connection lost ({lost}); reconnected "
+                                           f"{self.retries} time(s)") from None
         if isinstance(reply, str):
             raise PolicyServerError(f"{self.url}: the server says: {reply}")
         try:
@@ -116,11 +131,18 @@ class PolicyClient:
         except protocol.ProtocolError as e:
             raise PolicyServerError(f"{self.url}: reply: {e}") from None
 
+    @property
+    def server(self) -> str:
+        """How a message names the server: its address, and its policy's name where it sends one."""
+        name = self.metadata.get("policy")
+        return f"{self.url} (policy {name!r})" if isinstance(name, str) and name else self.url
+
     def act(self, observation: dict):
         """The (H, 7) action chunk for the evaluation's observation dict."""
-        reply = self.request(protocol.observation_message(observation))
+        msg = protocol.observation_message(observation)
+        reply = self.request(msg)
         try:
-            return protocol.read_actions(reply, f"{self.url}: reply")
+            return protocol.read_actions(reply, f"{self.server}: reply to step {msg['step']}")
         except protocol.ProtocolError as e:
             raise PolicyServerError(str(e)) from None
 

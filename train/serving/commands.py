@@ -56,8 +56,11 @@ def run_serve(args) -> int:
     from train.checkpoint import TrainError
 
     from .compact import checkpoint_served
-    from .server import PolicyServer, serve_until_interrupted, setup_logging
+    from .server import PolicyServer, missing_dependency, serve_until_interrupted, setup_logging
 
+    missing = missing_dependency()
+    if missing:
+        raise UserError(missing)
     key = api_key_from_env(args.api_key_env)
     if args.max_message_mb <= 0:
         raise UserError("--max-message-mb: must be positive")

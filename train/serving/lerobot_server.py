@@ -27,6 +27,8 @@ do). LeRobot policies have no answer head: the evaluation's shared answerer answ
 
 Only this module imports lerobot; it needs websockets and msgpack beside it, and from the
 project only ``train.serving.protocol`` and ``train.serving.server`` (numpy, msgpack, websockets).
+A dependency this Python lacks is named in one line at start-up (exit 2), before anything binds
+or prints "serving".
 """
 from __future__ import annotations
 
@@ -36,11 +38,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .server import PolicyServer, Served, serve_until_interrupted, setup_logging
+from .server import NEEDS, PolicyServer, Served, missing_dependency, serve_until_interrupted, setup_logging
 
 FEATURES = {"fpv": "observation.images.fpv", "initial": "observation.images.initial", "state": "observation.state"}
 OBSERVATION_KEYS = {"fpv": "rgb", "initial": "initial_rgb", "state": "state"}   # protocol -> read_observation's
 ROBOT_TYPE = "fgeqa_uav"        # the export's robot_type (pipeline.export.lerobot.ExportConfig)
+LEROBOT_NEEDS = NEEDS + ("torch", "lerobot", "lerobot.policies.factory", "lerobot.policies.utils")
 
 
 class LeRobotServed(Served):
@@ -97,6 +100,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quiet", action="store_true", help="log only warnings, not each request")
     args = p.parse_args(argv)
     import os
+    missing = missing_dependency(LEROBOT_NEEDS)
+    if missing:
+        print(f"error: {missing}", file=sys.stderr)
+        return 2
     setup_logging(args.quiet)
     key = os.environ.get(args.api_key_env) if args.api_key_env else None
     if args.api_key_env and not key:
@@ -108,10 +115,14 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         served = LeRobotServed(args.pretrained, args.device)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
+    except (ValueError, ImportError) as e:
+        print(f"error: {args.pretrained}: {e}" if isinstance(e, ImportError) else f"error: {e}", file=sys.stderr)
         return 2
-    server = PolicyServer(served, args.host, args.port, api_key=key)
+    try:
+        server = PolicyServer(served, args.host, args.port, api_key=key)
+    except OSError as e:
+        print(f"error: --host/--port: cannot listen on {args.host}:{args.port} ({e.strerror or e})", file=sys.stderr)
+        return 2
     return serve_until_interrupted(server, served.name)
 
 

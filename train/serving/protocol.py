@@ -116,6 +116,9 @@ def _image(msg: dict, key: str) -> np.ndarray:
     if not isinstance(a, np.ndarray) or a.ndim != 3 or a.shape[2] != 3 or a.dtype != np.uint8:
         got = f"{a.shape} {a.dtype}" if isinstance(a, np.ndarray) else type(a).__name__
         raise ProtocolError(f"observation key {key!r}: expected an (H, W, 3) uint8 array, got {got}")
+    if a.shape[0] == 0 or a.shape[1] == 0:
+        raise ProtocolError(f"observation key {key!r}: an empty image ({a.shape[0]}x{a.shape[1]} pixels); "
+                            f"expected at least 1x1")
     return a
 
 
@@ -169,7 +172,8 @@ def actions_reply(actions) -> dict:
 
 
 def read_actions(reply, where: str = "reply") -> np.ndarray:
-    """The (H, 7) float64 action chunk of a reply; ``ProtocolError`` says what is wrong."""
+    """The (H, 7) float64 action chunk of a reply; ``ProtocolError`` says what is wrong. A NaN or
+    infinite value is refused: decoded, it would fly as a hover and score as an ordinary flight."""
     if not isinstance(reply, dict) or "actions" not in reply:
         keys = sorted(map(str, reply)) if isinstance(reply, dict) else type(reply).__name__
         raise ProtocolError(f"{where}: no 'actions' key (got {keys}); expected actions of shape (H, {ACTION_DIM})")
@@ -179,7 +183,13 @@ def read_actions(reply, where: str = "reply") -> np.ndarray:
         got = f"{a.shape} {a.dtype}" if isinstance(a, np.ndarray) else type(a).__name__
         raise ProtocolError(f"{where}: 'actions' has {got}; expected shape (H, {ACTION_DIM}) numbers: "
                             f"[{', '.join(ACTION_NAMES)}] per step")
-    return a.astype(np.float64)
+    a = a.astype(np.float64)
+    bad = np.argwhere(~np.isfinite(a))
+    if len(bad):
+        row, col = (int(v) for v in bad[0])
+        raise ProtocolError(f"{where}: 'actions' row {row} ({ACTION_NAMES[col]}) is {a[row, col]}: "
+                            f"{len(bad)} value(s) not finite in the chunk of {a.shape[0]}")
+    return a
 
 
 def decode_chunk(actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -20,6 +20,7 @@ import traceback
 from . import protocol
 
 log = logging.getLogger("fgeqa.serve")
+NEEDS = ("websockets", "msgpack")     # what serving imports beside numpy (per connection, lazily)
 OPEN_TIMEOUT_S = 10.0       # a client has this long to complete the opening handshake
 
 
@@ -202,6 +203,21 @@ def _peer(addr) -> str:
         return f"{addr[0]}:{addr[1]}"
     except (TypeError, IndexError):
         return "?"
+
+
+def missing_dependency(modules=NEEDS) -> str | None:
+    """The first of ``modules`` this Python cannot import, as one line for the user, else None.
+    A server checks before it binds: an import that fails later, inside a connection's thread,
+    would drop every client without a word after "serving" was printed."""
+    import importlib
+    import sys
+    for name in modules:
+        try:
+            importlib.import_module(name)
+        except ImportError as e:
+            return (f"{name} cannot be imported by {sys.executable} ({e}): install it in this Python "
+                    f"(pip install {name.split('.')[0]})")
+    return None
 
 
 def serve_until_interrupted(server, what: str) -> int:
