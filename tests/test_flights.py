@@ -198,7 +198,7 @@ BAD = {
     "duration": ("srt_second", lambda d, f: _drop_cues(d / "flight_second.SRT", lambda i: i < 3),
                  [r"flight_second.SRT: duration: the SRT lasts 3.000 s, the video .*flight.mp4 6.000 s"]),
     "before_lock": ("srt_frame", lambda d, f: f.update(trim_in_s=0.0),
-                    [r"flight_frame.SRT: cue 8 \(00:00:00.467\): latitude/longitude: 0, 0 fix \(before GPS lock\)",
+                    [r"flight_frame.SRT: cue 8 \(00:00:00.467\): latitude/longitude: no fix \(0, 0\) before GPS lock",
                      "trim_in_s to at least 0.533"]),
     "truncated_video": ("csv", lambda d, f: (d / "flight.mp4").write_bytes((d / "flight.mp4").read_bytes()[:4000]),
                         [r"flight.mp4: (unreadable video|video ends at|video unreadable at)"]),

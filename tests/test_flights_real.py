@@ -81,7 +81,12 @@ def test_per_second_and_one_line_srt(tmp_path):
     tel = parse_srt(p)
     assert (tel.lat[0], tel.lon[0], tel.up[0]) == (36.6146, -6.112, 0.3) and tel.notes["gps_order"].startswith("lat,lon")
     assert parse_srt(p, gps_order="lon,lat").lat[0] == -6.112                   # the flights file decides
-    assert parse_srt(p, near=(-6.11, 36.61)).lat[0] == -6.112                   # so does the target
+    assert parse_srt(p, near=(36.61, -6.11)).lat[0] == 36.6146                  # a target that agrees
+    with pytest.raises(FlightError, match=r"gps_order: auto: the log reads lat,lon \(the third value \('0.0M'\) is an "
+                                          r"altitude.*target \(lat -6.11, lon 36.61\).*swapped"):
+        parse_srt(p, near=(-6.11, 36.61))                                       # one that does not is refused
+    p.write_text("1\n00:00:00,000 --> 00:00:01,000\nGPS(36.6146,-6.1120) BAROMETER:0.3\n")
+    assert parse_srt(p, near=(-6.11, 36.61)).lat[0] == -6.112     # a log that says nothing: the target decides
     # Mini: one line a second, n/a before the fix, H the height; P4 RTK: HOME and G.PRY (gimbal p, r, y)
     p.write_text("1\r\n00:00:00,000 --> 00:00:01,000\r\nF/2.8, SS 206.59, ISO 100, EV 0, GPS (n/a, n/a, 4), D n/a, "
                  "H 0.00m, H.S 0.00m/s, V.S 0.00m/s \r\n\r\n2\r\n00:00:01,000 --> 00:00:02,000\r\nF/2.8, SS 206.59, "
@@ -135,7 +140,8 @@ def test_every_variant_imports_and_gives_back_the_flight(wild):
                           math.ceil(sim.duration_s) - 1 if fid in ONE_HZ else None)
     m = json.loads((root / "run" / "manifest.json").read_text())
     prov = {e["flight"]: e["provenance"] for e in m["episodes"]}
-    assert prov["srt_matrice"]["telemetry"]["gps_order"].startswith("lat,lon (the order that puts the first fix nearer")
+    assert prov["srt_matrice"]["telemetry"]["gps_order"].startswith("lat,lon (the third value ('0.0M') is an altitude")
+    assert prov["srt_mini"]["telemetry"]["gps_order"].startswith("lon,lat (the third value (4) is an integer satellite")
     assert prov["srt_mavic2"]["altitude"] == "altitude minus home_altitude_m"
     assert prov["srt_mavic2"]["attitude"] == "log yaw, gimbal pitch aimed at the target"
     assert prov["ulog_local_attitude"]["attitude"] == "log yaw, gimbal pitch aimed at the target"

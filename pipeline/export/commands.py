@@ -115,7 +115,7 @@ def register(subparsers) -> None:
 
     st = subparsers.add_parser(
         "stats", help="the paper's descriptive dataset statistics for a run (figure + table)",
-        description="Draw the descriptive panels of a run (answer lengths of the simulated QA and "
+        description="Draw the descriptive panels of a run (answer lengths of the run's QA (simulated or real) and "
                     "of the generic VQA, most frequent answer words, episodes per environment, "
                     "trajectory lengths in metres, target and question categories) into one PNG, "
                     "and write the same numbers as a Markdown table beside it (FIGURE.md), also "

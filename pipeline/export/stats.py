@@ -1,12 +1,12 @@
 """``fgeqa stats RUN --out FIGURE.png``: the paper's descriptive dataset statistics for a run.
 
 The panels follow the paper's "Descriptive Data Analysis" figure, for one run of the toolkit:
-answer lengths of the simulated QA and of the generic VQA (in words), the most frequent answer
+answer lengths of the run's QA (simulated, real or both: ``RunStats.qa_label``) and of the generic VQA (in words), the most frequent answer
 words of each (bar charts in place of word clouds), episodes per environment, trajectory lengths
 (metres, the manifest's ``path_length_m``), episodes per target category and QA pairs per question
 category. The same numbers go to ``FIGURE.md`` as Markdown tables.
 
-Simulated QA pairs are counted once each (by QA id) even when several episodes share one.
+QA pairs are counted once each (by QA id) even when several episodes share one.
 """
 from __future__ import annotations
 
@@ -46,6 +46,14 @@ class RunStats:
     splits: dict[str, int] = field(default_factory=dict)
     path_lengths_m: list[float] = field(default_factory=list)
     path_lengths_by_domain: dict[str, list[float]] = field(default_factory=dict)   # "sim" | "real"
+    qa_domains: set[str] = field(default_factory=set)      # the domains of the episodes the QA come from
+
+    @property
+    def qa_label(self) -> str:
+        """What the run's QA are: "simulated QA", "real QA" (imported flights), or both."""
+        kinds = [k for d, k in (("sim", "simulated"), ("real", "real")) if d in self.qa_domains]
+        kinds += sorted(d for d in self.qa_domains if d not in ("sim", "real"))
+        return f"{' and '.join(kinds) or 'simulated'} QA"
 
     def answer_lengths(self, which: str) -> list[int]:
         answers = self.qa_answers if which == "qa" else self.vqa_answers
@@ -103,6 +111,7 @@ def collect(run: str | os.PathLike) -> RunStats:
             if key in seen:
                 continue
             seen.add(key)
+            st.qa_domains.add(e.get("domain", "sim"))
             st.qa_answers.append(str(qa.get("answer", "")))
             cats[qa.get("category", "?")] += 1
     st.environments = dict(envs)
@@ -177,7 +186,7 @@ def paper_table(st: RunStats) -> str:
 
 def markdown(st: RunStats) -> str:
     out = [f"## Descriptive statistics of run `{st.name}`", "",
-           f"{st.episodes} episodes, {st.frames} frames; {len(st.qa_answers)} distinct simulated QA pairs; "
+           f"{st.episodes} episodes, {st.frames} frames; {len(st.qa_answers)} distinct {st.qa_label} pairs; "
            f"{len(st.vqa_answers)} generic VQA samples; splits: "
            + (", ".join(f"{k} {v}" for k, v in st.splits.items()) or "none") + ".", ""]
 
@@ -187,10 +196,10 @@ def markdown(st: RunStats) -> str:
         out.extend(f"| {k} | {v} |" for k, v in rows)
         out.append("")
 
-    for which, label, letter in (("qa", "simulated QA", "a"), ("vqa", "generic VQA", "d")):
+    for which, label, letter in (("qa", st.qa_label, "a"), ("vqa", "generic VQA", "d")):
         lens = st.answer_lengths(which)
         table(f"({letter}) Answer length, {label} (words)", ("words", "answers"), _length_hist(lens), _summary(lens))
-    table("(b) Most frequent answer words, simulated QA", ("word", "count"), st.top_words("qa"))
+    table(f"(b) Most frequent answer words, {st.qa_label}", ("word", "count"), st.top_words("qa"))
     table("(c) Most frequent answer words, generic VQA", ("word", "count"), st.top_words("vqa"))
     n = max(1, st.episodes)
     table("(e) Episodes per environment", ("environment", "episodes (share)"),
@@ -221,7 +230,7 @@ def draw(st: RunStats, path: Path) -> None:
 
     fig, axes = plt.subplots(2, 4, figsize=(22, 10.5), dpi=100)
     fig.suptitle(f"FG-EQA run '{st.name}': {st.episodes} episodes, {st.frames} frames, "
-                 f"{len(st.qa_answers)} simulated QA pairs, {len(st.vqa_answers)} generic VQA samples",
+                 f"{len(st.qa_answers)} {st.qa_label} pairs, {len(st.vqa_answers)} generic VQA samples",
                  fontsize=15)
     blue, orange, green, purple = "#3b75af", "#ef8636", "#519e3e", "#8d69b8"
 
@@ -258,14 +267,14 @@ def draw(st: RunStats, path: Path) -> None:
         ax.grid(axis="x" if horizontal else "y", alpha=0.3)
         ax.set_axisbelow(True)
 
-    for ax, which, label, colour, letter in ((axes[0, 0], "qa", "simulated QA", blue, "a"),
+    for ax, which, label, colour, letter in ((axes[0, 0], "qa", st.qa_label, blue, "a"),
                                               (axes[0, 3], "vqa", "generic VQA", orange, "d")):
         lens = st.answer_lengths(which)
         bars(ax, _length_hist(lens), f"({letter}) Answer length, {label}", "answer length (words)",
              "answers", colour)
         if lens:
             ax.text(0.97, 0.95, f"n={len(lens)}\nmean {np.mean(lens):.1f} words", transform=ax.transAxes, **note)
-    bars(axes[0, 1], st.top_words("qa"), "(b) Most frequent answer words, simulated QA", "count", "", blue,
+    bars(axes[0, 1], st.top_words("qa"), f"(b) Most frequent answer words, {st.qa_label}", "count", "", blue,
          horizontal=True)
     bars(axes[0, 2], st.top_words("vqa"), "(c) Most frequent answer words, generic VQA", "count", "", orange,
          horizontal=True)

@@ -6,9 +6,11 @@ and is sampled at the dataset's rate (``frames.fps``, 10 Hz): frame ``k`` is the
 nearest ``trim_in_s + k / fps``, and its pose the telemetry interpolated linearly to that instant
 (yaw unwrapped first, so a turn through north interpolates the short way).
 
-Before anything is interpolated, the log is checked over the episode's span, and a flight that
-fails one check is refused with the file, the cue or time, and the field: a fix of 0, 0 (before
-GPS lock) inside the span, a gap longer than ``checks.max_gap_s``, a jump faster than
+Before anything is interpolated, the whole log is checked for time order (a time that goes back:
+two recordings in one file?), then the log over the episode's span, and a flight that fails one
+check is refused with the file, the cue or time, and the field: a cue without a fix before GPS
+lock inside the span, a gap longer than ``checks.max_gap_s`` (named as a lost fix where the
+samples in it had no fix after lock), a jump faster than
 ``checks.max_speed_mps``, a log whose duration (an SRT) or coverage (a ULog or CSV) disagrees
 with the video's by more than ``checks.max_duration_mismatch``; and a video that PyAV cannot open
 or that ends before its stream says it does (truncated).
@@ -125,6 +127,27 @@ def output_camera(hfov_deg: float, info: VideoInfo, frames: FramesSpec) -> Camer
     return Camera(width=frames.width, height=frames.height, fov_deg=vfov)
 
 
+def check_time_order(tel: Telemetry) -> None:
+    """Time strictly increasing over the whole log, before any window of it is used: a window
+    cut from a log whose time goes back reads another recording's samples as this one's."""
+    dt = np.diff(tel.t)
+    bad = np.flatnonzero(dt <= 0)
+    if len(bad):
+        j = int(bad[0]) + 1
+        back = "goes back" if dt[j - 1] < 0 else "does not increase"
+        raise FlightError(f"{tel.path}: {tel.cues[j]}: time {back} ({hms(float(tel.t[j]))} after "
+                          f"{hms(float(tel.t[j - 1]))} at {tel.cues[j - 1]}): two recordings in one file?")
+
+
+def _lost_between(tel: Telemetry, a: float, b: float) -> str:
+    """How a gap names the samples inside it that had lost their fix after lock, if any."""
+    inside = [x for x in tel.lost if a < x[0] < b]
+    if not inside:
+        return ""
+    return (f"; {len(inside)} cue(s) between them without a fix after GPS lock ({inside[0][2]} from "
+            f"{inside[0][1]}): the fix was lost mid-flight")
+
+
 def _window_check(tel: Telemetry, flight: FlightSpec, checks: CheckSpec, info: VideoInfo, t0: float, t1: float,
                   tel_rel: str) -> None:
     """Refuse a log that does not fit the video or the span (the module docstring lists why)."""
@@ -133,9 +156,10 @@ def _window_check(tel: Telemetry, flight: FlightSpec, checks: CheckSpec, info: V
     bl = tel.notes.get("before_lock")
     first_fix = float(tel.t[0])
     if bl and lo < first_fix - 1e-6:
-        raise FlightError(f"{p}: {bl[-1]}: latitude/longitude: 0, 0 fix (before GPS lock) inside the episode, which "
-                          f"starts at {hms(lo)}; the first fix is at {hms(first_fix)}: set trim_in_s to at least "
-                          f"{first_fix - flight.offset_s:.3f}")
+        reading = bl[2] if len(bl) > 2 else "0, 0"
+        raise FlightError(f"{p}: {bl[1]}: latitude/longitude: no fix ({reading}) before GPS lock, inside the "
+                          f"episode, which starts at {hms(lo)}; the first fix is at {hms(first_fix)}: set trim_in_s "
+                          f"to at least {first_fix - flight.offset_s:.3f}")
     tol = checks.max_duration_mismatch
     if tel.parser.startswith("srt"):
         tel_dur = float(tel.notes.get("video_end_s") or tel.t[-1])
@@ -158,16 +182,12 @@ def _window_check(tel: Telemetry, flight: FlightSpec, checks: CheckSpec, info: V
     if len(t) < 2:
         raise FlightError(f"{p}: fewer than two telemetry samples between {hms(lo)} and {hms(hi)}")
     dt = np.diff(t)
-    bad = np.nonzero(dt <= 0)[0]
-    if len(bad):
-        j = i0 + int(bad[0]) + 1
-        raise FlightError(f"{p}: {tel.cues[j]}: time does not increase ({hms(float(tel.t[j]))} after "
-                          f"{hms(float(tel.t[j - 1]))})")
     gaps = np.nonzero(dt > checks.max_gap_s)[0]
     if len(gaps):
         j = i0 + int(gaps[0])
         raise FlightError(f"{p}: {tel.cues[j]} to {tel.cues[j + 1]}: telemetry gap of {dt[gaps[0]]:.3f} s "
-                          f"(more than checks.max_gap_s = {checks.max_gap_s} s)")
+                          f"(more than checks.max_gap_s = {checks.max_gap_s} s)"
+                          f"{_lost_between(tel, float(tel.t[j]), float(tel.t[j + 1]))}")
     xyz = tel.local()[i0:i1 + 1]
     step = np.linalg.norm(np.diff(xyz, axis=0), axis=1)
     speed = step / dt
@@ -211,6 +231,7 @@ def align(tel: Telemetry, flight: FlightSpec, frames: FramesSpec, checks: CheckS
     t1 = flight.trim_out_s or last
     if t1 > last + 1e-6:
         raise FlightError(f"{info.path}: trim_out_s {t1} is after the video's last frame ({last:.3f} s)")
+    check_time_order(tel)
     _window_check(tel, flight, checks, info, t0, t1, flight.telemetry)
     n = int(math.floor((t1 - t0) * frames.fps + 1e-6)) + 1
     if n < 2:

@@ -85,7 +85,8 @@ class FlightSpec:
     trim_out_s: float = 0.0                         # video time where it ends (0: the video's end)
     altitude: str = "auto"                          # "relative" (rel_alt, H), "barometer", "absolute" (abs_alt, altitude; minus home_altitude_m), "auto": the first the log has
     home_altitude_m: float | None = None            # absolute altitude of the take-off point, for an absolute altitude field (default: the log's first fix)
-    gps_order: str = "auto"                         # an SRT's GPS(a, b, ...) tuple: "lon,lat", "lat,lon", or "auto" (from the values, the target, the third value)
+    gps_order: str = "auto"                         # an SRT's GPS(a, b, ...) tuple: "lon,lat", "lat,lon", or "auto" (from the log: a value beyond 90, the third value; else the target)
+    recording: int = 0                              # an SRT holding several recordings (time starts again): which one goes with this video (1, 2, ...); 0: the file must hold one
     camera: CameraIntrinsics = field(default_factory=CameraIntrinsics)
     environment: str = "real"                       # a label for stats (e.g. "campus", "parking lot")
 
@@ -156,6 +157,8 @@ def _check(ff: FlightsFile) -> None:
         need(f.format in FORMATS, f"{w}.format", f"must be one of {', '.join(FORMATS)}, got {f.format!r}")
         need(f.altitude in ALTITUDES, f"{w}.altitude", f"must be one of {', '.join(ALTITUDES)}")
         need(f.gps_order in GPS_ORDERS, f"{w}.gps_order", f"must be one of {', '.join(GPS_ORDERS)}")
+        need(f.recording >= 0, f"{w}.recording", "must be 1, 2, ... (or 0: the file holds one recording)")
+        need(f.recording == 0 or f.format == "srt", f"{w}.recording", "applies to an SRT sidecar only")
         for name in ("video", "telemetry"):
             rel = getattr(f, name)
             need(bool(rel) and ff.path(rel).is_file(), f"{w}.{name}", f"no such file '{rel}'")

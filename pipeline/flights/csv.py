@@ -14,7 +14,8 @@ column                      meaning
 ==========================  ===========================================================
 
 Without a heading or a gimbal column the importer aims the camera at the target. Rows with
-``lat`` = ``lon`` = 0 are fixes before GPS lock.
+``lat`` = ``lon`` = 0 have no fix: before the first fix, before GPS lock; after it, a lost fix
+(the gap it leaves is checked like any other). Time must increase from row to row over the file.
 """
 from __future__ import annotations
 
@@ -56,7 +57,7 @@ def parse_csv(path: str | Path, altitude: str = "auto") -> Telemetry:
     yaw_col = "heading_deg" if "heading_deg" in col else ("yaw_deg" if "yaw_deg" in col else None)
     pitch_col = "gimbal_pitch_deg" if "gimbal_pitch_deg" in col else None
     wanted = need + [c for c in (yaw_col, pitch_col) if c]
-    values, names, before_lock, lock_names = [], [], 0, []
+    values, names, before_lock, lock_names, lost = [], [], 0, [], []
     for r, row in enumerate(rows[1:], start=2):
         if not any(cell.strip() for cell in row):
             continue
@@ -67,8 +68,11 @@ def parse_csv(path: str | Path, altitude: str = "auto") -> Telemetry:
                 raise FlightError(f"{p}: row {r}: missing field '{name}'")
             vals[name] = _number(p, r, name, cell)
         if geodetic and vals["lat"] == 0.0 and vals["lon"] == 0.0:
-            before_lock += 1
-            lock_names.append(f"row {r} ({hms(vals['time_s'])})")
+            if values:
+                lost.append((vals["time_s"], f"row {r} ({hms(vals['time_s'])})", "0, 0"))
+            else:
+                before_lock += 1
+                lock_names.append(f"row {r} ({hms(vals['time_s'])})")
             continue
         values.append(vals)
         names.append(f"row {r} ({hms(vals['time_s'])})")
@@ -90,8 +94,9 @@ def parse_csv(path: str | Path, altitude: str = "auto") -> Telemetry:
         tel.lat, tel.lon, tel.up = column("lat"), column("lon"), column("alt")
     else:
         tel.enu = np.stack([column("east"), column("north"), column("up")], axis=1)
-    tel.notes = {"rows": len(values) + before_lock, "cues_before_gps_lock": before_lock,
-                 "first_fix_s": round(float(tel.t[0]), 3)}
+    tel.notes = {"rows": len(values) + before_lock + len(lost), "cues_before_gps_lock": before_lock,
+                 "cues_without_fix_after_lock": len(lost), "first_fix_s": round(float(tel.t[0]), 3)}
+    tel.lost = lost
     if lock_names:
-        tel.notes["before_lock"] = [lock_names[0], lock_names[-1]]
+        tel.notes["before_lock"] = [lock_names[0], lock_names[-1], "0, 0"]
     return tel

@@ -140,6 +140,48 @@ def srt_per_second(sim: SimFlight, rng: np.random.Generator) -> str:
     return "\n".join(out)
 
 
+SECOND_RECORDING_SHIFT = (40.0, -25.0)     # metres east, north: where the second recording of a sidecar flies
+
+
+def second_recording(sim: SimFlight, t: np.ndarray) -> np.ndarray:
+    """(N, 5) poses of the second recording that ``srt_two_recordings`` appends: the flight flown
+    backwards, ``SECOND_RECORDING_SHIFT`` away, at video time ``t`` of its own clock."""
+    a = sim.pose_at(np.clip(sim.duration_s - 1.0 / sim.fps - np.asarray(t, float), 0.0, None))
+    a[:, :2] += SECOND_RECORDING_SHIFT
+    return a
+
+
+def _per_second_cues(a: np.ndarray, rng: np.random.Generator, dur: float, home, lost=()) -> list[str]:
+    lat, lon, _ = _geodetic(np.c_[a[:, :2], np.zeros(len(a))])
+    hlat, hlon = home if home is not None else (lat[0], lon[0])
+    out = []
+    for k in range(len(a)):
+        gps = "N/A,N/A,7" if k in lost else f"{lon[k]:.4f},{lat[k]:.4f},16"
+        out.append(f"{k + 1}\n{_srt_time(k)} --> {_srt_time(min(k + 1, dur))}\n"
+                   f"HOME({hlon:.4f},{hlat:.4f}) 2016.09.04 15:{k // 60:02d}:{k % 60:02d}\n"
+                   f"GPS({gps}) BAROMETER:{a[k, 2] + rng.normal(0, 0.05):.1f}\n"
+                   f"ISO:100 Shutter:500 EV:0 Fnum:2.8\n")
+    return out
+
+
+def srt_two_recordings(sim: SimFlight, rng: np.random.Generator) -> str:
+    """An older-family sidecar holding two recordings one after the other, as a camera that kept
+    one file across a stop writes it: the flight (cues 1..n), then ``second_recording`` with its
+    cue numbers and times starting again at 1 and 00:00:00."""
+    dur = sim.duration_s
+    n = int(math.ceil(dur - 1e-9))
+    first = _per_second_cues(sim.pose_at(np.arange(n, dtype=float)), rng, dur, None)
+    second = _per_second_cues(second_recording(sim, np.arange(n, dtype=float)), rng, dur, None)
+    return "\n".join(first + second)
+
+
+def srt_lost_fix(sim: SimFlight, rng: np.random.Generator, lost=(3,)) -> str:
+    """The older-family sidecar with ``N/A`` fixes at the cues ``lost`` (0-based), after lock."""
+    dur = sim.duration_s
+    n = int(math.ceil(dur - 1e-9))
+    return "\n".join(_per_second_cues(sim.pose_at(np.arange(n, dtype=float)), rng, dur, None, lost))
+
+
 # Real-world SRT layouts beyond the two above, written from the facts of each firmware's format
 # (``pipeline.flights.srt`` describes them): name -> what it imitates.
 SRT_LAYOUTS = {
@@ -252,14 +294,22 @@ def _quat(yaw_ned: float, pitch: float) -> list[float]:
 ULOG_TOPICS = ("local", "attitude", "gimbal")     # what a PX4 log with a gimbal holds; also "global", "mount"
 
 
+GPS_EVERY = 5           # the receiver's topics at a fifth of the log's rate (10 Hz at 50 Hz)
+
+
 def ulog_bytes(sim: SimFlight, rng: np.random.Generator, lead_s: float = 5.0, rate: float = 50.0,
                noise_m: float = 0.05, boot_us: int = 20_000_000, topics: tuple[str, ...] = ULOG_TOPICS,
-               origin_after_s: float = 0.0, home_alt: float = 412.0) -> bytes:
+               origin_after_s: float = 0.0, home_alt: float = 412.0, local_valid: bool = True) -> bytes:
     """A PX4 ULog of the flight: ``topics`` picks which of ``vehicle_local_position`` ("local",
     NED from the origin, with ``xy_valid``/``xy_global`` flags), ``vehicle_global_position``
-    ("global"), ``vehicle_attitude``, ``gimbal_device_attitude_status`` ("gimbal") or the older
-    ``mount_orientation`` ("mount") it holds. ``origin_after_s``: the local frame's geodetic origin
-    (``ref_lat``/``ref_lon``) is 0 for that long from the log's start, as before the EKF's first fix."""
+    ("global"), the receiver's ``vehicle_gps_position`` ("gps": older PX4, 1e-7 degrees and mm)
+    or ``sensor_gps`` ("sensor_gps": newer, degrees and metres), at ``GPS_EVERY``-th of the rate
+    with no 3D fix in its first sample, ``vehicle_attitude``,
+    ``gimbal_device_attitude_status`` ("gimbal") or the older ``mount_orientation`` ("mount") it
+    holds. ``origin_after_s``: the local frame's geodetic origin (``ref_lat``/``ref_lon``) is 0 for
+    that long from the log's start, as before the EKF's first fix. ``local_valid`` False: the
+    local position never becomes valid (``xy_valid``, ``z_valid`` 0 and no origin in every sample),
+    as in a log whose estimator never fused GPS."""
     t_video = np.arange(0, sim.duration_s - 1e-9, 1 / rate)
     a = sim.pose_at(t_video)
     enu = a[:, :3] + rng.normal(0, noise_m, (len(a), 3))
@@ -270,13 +320,25 @@ def ulog_bytes(sim: SimFlight, rng: np.random.Generator, lead_s: float = 5.0, ra
     ts = (boot_us + t_log * 1e6).astype(np.uint64)
 
     def ref(k):
-        return ORIGIN if t_log[k] >= origin_after_s else (0.0, 0.0)
+        return ORIGIN if t_log[k] >= origin_after_s and local_valid else (0.0, 0.0)
+
+    def fix(k):         # fix type and satellites: no fix in the receiver's first sample, then 3D fixes
+        return (3, 11 + k % 3) if k else (0, 3)
 
     table = {
         "local": ("vehicle_local_position", "uint64_t timestamp;bool xy_valid;bool z_valid;bool xy_global;float x;"
                                             "float y;float z;float heading;double ref_lat;double ref_lon;float ref_alt;",
-                  lambda k: struct.pack("<Q???ffffddf", int(ts[k]), True, True, ref(k) != (0.0, 0.0), *ned[k],
-                                        float(yaw_ned[k]), *ref(k), home_alt)),
+                  lambda k: struct.pack("<Q???ffffddf", int(ts[k]), local_valid, local_valid, ref(k) != (0.0, 0.0),
+                                        *ned[k], float(yaw_ned[k]), *ref(k), home_alt)),
+        "gps": ("vehicle_gps_position", "uint64_t timestamp;int32_t lat;int32_t lon;int32_t alt;uint8_t fix_type;"
+                                        "uint8_t satellites_used;",
+                lambda k: None if k % GPS_EVERY else struct.pack(
+                    "<QiiiBB", int(ts[k]), *(int(round(v * 1e7)) for v in (lat[k], lon[k])),
+                    int(round((h[k] + home_alt) * 1000)), *fix(k))),
+        "sensor_gps": ("sensor_gps", "uint64_t timestamp;double latitude_deg;double longitude_deg;"
+                                     "double altitude_msl_m;uint8_t fix_type;uint8_t satellites_used;",
+                       lambda k: None if k % GPS_EVERY else struct.pack(
+                           "<QdddBB", int(ts[k]), float(lat[k]), float(lon[k]), float(h[k]) + home_alt, *fix(k))),
         "global": ("vehicle_global_position", "uint64_t timestamp;double lat;double lon;float alt;",
                    lambda k: struct.pack("<Qddf", int(ts[k]), float(lat[k]), float(lon[k]), float(h[k]) + home_alt)),
         "attitude": ("vehicle_attitude", "uint64_t timestamp;float[4] q;",
@@ -297,7 +359,9 @@ def ulog_bytes(sim: SimFlight, rng: np.random.Generator, lead_s: float = 5.0, ra
         out += _msg(b"A", struct.pack("<BH", 0, i) + name.encode())
     for k in range(len(ts)):
         for i, (_, _, pack) in enumerate(chosen):
-            out += _msg(b"D", struct.pack("<H", i) + pack(k))
+            data = pack(k)
+            if data is not None:
+                out += _msg(b"D", struct.pack("<H", i) + data)
     return bytes(out)
 
 
@@ -331,6 +395,14 @@ def write_flight(sim: SimFlight, folder: Path, kind: str, seed: int = 0, video: 
         p = folder / "flight_second.SRT"
         p.write_text(srt_per_second(sim, rng))
         return WrittenFlight(video, p, "srt", first_xy, 0.0, 0.0)
+    if kind == "srt-two-recordings":
+        p = folder / "DJI_two_recordings.SRT"
+        p.write_text(srt_two_recordings(sim, rng))
+        return WrittenFlight(video, p, "srt", first_xy, 0.0, 0.0)
+    if kind == "srt-lost-fix":
+        p = folder / "DJI_lost_fix.SRT"
+        p.write_text(srt_lost_fix(sim, rng))
+        return WrittenFlight(video, p, "srt", first_xy, 0.0, 0.0)
     if kind == "csv":
         p = folder / "flight.csv"
         p.write_text(csv_log(sim, rng))
@@ -339,6 +411,12 @@ def write_flight(sim: SimFlight, folder: Path, kind: str, seed: int = 0, video: 
         p = folder / "flight.ulg"
         p.write_bytes(ulog_bytes(sim, rng))
         return WrittenFlight(video, p, "ulog", np.zeros(2), 5.0, 0.0)
+    if kind.startswith("ulog-never-valid"):     # ulog-never-valid+gps, ulog-never-valid+sensor_gps
+        topics = ("local", "attitude") + tuple(kind.split("+")[1:])
+        p = folder / f"flight_never_valid_{'_'.join(topics[2:]) or 'nogps'}.ulg"
+        p.write_bytes(ulog_bytes(sim, rng, topics=topics, local_valid=False))
+        home = sim.pose_at(np.array([GPS_EVERY / 50.0]))[0, :2]      # the receiver's first 3D fix
+        return WrittenFlight(video, p, "ulog", home, 5.0, 0.0, {"home_altitude_m": HOME_ALT})
     if kind.startswith("ulog-"):     # ulog-local+attitude, ulog-global+attitude+mount, ...
         topics = tuple(kind[5:].split("+"))
         p = folder / f"flight_{'_'.join(topics)}.ulg"

@@ -14,6 +14,9 @@ as they read a simulated target. The stage-5 record is written last: it marks th
 and its ``key`` (the flight's entry, the sources' hashes, the importer's code, the QA decisions
 about it) lets a rerun skip what did not change. A flight that fails leaves no record (and any
 earlier import of it is withdrawn, so the dataset never holds a flight the file no longer yields).
+Each record lists the files the importer wrote for it (``files``, relative to its stage folder);
+withdrawing a flight removes those files and nothing else, and a flight that fails half-way
+removes the files it had written.
 Publishing then goes through ``pipeline.publish.publish``, as ``fgeqa run`` does.
 """
 from __future__ import annotations
@@ -56,7 +59,7 @@ def parse_telemetry(ff: FlightsFile, f: FlightSpec):
     path = ff.path(f.telemetry)
     if f.format == "srt":
         near = (f.target.lat, f.target.lon) if f.target.local is None else None
-        return parse_srt(path, f.altitude, f.gps_order, near, f.home_altitude_m)
+        return parse_srt(path, f.altitude, f.gps_order, near, f.home_altitude_m, f.recording)
     if f.format == "ulog":
         return parse_ulog(path, f.altitude, f.home_altitude_m)
     return parse_csv(path, f.altitude)
@@ -97,10 +100,27 @@ def _flight_key(ff: FlightsFile, f: FlightSpec, hashes: dict, decisions_digest: 
                                      sort_keys=True).encode()).hexdigest()
 
 
+def _remove_files(folder: RunFolder, stage: str, rels) -> None:
+    """Remove files a flight's import wrote (paths relative to the stage folder), and the unit's
+    folder when that leaves it empty."""
+    base = folder.stage_dir(stage).resolve()
+    for rel in rels:
+        path = (base / rel).resolve()
+        if base not in path.parents:        # a record's path never leaves its stage folder
+            continue
+        path.unlink(missing_ok=True)
+        if path.parent != base and path.parent.is_dir() and not any(path.parent.iterdir()):
+            path.parent.rmdir()
+
+
 def _withdraw(folder: RunFolder, uid: str) -> None:
-    """Remove a flight's records (the stage-5 one first), so it leaves the dataset."""
+    """Remove a flight's records (the stage-5 one first) and the files the importer recorded in
+    them, so it leaves the dataset. Only a real flight's records are read for files."""
     for stage in reversed(STAGE_FOLDERS):
+        rec = folder.record(stage, uid)
         folder.record_path(stage, uid).unlink(missing_ok=True)
+        if rec is not None and rec.get("domain") == DOMAIN:
+            _remove_files(folder, stage, rec.get("files", ()))
 
 
 def _labelled(poses: list[Pose]):
@@ -138,8 +158,6 @@ def import_flight(ff: FlightsFile, f: FlightSpec, folder: RunFolder, key: str, h
     hfov, cam_source = source_hfov_deg(f, tel, info)
     cam = output_camera(hfov, info, ff.frames)
     path_len = float(np.linalg.norm(np.diff(states[:, :3], axis=0), axis=1).sum())
-    dist = float(np.linalg.norm(al.target - poses[-1].position))
-    d0 = float(np.linalg.norm(al.target - poses[0].position))
     camera_meta = {"width": cam.width, "height": cam.height, "fov_deg": round(cam.fov_deg, 6),
                    "K": [round(float(v), 6) for v in cam.intrinsics().ravel()], "source": cam_source,
                    "source_hfov_deg": round(hfov, 6), "source_size": [info.width, info.height]}
@@ -159,59 +177,68 @@ def import_flight(ff: FlightsFile, f: FlightSpec, folder: RunFolder, key: str, h
     # files first (each atomic), records after them, the stage-5 record last
     start_rel = folder.unit_file(INITIAL_VIEWS, uid, "start0.jpg")
     end_rel = folder.unit_file(ENDPOINTS, uid, "c00.jpg")
-    save_view(folder.path(INITIAL_VIEWS, start_rel), images[0])
-    render_sha = save_view(folder.path(ENDPOINTS, end_rel), images[-1])
     mcap_rel = folder.unit_file(TRAJECTORIES, uid, suffix=".mcap")
-    mcap = folder.path(TRAJECTORIES, mcap_rel)
-    with ShardWriter(mcap, cam, ff.frames.fps) as w:
-        w.write_episode(Episode(meta=meta, frames=images, states=states, commands=cmds, actions=acts))
+    written = {INITIAL_VIEWS: [start_rel], ENDPOINTS: [end_rel], TRAJECTORIES: [mcap_rel]}
+    dist = float(np.linalg.norm(al.target - poses[-1].position))
+    d0 = float(np.linalg.norm(al.target - poses[0].position))
+    try:
+        save_view(folder.path(INITIAL_VIEWS, start_rel), images[0])
+        render_sha = save_view(folder.path(ENDPOINTS, end_rel), images[-1])
+        mcap = folder.path(TRAJECTORIES, mcap_rel)
+        with ShardWriter(mcap, cam, ff.frames.fps) as w:
+            w.write_episode(Episode(meta=meta, frames=images, states=states, commands=cmds, actions=acts))
 
-    # -- QA (pilot's sheet, VLM or OCR on the terminal frame), the reviewers' decisions, the counterfactual
-    terminal = curators.view(load_view(folder.path(ENDPOINTS, end_rel)), poses[-1], cam, f, end_id)
-    initial = curators.view(load_view(folder.path(INITIAL_VIEWS, start_rel)), poses[0], cam, f, start_id)
-    generated, source = curators.generate(f, terminal, uid, max_answer_chars)
-    kept, gen_rec, dropped, survivors = [], [], {}, []
-    for qa in generated:
-        content = content_hash(qa.question, qa.answer)
-        filters = {"self_consistency": {"ok": True, "failed": False, "source": source,
-                                        "reason": "the pilot's own answer" if f.qa else "made from the terminal frame"}}
-        d = decisions["qa"].get(qa.id, content)
-        filters["human"] = dict(d) if d is not None else {"decision": "auto"}
-        gen_rec.append({"endpoint": end_id, "id": qa.id, "category": qa.category, "question": qa.question,
-                        "answer": qa.answer, "reasoning": qa.reasoning, "filters": dict(filters), "content": content})
-        if d is not None and d["decision"] == "reject":
-            dropped["rejected_by_reviewer"] = dropped.get("rejected_by_reviewer", 0) + 1
-            continue
-        if d is not None and d["decision"] == "correct" and d.get("answer"):
-            qa = dataclasses.replace(qa, answer=d["answer"])
-        reviewer = (",".join(d.get("reviewers", [])) or "human") if d is not None else source
-        survivors.append((qa, filters, reviewer))
-    for (qa, filters, reviewer), cf in zip(survivors, curators.counterfactual(f, initial, [q for q, _, _ in survivors])):
-        if cf["ok"]:
-            dropped["answerable_from_initial_view"] = dropped.get("answerable_from_initial_view", 0) + 1
-            continue
-        kept.append({"id": qa.id, "category": qa.category, "question": qa.question, "answer": qa.answer,
-                     "reasoning": qa.reasoning, "evidence": qa.evidence, "reviewer": reviewer,
-                     "filters": dict(filters, counterfactual=cf)})
+        # -- QA (pilot's sheet, VLM or OCR on the terminal frame), the reviewers' decisions, the counterfactual
+        terminal = curators.view(load_view(folder.path(ENDPOINTS, end_rel)), poses[-1], cam, f, end_id)
+        initial = curators.view(load_view(folder.path(INITIAL_VIEWS, start_rel)), poses[0], cam, f, start_id)
+        generated, source = curators.generate(f, terminal, uid, max_answer_chars)
+        kept, gen_rec, dropped, survivors = [], [], {}, []
+        for qa in generated:
+            content = content_hash(qa.question, qa.answer)
+            filters = {"self_consistency": {"ok": True, "failed": False, "source": source,
+                                            "reason": "the pilot's own answer" if f.qa else "made from the terminal frame"}}
+            d = decisions["qa"].get(qa.id, content)
+            filters["human"] = dict(d) if d is not None else {"decision": "auto"}
+            gen_rec.append({"endpoint": end_id, "id": qa.id, "category": qa.category, "question": qa.question,
+                            "answer": qa.answer, "reasoning": qa.reasoning, "filters": dict(filters), "content": content})
+            if d is not None and d["decision"] == "reject":
+                dropped["rejected_by_reviewer"] = dropped.get("rejected_by_reviewer", 0) + 1
+                continue
+            if d is not None and d["decision"] == "correct" and d.get("answer"):
+                qa = dataclasses.replace(qa, answer=d["answer"])
+            reviewer = (",".join(d.get("reviewers", [])) or "human") if d is not None else source
+            survivors.append((qa, filters, reviewer))
+        for (qa, filters, reviewer), cf in zip(survivors, curators.counterfactual(f, initial, [q for q, _, _ in survivors])):
+            if cf["ok"]:
+                dropped["answerable_from_initial_view"] = dropped.get("answerable_from_initial_view", 0) + 1
+                continue
+            kept.append({"id": qa.id, "category": qa.category, "question": qa.question, "answer": qa.answer,
+                         "reasoning": qa.reasoning, "evidence": qa.evidence, "reviewer": reviewer,
+                         "filters": dict(filters, counterfactual=cf)})
 
-    frames = len(images)
-    episode = dict(meta, frames=frames, trajectory_sha256=judged)
-    common = {"unit": uid, "domain": DOMAIN, "environment": f.environment, "flight": f.id}
-    start_view = {"id": start_id, "pose": pose_to_list(poses[0]), "image": start_rel, "yaw_offset_deg": 0.0,
-                  "evidence": {"distance": round(d0, 6)}}
-    candidate = {"id": end_id, "index": 0, "pose": pose_to_list(poses[-1]), "image": end_rel,
-                 "render_sha256": render_sha, "reviewer": "pilot", "source": "terminal frame",
-                 "evidence": {"distance": round(dist, 6), "parts": {}}}
-    folder.write_record(INITIAL_VIEWS, uid, dict(common, key=key, views=[start_view],
-                                                 summary={"kept": 1}))
-    folder.write_record(ENDPOINTS, uid, dict(common, key=key, candidates=[candidate], selected=[0],
-                                             summary={"kept": 1}))
-    folder.write_record(TRAJECTORIES, uid, dict(common, key=key, episodes=[episode], mcap=mcap_rel,
-                                                sha256=sha256_file(mcap),
-                                                timing={"import_s": time.perf_counter() - t0},
-                                                summary={"kept": 1, "frames": frames, "dropped": {}}))
-    folder.write_record(QA, uid, dict(common, key=key, qa={eid: kept}, generated=gen_rec, failures=[],
-                                      summary={"kept": len(kept), "dropped": dropped, "failed": 0}))
+        frames = len(images)
+        episode = dict(meta, frames=frames, trajectory_sha256=judged)
+        common = {"unit": uid, "domain": DOMAIN, "environment": f.environment, "flight": f.id}
+        start_view = {"id": start_id, "pose": pose_to_list(poses[0]), "image": start_rel, "yaw_offset_deg": 0.0,
+                      "evidence": {"distance": round(d0, 6)}}
+        candidate = {"id": end_id, "index": 0, "pose": pose_to_list(poses[-1]), "image": end_rel,
+                     "render_sha256": render_sha, "reviewer": "pilot", "source": "terminal frame",
+                     "evidence": {"distance": round(dist, 6), "parts": {}}}
+        folder.write_record(INITIAL_VIEWS, uid, dict(common, key=key, views=[start_view], files=written[INITIAL_VIEWS],
+                                                     summary={"kept": 1}))
+        folder.write_record(ENDPOINTS, uid, dict(common, key=key, candidates=[candidate], selected=[0],
+                                                 files=written[ENDPOINTS], summary={"kept": 1}))
+        folder.write_record(TRAJECTORIES, uid, dict(common, key=key, episodes=[episode], mcap=mcap_rel,
+                                                    files=written[TRAJECTORIES],
+                                                    sha256=sha256_file(mcap),
+                                                    timing={"import_s": time.perf_counter() - t0},
+                                                    summary={"kept": 1, "frames": frames, "dropped": {}}))
+        folder.write_record(QA, uid, dict(common, key=key, qa={eid: kept}, generated=gen_rec, failures=[],
+                                          summary={"kept": len(kept), "dropped": dropped, "failed": 0}))
+    except FlightError:         # a backend failed half-way: the files written so far go too
+        for stage, rels in written.items():
+            _remove_files(folder, stage, rels)
+        raise
     return frames
 
 

@@ -20,14 +20,23 @@
 
 Spacing around colons, field order, tags, line endings (CRLF), a UTF-8 BOM, blank or truncated
 cues at the end, and which fields appear vary by model and firmware, so every cue is reduced to a
-``{name: value}`` map and read by name. A cue's time is its SRT start time (video time). A cue
-without a fix (``0, 0`` or ``n/a``, before GPS lock) is kept out of the samples and counted; the
-importer refuses an episode that begins before the lock.
+``{name: value}`` map and read by name. A cue's time is its SRT start time (video time).
 
-GPS tuples do not say their order: ``gps_order: auto`` takes it from the values (a magnitude above
-90 is a longitude), else from the flight's target (the order that puts the first fix nearer the
-target), else from the third value (an altitude with a unit: latitude first; a satellite count:
-longitude first); the flights file can name it, and the provenance says which was used and why.
+The whole file is checked before any cue is used: cue times must increase from the first cue to
+the last. A file where the time goes back holds several recordings one after the other (the cue
+numbers and times start again); the flights file's ``recording: N`` picks one (its cues alone are
+the log, on their own clock), and without it the file is refused, naming the cue where the time
+goes back. A cue without a fix (``0, 0`` or ``n/a``) is kept out of the samples and counted:
+before the first fix it is *before GPS lock* (the importer refuses an episode that starts there);
+after it the fix was *lost* (the gap it leaves is checked like any other, and named as a lost fix).
+
+GPS tuples do not say their order, so ``gps_order: auto`` reads it from the log itself: a
+magnitude above 90 is a longitude; else the third value's kind: an integer satellite count
+(consumer firmware: longitude first) or an altitude with a unit or decimals (enterprise firmware:
+latitude first). Only a log that says neither is read in the order that puts the fixes nearer
+the flight's target. A target that is nearer the fixes read the other way than the way the
+log's own evidence reads them is refused, naming both (the target's lat and lon swapped, most
+likely). The flights file can name the order; the provenance says which was used and why.
 """
 from __future__ import annotations
 
@@ -57,13 +66,15 @@ _AUTO = {"srt/per-second": ("barometer", "height", "rel_alt", "abs_alt", "altitu
 
 
 class Cue:
-    __slots__ = ("index", "start", "end", "fields", "text")
+    __slots__ = ("index", "start", "end", "fields", "text", "recording")
 
     def __init__(self, index: int, start: float, end: float, fields: dict, text: str):
         self.index, self.start, self.end, self.fields, self.text = index, start, end, fields, text
+        self.recording = 0           # set when the cue comes from recording N of a file that holds several
 
     def name(self) -> str:
-        return f"cue {self.index} ({hms(self.start)})"
+        where = f"recording {self.recording}, " if self.recording else ""
+        return f"{where}cue {self.index} ({hms(self.start)})"
 
 
 def _seconds(h, m, s, frac) -> float:
@@ -145,6 +156,64 @@ def read_cues(path: str | Path) -> list[Cue]:
     return cues
 
 
+def recordings(cues: list[Cue]) -> list[list[Cue]]:
+    """The file's cues cut where the time goes back: one list per recording."""
+    runs = [[cues[0]]]
+    for prev, c in zip(cues, cues[1:]):
+        if c.start < prev.start:
+            runs.append([c])
+        else:
+            runs[-1].append(c)
+    return runs
+
+
+def _one_recording(p: Path, cues: list[Cue], recording: int) -> tuple[list[Cue], dict]:
+    """The cues of the recording the flights file names (0: the file must hold one), after
+    checking that time increases over the whole file (see the module docstring)."""
+    runs = recordings(cues)
+    for run in runs:
+        for prev, c in zip(run, run[1:]):
+            if c.start <= prev.start:
+                raise FlightError(f"{p}: {c.name()}: time does not increase ({hms(c.start)}, as {prev.name()}): "
+                                  f"a repeated cue?")
+    spans = "; ".join(f"{k}: cues {r[0].index}-{r[-1].index}, {hms(r[0].start)} to {hms(r[-1].end)}"
+                      for k, r in enumerate(runs, 1))
+    if len(runs) > 1 and not recording:
+        c = runs[1][0]
+        prev = runs[0][-1]
+        restart = f", and the cue numbers start again at {c.index}" if c.index <= prev.index else ""
+        raise FlightError(f"{p}: {c.name()} after {prev.name()}: time goes back{restart}: two recordings in one "
+                          f"file? It holds {len(runs)} ({spans}): name the one this video is with recording: N "
+                          f"(1..{len(runs)}) in the flights file")
+    if recording > len(runs):
+        raise FlightError(f"{p}: recording: {recording}: the file holds {len(runs)} recording(s)"
+                          + (f" ({spans})" if len(runs) > 1 else ""))
+    if not recording:
+        return cues, {}
+    chosen = runs[recording - 1]
+    if len(runs) > 1:
+        for c in chosen:
+            c.recording = recording
+    return chosen, {"recording": f"{recording} of {len(runs)} (cues {chosen[0].index}-{chosen[-1].index})"}
+
+
+def _third_kind(text: str) -> str | None:
+    """What a GPS tuple's third value is: "satellites" (a small integer), "altitude" (a unit or
+    decimals), or None (nothing readable)."""
+    t = text.strip()
+    if re.fullmatch(r"\d{1,2}", t):
+        return "satellites"
+    if re.fullmatch(rf"{_NUM}\s*[A-Za-z]*", t) and (re.search(r"[A-Za-z.]", t) or abs(float(_value(t))) >= 100):
+        return "altitude"
+    return None
+
+
+def _nearest_km(pairs: np.ndarray, order: str, near) -> float:
+    lat, lon = (pairs[:, 0], pairs[:, 1]) if order == "lat,lon" else (pairs[:, 1], pairs[:, 0])
+    enu = geodetic_to_enu(lat, lon, np.zeros(len(pairs)), *near)
+    return float(np.min(np.linalg.norm(enu[:, :2], axis=1))) / 1000.0
+
+
 def _gps_order(p: Path, cues: list[Cue], wanted: str, near) -> tuple[str, str]:
     """Which of a GPS tuple's two values is the latitude, and why (``gps_order`` in the docstring)."""
     if wanted != "auto":
@@ -157,17 +226,32 @@ def _gps_order(p: Path, cues: list[Cue], wanted: str, near) -> tuple[str, str]:
     if first_big and second_big:
         raise FlightError(f"{p}: {next(c.name() for c in cues if 'gps' in c.fields)}: GPS: both values exceed 90 "
                           f"degrees: not a latitude and longitude")
+    order = why = None
     if first_big != second_big:
-        return ("lon,lat" if first_big else "lat,lon"), "a value beyond 90 degrees is the longitude"
+        order, why = ("lon,lat" if first_big else "lat,lon"), "a value beyond 90 degrees is the longitude"
+    else:
+        thirds = [c.fields["gps_third"] for c in cues if "gps_third" in c.fields]
+        kinds = {_third_kind(t) for t in thirds} - {None}
+        if len(kinds) == 1:
+            example = thirds[0]
+            order, why = (("lon,lat", f"the third value ({example}) is an integer satellite count, as consumer "
+                                      f"firmware writes it after lon, lat") if kinds == {"satellites"} else
+                          ("lat,lon", f"the third value ({example!r}) is an altitude, as enterprise firmware "
+                                      f"writes it after lat, lon"))
+    if order is None:
+        if near is None:
+            return "lon,lat", "the consumer firmware's order (nothing in the log or the flights file says)"
+        order = min(("lon,lat", "lat,lon"), key=lambda o: _nearest_km(pairs, o, near))
+        return order, "the order that puts the fixes nearer the target (nothing in the log says)"
     if near is not None:
-        a, b = pairs[0]
-        as_lonlat, as_latlon = (float(np.linalg.norm(geodetic_to_enu([la], [lo], [0.0], *near)[0, :2]))
-                                for la, lo in ((b, a), (a, b)))
-        return ("lon,lat" if as_lonlat <= as_latlon else "lat,lon"), "the order that puts the first fix nearer the target"
-    third = next((c.fields["gps_third"] for c in cues if "gps_third" in c.fields), "")
-    if re.search(r"[A-Za-z]|\.", third):
-        return "lat,lon", f"the third value ({third!r}) is an altitude, as enterprise firmware writes it"
-    return "lon,lat", "the consumer firmware's order (the third value is a satellite count)"
+        other = "lat,lon" if order == "lon,lat" else "lon,lat"
+        d_log, d_other = _nearest_km(pairs, order, near), _nearest_km(pairs, other, near)
+        if d_other < d_log:
+            raise FlightError(f"{p}: gps_order: auto: the log reads {order} ({why}), but the flights file's target "
+                              f"(lat {near[0]}, lon {near[1]}) is {d_log:.1f} km from the nearest fix read that way "
+                              f"and {d_other:.3f} km from it read {other}: the target's lat and lon swapped? Correct "
+                              f"the target, or set gps_order where the log itself is at fault")
+    return order, why
 
 
 def _focal_35mm(f: dict) -> float:
@@ -186,12 +270,13 @@ def _focal_35mm(f: dict) -> float:
 
 
 def parse_srt(path: str | Path, altitude: str = "auto", gps_order: str = "auto", near=None,
-              home_altitude_m: float | None = None) -> Telemetry:
+              home_altitude_m: float | None = None, recording: int = 0) -> Telemetry:
     """One SRT sidecar as telemetry. ``near``: the target's (lat, lon), where the flights file gives
-    it, to read an ambiguous GPS tuple; ``home_altitude_m``: the take-off point's absolute altitude,
-    for an absolute altitude field (default: the first fix's)."""
+    it, to read an ambiguous GPS tuple and to check the order the log reads; ``home_altitude_m``:
+    the take-off point's absolute altitude, for an absolute altitude field (default: the first
+    fix's); ``recording``: which recording of a file that holds several (1, 2, ...; 0: one only)."""
     p = Path(path)
-    cues = read_cues(p)
+    cues, rec_notes = _one_recording(p, read_cues(p), recording)
     tuples = any("gps" in c.fields for c in cues)
     family = "srt/per-second" if tuples else "srt/per-frame"
     layout = ("GPS/D/H one-line" if any("height" in c.fields or "distance" in c.fields for c in cues)
@@ -214,7 +299,7 @@ def parse_srt(path: str | Path, altitude: str = "auto", gps_order: str = "auto",
         "drone_yaw" if any("drone_yaw" in c.fields for c in cues) else None)
     has_pitch = any("gb_pitch" in c.fields for c in cues)
     t, lat, lon, up, yaw, pitch, names, focals = [], [], [], [], [], [], [], []
-    no_fix, home = [], None
+    no_fix, lost, home = [], [], None
     for c in cues:
         f = c.fields
         for need in ("latitude", "longitude", chosen):
@@ -222,7 +307,7 @@ def parse_srt(path: str | Path, altitude: str = "auto", gps_order: str = "auto",
                 raise FlightError(f"{p}: {c.name()}: missing field '{need}' ({family} cue: {c.text[:100]!r})")
         la, lo = f["latitude"], f["longitude"]
         if not (math.isfinite(la) and math.isfinite(lo)) or (la == 0.0 and lo == 0.0):
-            no_fix.append(c)
+            (lost if t else no_fix).append((c, "n/a" if not (math.isfinite(la) and math.isfinite(lo)) else "0, 0"))
             continue
         if not math.isfinite(f[chosen]):
             raise FlightError(f"{p}: {c.name()}: field '{chosen}': no value ({c.text[:100]!r})")
@@ -244,7 +329,8 @@ def parse_srt(path: str | Path, altitude: str = "auto", gps_order: str = "auto",
     absolute = chosen in _ALTITUDE_FIELDS["absolute"]
     if absolute:
         up = up - (home_altitude_m if home_altitude_m is not None else up[0])
-    notes = {"cues": len(cues) + (dropped_last is not None), "cues_before_gps_lock": len(no_fix),
+    notes = {**rec_notes, "cues": len(cues) + (dropped_last is not None), "cues_before_gps_lock": len(no_fix),
+             "cues_without_fix_after_lock": len(lost),
              "first_fix_s": round(float(t[0]), 3), "video_end_s": round(max(c.end for c in cues), 3),
              "cue_period_s": round(float(np.median([c.end - c.start for c in cues])), 3), "layout": layout,
              "altitude_field": chosen + (f" minus {'home_altitude_m' if home_altitude_m is not None else 'the first fix'}"
@@ -252,7 +338,7 @@ def parse_srt(path: str | Path, altitude: str = "auto", gps_order: str = "auto",
     if tuples:
         notes["gps_order"] = f"{order} ({why})"
     if no_fix:
-        notes["before_lock"] = [no_fix[0].name(), no_fix[-1].name()]
+        notes["before_lock"] = [no_fix[0][0].name(), no_fix[-1][0].name(), no_fix[-1][1]]
     if dropped_last:
         notes["dropped_incomplete_last_cue"] = dropped_last
     yaw_arr, pitch_arr = _filled(yaw, t, notes, "yaw"), _filled(pitch, t, notes, "gimbal pitch")
@@ -267,6 +353,7 @@ def parse_srt(path: str | Path, altitude: str = "auto", gps_order: str = "auto",
                     pitch=np.radians(pitch_arr) if has_pitch and pitch_arr is not None else None,
                     home=home, focal_35mm=focal, altitude_source=notes["altitude_field"])
     tel.notes = notes
+    tel.lost = [(c.start, c.name(), reading) for c, reading in lost]
     return tel
 
 

@@ -91,6 +91,7 @@ class Telemetry:
     focal_35mm: float = 0.0                      # the SRT's focal_len, 35 mm-equivalent
     altitude_source: str = ""
     notes: dict = field(default_factory=dict)    # provenance details (e.g. cues before GPS lock)
+    lost: list = field(default_factory=list)     # (time, name, reading) of samples whose fix was lost after lock
 
     def __len__(self) -> int:
         return len(self.t)
@@ -109,7 +110,8 @@ class Telemetry:
             return None if a is None else np.asarray(a)[keep]
         return Telemetry(self.path, self.parser, self.t[keep], [c for c, k in zip(self.cues, keep) if k],
                          take(self.lat), take(self.lon), take(self.up), take(self.enu), take(self.yaw),
-                         take(self.pitch), self.home, self.focal_35mm, self.altitude_source, dict(self.notes))
+                         take(self.pitch), self.home, self.focal_35mm, self.altitude_source, dict(self.notes),
+                         list(self.lost))
 
 
 def hms(t: float) -> str:
