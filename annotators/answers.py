@@ -1,8 +1,25 @@
-"""Short-answer normalisation shared by the offline judge and the oracle's consistency checks.
+"""Short-answer normalisation: the one place answers are made comparable.
 
-``normalise`` lowercases, drops punctuation and articles, maps number words to digits
-("three" -> "3", "twenty one" -> "21") and folds colour and unit synonyms ("grey" -> "gray",
-"metres" -> "m"), so answers that mean the same compare equal as token lists.
+The rules are those of the VQA evaluation's answer processing (which OpenEQA's exact-match
+baselines follow), with the toolkit's folds added:
+
+- Unicode compatibility forms (NFKC), case (lower), punctuation (dropped; a point or hyphen
+  between two digits, as in "1.5", is kept), thousands separators ("1,000" -> "1000"), articles
+  ("a", "an", "the");
+- number words to digits ("three" -> "3", "twenty one" -> "21", "none" -> "0", ordinals
+  "3rd" -> "3"), a number glued to its unit split off ("12m" -> "12 m");
+- colour and unit spellings folded (``SYNONYMS``: "grey" -> "gray", "metres" -> "m").
+
+``tokens`` gives the normalised words, ``normalise`` them joined by spaces (for display and
+word counts). Whitespace is not meaningful in an answer: ``same_answer`` compares ``compact``
+forms, the tokens joined without spaces, so "pier3", "Pier 3", "pier-3" and "pier three" are one
+answer (beyond the VQA rules, which keep "pier3" and "pier 3" apart). Everything that decides
+whether two answers agree goes through ``same_answer`` or ``compact``: the oracle's
+self-consistency check in stage 5, and the offline judge behind QAS, QAC and SSR
+(``annotators.judges``). The OCR backend's reading rule (``annotators.ocr.reads_answer``) asks a
+different question, whether a reading contains an answer, and is case-, space- and
+punctuation-blind by its own construction; it keeps a plate's letter "A", which ``tokens`` would
+drop as an article.
 """
 from __future__ import annotations
 
@@ -76,5 +93,11 @@ def normalise(text: str) -> str:
     return " ".join(tokens(text))
 
 
+def compact(toks: list[str]) -> str:
+    """Normalised tokens as one comparison key: whitespace between them carries no meaning."""
+    return "".join(toks)
+
+
 def same_answer(a: str, b: str) -> bool:
-    return normalise(a) == normalise(b)
+    """Whether two short answers are the same answer (the module docstring's rules)."""
+    return compact(tokens(a)) == compact(tokens(b))

@@ -6,9 +6,10 @@ synonyms), holding to the examples of the VLM judge's prompt (``prompts/judge.tx
 parses them from there):
 
 ====  =====================================================================================
-5     the same normalised tokens: "Red." vs "red", "three" vs "3", "12 metres" vs "12 m"; in a
-      number answer the words the question already names are dropped first, so for "How many
-      crates ...?" "three crates" is "3"
+5     the same normalised tokens: "Red." vs "red", "three" vs "3", "12 metres" vs "12 m", or the
+      same once whitespace is ignored ("pier3" vs "pier 3": ``answers.compact``); in a number
+      answer the words the question already names are dropped first, so for "How many crates
+      ...?" "three crates" is "3"
 1     empty or "unknown"-style candidate ("I cannot tell"), or a contradiction: the reference has
       a number or a colour that the candidate lacks while the candidate names a different one
       ("blue" vs "red")
@@ -43,7 +44,7 @@ from __future__ import annotations
 import itertools
 from collections import Counter
 
-from .answers import SYNONYMS, tokens
+from .answers import SYNONYMS, compact, tokens
 from .base import Judge, PanelScore
 
 COLOURS = {"red", "orange", "yellow", "green", "blue", "purple", "pink", "brown", "black",
@@ -148,8 +149,8 @@ def offline_score(reference: str, candidate: str, question: str = "") -> int:
         return 1
     ordered = is_text_answer(q, ref)
     same = (lambda a, b: a == b) if ordered else (lambda a, b: sorted(a) == sorted(b))
-    if same(ref, cand) or (ordered and "".join(ref) == "".join(cand)):
-        return 5      # a text read with its words run together or split ("spazashop") is the same text
+    if same(ref, cand) or compact(ref) == compact(cand):
+        return 5      # words run together or split ("spazashop", "pier3") are the same answer
     if _contradicts(ref, cand):
         return 1
     ref, cand = _fold_near(ref), _fold_near(cand)
