@@ -58,7 +58,8 @@ def _refused(summary) -> str:
 # -- two recordings in one sidecar ------------------------------------------------------------------
 
 SEAM = (r"DJI_two_recordings.SRT: cue 1 \(00:00:00.000\) after cue 6 \(00:00:05.000\): time goes back, and the "
-        r"cue numbers start again at 1: two recordings in one file\? It holds 2 .*recording: N \(1..2\)")
+        r"cue numbers start again at 1: two recordings in one file\? It holds 2 .*goes with this video in the "
+        r"flights file \(recording: N, 1..2\)")
 
 
 @pytest.mark.parametrize("trim", [(0.0, 0.0), (0.0, 5.5), (1.0, 3.0), (3.0, 5.0)],
@@ -233,3 +234,20 @@ def test_stats_say_real_qa_for_real_flights(field, tmp_path):
     st = collect(run)
     text = markdown(st)
     assert st.qa_label == "real QA" and "1 distinct real QA pairs" in text and "simulated QA" not in text, text
+
+
+def test_any_log_whose_time_goes_back_is_refused_before_a_window_is_cut(tmp_path):
+    """The whole-file order check is the aligner's too, for a CSV or ULog log (not only an SRT)."""
+    from pipeline.flights.align import check_time_order
+    from pipeline.flights.csv import parse_csv
+    from pipeline.flights.telemetry import FlightError
+    p = tmp_path / "log.csv"
+    rows = ["time_s,lat,lon,alt"] + [f"{t:.1f},47.3977,8.5456,{t:.1f}" for t in (0.0, 0.1, 0.2, 0.0, 0.1)]
+    p.write_text("\n".join(rows) + "\n")
+    with pytest.raises(FlightError, match=r"log.csv: row 5 \(00:00:00.000\): time goes back \(00:00:00.000 after "
+                                          r"00:00:00.200 at row 4 \(00:00:00.200\)\): two recordings in one file\?"):
+        check_time_order(parse_csv(p))
+    p.write_text("\n".join(rows[:4] + ["0.3,0,0,0.3", "0.4,47.3977,8.5456,0.4"]) + "\n")
+    tel = parse_csv(p)
+    check_time_order(tel)
+    assert tel.notes["cues_without_fix_after_lock"] == 1 and tel.lost[0][1] == "row 5 (00:00:00.300)"

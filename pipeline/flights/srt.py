@@ -183,8 +183,8 @@ def _one_recording(p: Path, cues: list[Cue], recording: int) -> tuple[list[Cue],
         prev = runs[0][-1]
         restart = f", and the cue numbers start again at {c.index}" if c.index <= prev.index else ""
         raise FlightError(f"{p}: {c.name()} after {prev.name()}: time goes back{restart}: two recordings in one "
-                          f"file? It holds {len(runs)} ({spans}): name the one this video is with recording: N "
-                          f"(1..{len(runs)}) in the flights file")
+                          f"file? It holds {len(runs)} ({spans}): name the one that goes with this video in the "
+                          f"flights file (recording: N, 1..{len(runs)})")
     if recording > len(runs):
         raise FlightError(f"{p}: recording: {recording}: the file holds {len(runs)} recording(s)"
                           + (f" ({spans})" if len(runs) > 1 else ""))
@@ -243,7 +243,7 @@ def _gps_order(p: Path, cues: list[Cue], wanted: str, near) -> tuple[str, str]:
             return "lon,lat", "the consumer firmware's order (nothing in the log or the flights file says)"
         order = min(("lon,lat", "lat,lon"), key=lambda o: _nearest_km(pairs, o, near))
         return order, "the order that puts the fixes nearer the target (nothing in the log says)"
-    if near is not None:
+    if near is not None and first_big == second_big:    # (with a value beyond 90 the other order is no coordinate)
         other = "lat,lon" if order == "lon,lat" else "lon,lat"
         d_log, d_other = _nearest_km(pairs, order, near), _nearest_km(pairs, other, near)
         if d_other < d_log:
