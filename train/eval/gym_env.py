@@ -31,6 +31,13 @@ terminal-view measure (``evaluate.flight_record``).
   steps, path length, terminal pose, detected, distance, visible fraction, legible parts,
   evidence_legible). ``env.unwrapped.episode`` is the item's ``EpisodeInfo`` (what an
   ``EvalPolicy.reset`` takes; it holds the expert's trajectory, which a fair policy never reads).
+- ``answer=True``: at the end the run's shared answerer (``spec.annotators.answerer``) answers the
+  question from the terminal view and its judge panel scores the answer, as ``fgeqa eval`` does for
+  a policy without an answer head; ``info["metrics"]`` then also holds ``answer``, ``score``,
+  ``correct``, ``scored``, ``success`` (detected and correct: SSR's term) and
+  ``success_evidence`` (detected, evidence legible and correct: evidence SSR's,
+  ``metrics.evidence_success``). The LeRobot environment (``integrations/lerobot``) reports
+  ``success_evidence`` as ``is_success``.
 
 ``fly_through(env, policy, item, seed)`` flies an ``EvalPolicy`` through the environment (its
 chunks in the action encoding, ``train.serving.protocol.chunk_actions``), re-planning after each chunk as the
@@ -60,7 +67,7 @@ class FGEQAEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, run, split: str = "test", qa: str = "first", episodes: int = 0, max_steps: int = 0,
-                 render_mode: str | None = None):
+                 render_mode: str | None = None, answer: bool = False):
         from pipeline.manifest import load_manifest
         from pipeline.spec import spec_from_manifest
 
@@ -88,6 +95,13 @@ class FGEQAEnv(gym.Env):
         self._world = self._scene_id = self._scene = None
         self._readers: dict = {}
         self.flight: Flight | None = None
+        self._answerer = self._panel = None
+        if answer:
+            import annotators
+            from pathlib import Path
+            cache = Path(self.manifest["_root"]) / "cache" / "vlm.sqlite"
+            self._answerer = annotators.build("answerer", self.run_spec.annotators.answerer, cache)
+            self._panel = annotators.build_panel(self.run_spec.annotators.judges, cache)
 
     def _charset(self) -> str:
         chars = set(string.printable)
@@ -127,8 +141,8 @@ class FGEQAEnv(gym.Env):
         ep, qa = self.items[i]
         self.target, episode = self._open(ep)
         self.episode = episode_info(ep, episode, self._scene, self.target, self.camera, self.run_spec, self.fps)
-        self.item, self.qa = i, qa
-        fseed = flight_seed(int(options.get("eval_seed", 0)), ep, qa)
+        self.item, self.qa, self.eval_seed = i, qa, int(options.get("eval_seed", 0))
+        fseed = flight_seed(self.eval_seed, ep, qa)
         max_steps = self.cfg.max_steps or 3 * self.episode.expert_frames
         self.flight = Flight(self.episode, qa["question"], self._world, episode.rgb(0), fseed, max_steps)
         self._base_info = {"item": i, "episode": ep["id"], "qa": qa["id"], "question": qa["question"],
@@ -153,12 +167,30 @@ class FGEQAEnv(gym.Env):
         reward, terminated, truncated = 0.0, False, False
         if done:
             ro = self.flight.rollout
-            ev = terminal_view(self._world, ro.terminal, self.camera, self.target.id)[2]
+            _, rgb, ev = terminal_view(self._world, ro.terminal, self.camera, self.target.id)
             info["metrics"] = flight_record(ro, ev, self.qa, self.episode,
                                             collided_with(self._world, self._scene, ro, self.target))
+            if self._answerer is not None:
+                info["metrics"].update(self._judge(rgb, ev, info["metrics"]))
             terminated, truncated = ro.end in ("stop", "collision"), ro.end == "step_cap"
             reward = 1.0 if ro.end == "stop" and info["metrics"]["evidence_legible"] else 0.0
         return self._observation(), reward, terminated, truncated, info
+
+    def _judge(self, rgb, ev, record: dict) -> dict:
+        """The shared answerer's answer from the terminal view, scored by the judge panel."""
+        from annotators.base import View
+
+        from .metrics import evidence_success
+        q = self.qa["question"]
+        view = View(rgb=rgb, pose=self.flight.rollout.terminal, camera=self.camera, target=self.target,
+                    evidence=ev, view_id=f"{self.episode.id}/gym/seed{self.eval_seed}")
+        answer = self._answerer.answer([(view, q)])[0]
+        ps = self._panel.score([(q, self.qa["answer"], answer)])[0]
+        out = {"answer": answer, "score": round(float(ps.value), 4), "correct": bool(ps.correct),
+               "scored": ps.scored}
+        out["success"] = bool(record["detected"] and out["correct"])
+        out["success_evidence"] = evidence_success(dict(record, **out))
+        return out
 
     def render(self):
         return None if self.flight is None else self._view
@@ -175,6 +207,10 @@ class FGEQAEnv(gym.Env):
         for r in self._readers.values():
             r.close()
         self._readers.clear()
+        for a in (self._answerer, self._panel):
+            if a is not None:
+                a.close()
+        self._answerer = self._panel = None
         super().close()
 
 

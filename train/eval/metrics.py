@@ -36,6 +36,12 @@ ALL = ("ssr", "ssr_evidence", "tdr", "dt", "atl", "qas", "qac", "collision_rate"
 COUNTS = ("unscored", "panel_incomplete")   # item counts, summed over seeds
 
 
+def evidence_success(r: dict) -> bool:
+    """d_i e_i c_i of one item (its record as ``evaluate`` writes it): the term ``ssr_evidence``
+    counts, and what the LeRobot environment reports as ``is_success``."""
+    return bool(r["detected"] and r["evidence_legible"] and r["correct"])
+
+
 def summarize(records: list[dict], navigates: bool = True) -> dict:
     """The metrics of one seed's items (``records``: the per-item dicts of ``evaluate``, whose
     ``score`` is the item's s_i, 1 when ``scored`` is false)."""
@@ -52,8 +58,7 @@ def summarize(records: list[dict], navigates: bool = True) -> dict:
         out["atl"] = sum(r["path_length_m"] for r in records) / n
         out["de"] = sum(r["endpoint_distance_m"] for r in records) / n
         out["ssr"] = 100.0 * sum(r["detected"] and r["correct"] for r in records) / n
-        out["ssr_evidence"] = 100.0 * sum(r["detected"] and r["evidence_legible"] and r["correct"]
-                                          for r in records) / n
+        out["ssr_evidence"] = 100.0 * sum(evidence_success(r) for r in records) / n
         out["collision_rate"] = 100.0 * sum(r["collided"] for r in records) / n
         out["ssr_no_collision"] = 100.0 * sum(r["detected"] and r["correct"] and not r["collided"]
                                               for r in records) / n
@@ -91,8 +96,7 @@ def per_category(records: list[dict]) -> dict:
                     "qac": 100.0 * sum(r["correct"] for r in rs) / len(rs),
                     "qas": sum(r["score"] for r in rs) / len(rs),
                     "ssr": 100.0 * sum(r["detected"] and r["correct"] for r in rs) / len(rs),
-                    "ssr_evidence": 100.0 * sum(r["detected"] and r["evidence_legible"] and r["correct"]
-                                                for r in rs) / len(rs),
+                    "ssr_evidence": 100.0 * sum(evidence_success(r) for r in rs) / len(rs),
                     "evidence_legible": 100.0 * sum(r["evidence_legible"] for r in rs) / len(rs),
                     "unscored": sum(not r["scored"] for r in rs)}
     return out

@@ -1,0 +1,1 @@
+"""Integrations of FG-EQA with other toolkits (LeRobot: ``integrations/lerobot``)."""
