@@ -55,7 +55,7 @@ class LeRobotFGEQA(gym.Env):
         # lerobot-eval's rollout stops every environment at this many steps: the longest flight's cap
         self._max_episode_steps = max(max_steps or 3 * int(ep["frames"]) for ep, _ in inner.items)
         self.records = records
-        self.flight = -1
+        self.flight, self.reset_seed = -1, None
         self.task_description = self.task = ""
 
     @staticmethod
@@ -73,7 +73,7 @@ class LeRobotFGEQA(gym.Env):
             f = int(seed) % self.flights
         else:
             f = (self.flight + 1) % self.flights
-        self.flight = f
+        self.flight, self.reset_seed = f, seed
         obs, info = self.inner.reset(options={"item": f % self.items, "eval_seed": f // self.items})
         self.task_description = self.task = info["question"]
         return self._observation(obs), dict(info, flight=f, eval_seed=f // self.items, is_success=False)
@@ -90,7 +90,9 @@ class LeRobotFGEQA(gym.Env):
     def _record(self, info: dict) -> None:
         qa = self.inner.qa
         rec = {"episode": info["episode"], "qa": qa["id"], "category": qa["category"], "question": qa["question"],
-               "reference": qa["answer"], "seed": info["eval_seed"], "flight": info["flight"], **info["metrics"]}
+               "reference": qa["answer"], "seed": info["eval_seed"], "flight": info["flight"],
+               # None: a reset without a seed (a vector env's autoreset: lerobot-eval does not count it)
+               "reset_seed": self.reset_seed, **info["metrics"]}
         with open(self.records, "a") as f:            # one write a line: several workers may share the file
             f.write(json.dumps(rec) + "\n")
 
