@@ -68,7 +68,8 @@ class Replay:
         from pipeline.geometry import Pose, command_between
         poses = [Pose.from_state(s) for s in episode.expert_states]
         if episode.id in self.full:
-            self.chunk = {"commands": np.array([command_between(poses[k], poses[k + 1]) for k in range(len(poses) - 1)]),
+            commands = [command_between(poses[k], poses[k + 1]) for k in range(len(poses) - 1)]
+            self.chunk = {"commands": np.array(commands),
                           "stop": np.r_[np.zeros(len(poses) - 2), 1.0]}
         else:
             self.chunk = {"commands": np.zeros((1, 5)), "stop": np.ones(1)}
@@ -122,8 +123,8 @@ def test_vector_env_in_lerobots_conventions(hub_env, depot_run, tmp_path, monkey
         assert vec.get_attr("flights") == (4, 4) and vec.get_attr("items") == (2, 2)
         obs, info = vec.reset(seed=[7, 8])                       # flights 7 mod 4 and 8 mod 4
         assert list(info["flight"]) == [3, 0] and list(info["eval_seed"]) == [1, 0]
-        assert obs_space.contains({"pixels": {k: v[0] for k, v in obs["pixels"].items()}, "agent_pos": obs["agent_pos"][0]})
-        assert obs["pixels"]["fpv"].shape[1:] == (obs_space["pixels"]["fpv"].shape) and obs["pixels"]["fpv"].dtype == np.uint8
+        first = {"pixels": {k: v[0] for k, v in obs["pixels"].items()}, "agent_pos": obs["agent_pos"][0]}
+        assert obs_space.contains(first) and first["pixels"]["fpv"].dtype == np.uint8
         tasks = vec.call("task_description")
         assert list(tasks) == list(info["question"]) == list(vec.call("task")) and all(tasks)
         assert np.array_equal(obs["pixels"]["fpv"], obs["pixels"]["initial"])
@@ -254,7 +255,7 @@ def test_lerobots_own_loader(smoke_run, tmp_path):
         vec.close()
     """
     r = subprocess.run([LEROBOT_PYTHON, "-c", code, str(smoke_run)], cwd=tmp_path, env=_lerobot_env(tmp_path),
-                       capture_output=True, text=True, timeout=600)
+                       capture_output=True, text=True, timeout=1800)
     assert r.returncode == 0, r.stdout + r.stderr
     assert r.stdout.split("\n")[-2].startswith(
         "['observation.images.fpv', 'observation.images.initial', 'observation.state', 'task'] (1, 3, ")

@@ -36,7 +36,7 @@ def test_act_checkpoint_in_the_closed_loop(smoke_run, tmp_path):
     assert r.returncode == 0, r.stderr
     out = tmp_path / "act"
     train = [str(Path(LEROBOT_PYTHON).parent / "lerobot-train"), "--dataset.repo_id=local/smoke",
-             f"--dataset.root={export}", "--dataset.video_backend=pyav", "--policy.type=act", "--policy.device=cpu", "--policy.push_to_hub=false",
+             f"--dataset.root={export}", "--policy.type=act", "--policy.device=cpu", "--policy.push_to_hub=false",
              "--policy.pretrained_backbone_weights=null", "--policy.chunk_size=10", "--policy.n_action_steps=10",
              f"--steps={TRAIN_STEPS}", "--batch_size=2", f"--save_freq={TRAIN_STEPS}", "--log_freq=1",
              "--num_workers=0", "--wandb.enable=false", f"--output_dir={out}"]

@@ -189,7 +189,8 @@ class FGEQAHubEnv(gym.Env):
 
     def __init__(self, run_settings: dict, python: str, root: str):
         self.render_mode = "rgb_array"
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (str(root), os.environ.get("PYTHONPATH", "")) if p))
+        path = [p for p in (str(root), os.environ.get("PYTHONPATH", "")) if p]
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(path))
         self._python = python
         self._proc = subprocess.Popen([python, "-m", WORKER], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                       env=env)

@@ -60,7 +60,8 @@ def fill(cache: Path, repo_id: str = REPO_ID, env_py: Path = ENV_PY) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python3 integrations/lerobot/hub_cache.py", description=__doc__.split("\n")[0])
-    p.add_argument("--cache", type=Path, help="the hub cache (default: $HF_HUB_CACHE, $HF_HOME/hub, ~/.cache/huggingface/hub)")
+    p.add_argument("--cache", type=Path,
+                   help="the hub cache (default: $HF_HUB_CACHE, $HF_HOME/hub, ~/.cache/huggingface/hub)")
     p.add_argument("--repo-id", default=REPO_ID, help=f"the repo id --env.hub_path names (default {REPO_ID})")
     args = p.parse_args(argv)
     try:

@@ -1,4 +1,5 @@
-"""``--env.type=fgeqa`` for ``lerobot-eval``: a lerobot plugin (``--env.discover_packages_path=integrations.lerobot.config``).
+"""``--env.type=fgeqa`` for ``lerobot-eval``, a lerobot plugin:
+``--env.discover_packages_path=integrations.lerobot.config``.
 
 lerobot 0.4.4 registers no plain hub environment type (``HubEnvConfig`` is a base class, and its
 empty ``features`` would leave a policy loaded by ``make_policy`` without its action feature), so
