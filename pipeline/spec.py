@@ -26,6 +26,9 @@ import yaml
 
 from annotators.config import AnnotatorsConfig
 from .trajectory import VARIANT_NAMES
+from .wind import WindSpec
+from .world.sensor import SensorSpec
+from .world.weather import WeatherSpec
 from .world.scene import CATEGORIES, ENVIRONMENTS, MAX_ANSWER_CHARS
 
 ALTITUDE_PROFILES = ("linear", "held")      # TrajectorySpec.altitude
@@ -62,6 +65,7 @@ class CameraSpec:
     height: int = 224
     fov_deg: float = 70.0           # vertical field of view
     renderer: str = "tiny"          # "tiny" (pybullet TinyRenderer, CPU, deterministic) or "egl" (GPU)
+    sensor: SensorSpec = field(default_factory=SensorSpec)  # the camera model: exposure, noise, blur, flare, ... (all off)
 
     def camera(self):
         """The pinhole camera every render and every pixel rule of the run uses."""
@@ -129,6 +133,7 @@ class UAVSpec:
     gimbal_range_deg: tuple[float, float] = (-90.0, 20.0)
     max_gimbal_rate_dps: float = 45.0
     min_duration_s: float = 3.0     # the shortest flight, so short hops are not jerky
+    wind: WindSpec = field(default_factory=WindSpec)  # Dryden turbulence pushing the flown pose (off)
 
 
 @dataclass(frozen=True)
@@ -202,6 +207,7 @@ class Spec:
     environments: tuple[EnvironmentSpec, ...] = tuple(EnvironmentSpec(e) for e in ENVIRONMENTS)  # scenes to build
     starts: StartSpec = field(default_factory=StartSpec)              # phase 1
     camera: CameraSpec = field(default_factory=CameraSpec)            # every render
+    weather: WeatherSpec = field(default_factory=WeatherSpec)         # lighting and weather per scene (the scene's own)
     visibility: VisibilitySpec = field(default_factory=VisibilitySpec)  # phase 2
     hemisphere: HemisphereSpec = field(default_factory=HemisphereSpec)  # phase 3 candidates
     evidence_ring: EvidenceRingSpec = field(default_factory=EvidenceRingSpec)  # phase 3 close-up candidates

@@ -7,19 +7,34 @@ are the spec fields they read: every step that builds the world hashes them into
 from __future__ import annotations
 
 WORLD_READS = ("seed", "environments", "hemisphere.min_radius_m", "hemisphere.radius_scale",
-               "qa.max_answer_chars", "camera.renderer", "uav.radius_m")
+               "qa.max_answer_chars", "camera.renderer", "uav.radius_m", "weather")
 
 
 def build_scene(plan, spec):
     """The scene of a ``ScenePlan``: its user scene file, or the procedural generator of its
-    environment. Targets keep the spec's hemisphere clear; answers respect its answer limit."""
+    environment, lit under the spec's weather (``scene_weather``). Targets keep the spec's
+    hemisphere clear; answers respect its answer limit."""
     if plan.scene_file:
         from .user_scene import load_scene_file
-        return load_scene_file(plan.scene_file, scene_id=plan.id, seed=plan.seed,
-                               max_answer_chars=spec.qa.max_answer_chars)
-    from .environments import generate
-    return generate(plan.environment, seed=plan.seed, scene_id=plan.id, n_targets=plan.n_targets,
-                    hemisphere=spec.hemisphere)
+        scene = load_scene_file(plan.scene_file, scene_id=plan.id, seed=plan.seed,
+                                max_answer_chars=spec.qa.max_answer_chars)
+    else:
+        from .environments import generate
+        scene = generate(plan.environment, seed=plan.seed, scene_id=plan.id, n_targets=plan.n_targets,
+                         hemisphere=spec.hemisphere)
+    weather = scene_weather(plan, spec)
+    if weather is not None:
+        import dataclasses
+        scene = dataclasses.replace(scene, lighting=weather.light(scene.lighting))
+    return scene
+
+
+def scene_weather(plan, spec):
+    """The weather drawn for the plan's scene from ``spec.weather`` (seeded by the scene's id),
+    None when the spec keeps every scene's own."""
+    import numpy as np
+    from ..spec import derive_seed
+    return spec.weather.draw(np.random.default_rng(derive_seed(spec.seed, "weather", plan.id)))
 
 
 def target_count(plan, spec) -> int:

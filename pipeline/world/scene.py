@@ -149,6 +149,8 @@ class Lighting:
     diffuse: float = 0.35
     specular: float = 0.05
     sky_color: tuple[float, float, float] = (0.62, 0.75, 0.9)
+    sun_color: tuple[float, float, float] = (1.0, 1.0, 1.0)    # pybullet's lightColor
+    fog_visibility_m: float = 0.0   # haze or fog (Koschmieder; pipeline.world.sensor.fog); 0: clear air
 
 
 @dataclass

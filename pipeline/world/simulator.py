@@ -34,6 +34,7 @@ from ..geometry import Camera, Pose
 from .collision import CollisionWorld
 from .evidence import PartEvidence, TargetEvidence, foreshortening, part_evidence
 from .scene import Body, Part, Scene
+from .sensor import Fog, Shot, Sun, develop
 
 # createVisualShape's in-memory mesh limits (pybullet 3.2.7); larger meshes go through an OBJ file.
 _MAX_VERTICES = 131072
@@ -57,6 +58,7 @@ class Frame:
     depth: np.ndarray      # (H, W) float32, metres along the optical axis (far for sky)
     seg_body: np.ndarray   # (H, W) int32: index into scene.bodies, -1 for sky
     seg_link: np.ndarray   # (H, W) int32: index into that body's parts, -1 for none
+    clean: np.ndarray | None = None   # the render before the air and the camera model, where they changed it
 
 
 def camera_matrices(pose: Pose, camera: Camera) -> tuple[list, list]:
@@ -270,7 +272,7 @@ class BulletScene:
         renderer = pybullet.ER_BULLET_HARDWARE_OPENGL if self.renderer == "egl" else pybullet.ER_TINY_RENDERER
         return pybullet.getCameraImage(
             camera.width, camera.height, view, proj, renderer=renderer,
-            lightDirection=[float(c) for c in light.sun_direction], lightColor=[1.0, 1.0, 1.0],
+            lightDirection=[float(c) for c in light.sun_direction], lightColor=[float(c) for c in light.sun_color],
             lightDistance=100.0, shadow=int(bool(light.shadows) and not self.masks_only),
             lightAmbientCoeff=float(light.ambient), lightDiffuseCoeff=float(light.diffuse),
             lightSpecularCoeff=float(light.specular),
@@ -331,8 +333,17 @@ class World:
         self._bullet = BulletScene(scene, None, renderer)
 
     # -- rendering -------------------------------------------------------------------------
-    def render(self, pose: Pose, camera: Camera) -> Frame:
-        return self._bullet.render(pose, camera)
+    def render(self, pose: Pose, camera: Camera, shot: Shot | None = None) -> Frame:
+        """The view from ``pose``: the scene's air (fog) and, given a ``shot``, the camera model
+        applied (``pipeline.world.sensor.develop``); ``Frame.clean`` then keeps the bare render."""
+        frame = self._bullet.render(pose, camera)
+        lit = self.scene.lighting
+        air = Fog(lit.fog_visibility_m, tuple(lit.sky_color)) if lit.fog_visibility_m > 0 else None
+        if shot is not None or air is not None:
+            frame.clean = frame.rgb
+            frame.rgb = develop(frame.rgb, frame.depth, camera, pose, shot, air,
+                                Sun(tuple(lit.sun_direction), tuple(lit.sun_color)))
+        return frame
 
     def body_index(self, body_id: str) -> int:
         try:
