@@ -537,6 +537,8 @@ def schema_markdown() -> str:
         tp = typing.get_type_hints(Spec)[f.name]
         if dataclasses.is_dataclass(tp):
             lines += section(tp, f.name)
+    lines += section(SensorSpec, "camera.sensor")
+    lines += section(WindSpec, "uav.wind")
     lines += section(EnvironmentSpec, "environments[]")
     lines += section(AnnotatorConfig, "annotators.<question> (visibility, qa_generation, qa_verification, counterfactual, answerer)")
     lines += section(JudgePanelConfig, "annotators.judges")

@@ -246,3 +246,23 @@ def perturb_flight(flight: Flight, end: Pose, centre, uav: UAVSpec, spec: Pertur
     commanded = {k: command_between(p, flight.poses[k + 1])}
     cmds, acts = label_stop(poses, k + 1, commanded)
     return Flight(poses + [end] * HOVER_FRAMES, cmds, acts, perturbed_at=k + 1, variant=flight.variant)
+
+
+def fly_through(flight: Flight, gusts) -> Flight:
+    """The flight as flown in wind (``pipeline.wind.Gusts``): each command aims from the pose
+    actually reached at the next planned pose, and the gusts push where it ends. The states are
+    the poses flown, the commands those corrections (at a perturbation's jolt, the command as
+    commanded), the stop scores the plan's."""
+    planned = flight.poses
+    flown = [planned[0]]
+    cmds, acts = [], []
+    for k in range(len(planned)):
+        if k + 1 < len(planned):
+            u = (flight.commands[k] if k + 1 == flight.perturbed_at
+                 else command_between(flown[k], planned[k + 1]))
+            flown.append(gusts.push(planned[k + 1]))     # where the correction flies to, pushed
+        else:
+            u = np.zeros(5)
+        cmds.append(u)
+        acts.append(encode_action(u, float(flight.actions[k][6])))
+    return Flight(flown, np.array(cmds), np.array(acts), perturbed_at=flight.perturbed_at, variant=flight.variant)

@@ -27,7 +27,7 @@ from ..geometry import Pose
 from ..run_folder import ENDPOINTS, INITIAL_VIEWS
 from ..stage import WORLD_CODE, Stage, source_digest
 from ..views import save_view, view_record
-from ..world import WORLD_READS
+from ..world import WORLD_READS, sensor_draw, shot
 from ..world.evidence import PIXEL_RULES, foreshortening
 
 
@@ -197,9 +197,9 @@ class Endpoints(Stage):
             pos, el, az = cand.position, cand.elevation_deg, cand.azimuth_deg
             pose = Pose.looking_at(pos, cand.look_at)
             blocked = is_blocked(world, pos, spec)
-            frame = world.render(pose, camera)
-            ev = world.evidence(pose, camera, target.id, frame=frame)
             cid = f"{unit.id}/c{i:02d}"
+            frame = world.render(pose, camera, shot(spec, sensor_draw(spec, cid), cid, 0))
+            ev = world.evidence(pose, camera, target.id, frame=frame)
             image = ctx.folder.unit_file(self.name, unit.id, f"c{i:02d}.jpg")
             render = save_view(ctx.folder.path(self.name, image), frame.rgb)
             out.append(view_record(cid, pose, ev, image, index=i, elevation_deg=el, azimuth_deg=az, blocked=blocked,

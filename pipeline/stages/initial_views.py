@@ -16,7 +16,7 @@ from ..run_folder import INITIAL_VIEWS
 from ..spec import derive_seed
 from ..stage import WORLD_CODE, Stage
 from ..views import save_view, view_record
-from ..world import WORLD_READS
+from ..world import WORLD_READS, sensor_draw, shot
 
 
 OPEN_SKY_M = 25.0
@@ -88,9 +88,9 @@ class InitialViews(Stage):
         views = []
         for i, p in enumerate(starts):
             for off, pose in view_poses(p, target, spec):
-                frame = world.render(pose, camera)
-                ev = world.evidence(pose, camera, target.id, frame=frame)
                 vid = f"{unit.id}/s{i}/yaw{off:+03.0f}"
+                frame = world.render(pose, camera, shot(spec, sensor_draw(spec, vid), vid, 0))
+                ev = world.evidence(pose, camera, target.id, frame=frame)
                 image = ctx.folder.unit_file(self.name, unit.id, f"s{i}_yaw{off:+03.0f}.jpg")
                 save_view(ctx.folder.path(self.name, image), frame.rgb)
                 views.append(view_record(vid, pose, ev, image, start=i, yaw_offset_deg=float(off)))

@@ -24,11 +24,13 @@ from ..run_folder import ENDPOINTS, INITIAL_VIEWS, TRAJECTORIES, VISIBILITY
 from ..shards import Episode, ShardWriter
 from ..spec import derive_seed
 from ..stage import WORLD_CODE, Stage
-from ..trajectory import perturb_flight, plan_flight, variants
+from ..trajectory import fly_through, perturb_flight, plan_flight, variants
 from ..views import pose_from_list
-from ..world import WORLD_READS
+from ..wind import gusts_for
+from ..world import WORLD_READS, scene_weather, sensor_draw, shot
 
 PERTURB_TRIES = 3
+SENSOR_DRAWS = 3      # camera draws tried before an episode whose terminal evidence they destroy is dropped
 
 
 def trajectory_hash(*arrays) -> str:
@@ -63,34 +65,69 @@ def keeps_clear(world, points: np.ndarray, spec) -> bool:
                    for a, b, m in zip(points[:-1], points[1:], margin))
 
 
-def fly(world, start: Pose, end: Pose, centre, spec, yaw_offset_deg: float, tried=None):
+def in_wind(spec, episode_id: str):
+    """What the spec's wind makes of a planned flight of episode ``episode_id``
+    (``trajectory.fly_through`` with the episode's gusts, the same for every variant tried), or
+    None in still air."""
+    if not spec.uav.wind.enabled:
+        return None
+    seed = derive_seed(spec.seed, "wind", episode_id)
+    return lambda f: fly_through(f, gusts_for(spec.uav.wind, seed, spec.output.fps))
+
+
+def fly(world, start: Pose, end: Pose, centre, spec, yaw_offset_deg: float, tried=None, wind=None):
     """The flight of the first path variant that keeps clear of everything (``keeps_clear``), or
-    None (discarded); the variants are ``tried`` in order, by default the spec's."""
+    None (discarded); the variants are ``tried`` in order, by default the spec's. With ``wind``
+    (``in_wind``) the flight is the one flown, and that is what must keep clear."""
     t = spec.trajectory
     for variant in tried or variants(t.altitude, t.first, t.look_ahead_deg):
         f = plan_flight(start, end, centre, spec.uav, spec.output.fps, variant=variant,
                         yaw_offset=np.radians(yaw_offset_deg))
+        if wind is not None:
+            f = wind(f)
         if keeps_clear(world, f.positions, spec):
             return f
     return None
 
 
-def perturb(world, flight, end: Pose, centre, spec, episode_id: str):
+def perturb(world, flight, end: Pose, centre, spec, episode_id: str, wind=None):
     """The flight jolted mid-way and recovered, seeded by the episode; None when every try
     collides (the episode is then kept unperturbed)."""
     rng = np.random.default_rng(derive_seed(spec.seed, "perturb", episode_id))
     for _ in range(PERTURB_TRIES):
         p = perturb_flight(flight, end, centre, spec.uav, spec.perturbation, rng, spec.output.fps)
+        if wind is not None:
+            p = wind(p)
         if keeps_clear(world, p.positions, spec):
             return p
     return None
+
+
+def render_episode(world, flight, camera, spec, episode_id: str, target_id: str, end: dict):
+    """The episode's frames through its camera (drawn per episode, ``camera.sensor``), and the
+    draw's record; (None, record) when every draw destroys the terminal view's evidence: none of
+    the endpoint's legible parts is left legible in the pixels the camera saw."""
+    poses = flight.poses
+    for attempt in range(SENSOR_DRAWS):
+        draw = sensor_draw(spec, episode_id, attempt)
+        frames = [world.render(p, camera, shot(spec, draw, episode_id, k, poses[k - 1] if k else None))
+                  for k, p in enumerate(poses)]
+        last = frames[-1]
+        if last.clean is None or not end.get("legible"):
+            break
+        ev = world.evidence(poses[-1], camera, target_id, frame=last)
+        if any(ev.parts[n].legible for n in end["legible"] if n in ev.parts):
+            break
+    else:
+        return None, {"draws": SENSOR_DRAWS}
+    return [f.rgb for f in frames], ({} if draw is None else {"sensor": dict(draw.record(), attempt=attempt)})
 
 
 class Trajectories(Stage):
     name = TRAJECTORIES
     title = "trajectories"
     reads = WORLD_READS + ("camera", "uav", "trajectory", "perturbation", "output.fps")
-    code = WORLD_CODE + ("pipeline.trajectory", "pipeline.shards")
+    code = WORLD_CODE + ("pipeline.trajectory", "pipeline.shards", "pipeline.wind")
     inputs = (INITIAL_VIEWS, VISIBILITY, ENDPOINTS)
 
     def fingerprint(self, stage, rec):
@@ -116,33 +153,36 @@ class Trajectories(Stage):
         dropped, episodes, flights = {}, [], []
         for start, end, eid in plans:
             s, e = pose_from_list(start["pose"]), pose_from_list(end["pose"])
-            flight = fly(world, s, e, target.centre, spec, start["yaw_offset_deg"])
+            wind = in_wind(spec, eid)
+            flight = fly(world, s, e, target.centre, spec, start["yaw_offset_deg"], wind=wind)
             if flight is None:
-                dropped["collision"] = dropped.get("collision", 0) + 1
+                _count(dropped, "collision")
                 continue
             if eid in chosen:
-                p = perturb(world, flight, e, target.centre, spec, eid)
+                p = perturb(world, flight, e, target.centre, spec, eid, wind=wind)
                 if p is None:
-                    dropped["perturbation_collides_kept_unperturbed"] = dropped.get(
-                        "perturbation_collides_kept_unperturbed", 0) + 1
+                    _count(dropped, "perturbation_collides_kept_unperturbed")
                 else:
                     flight = p
             flights.append((start, end, eid, flight))
+        conditions = self.conditions(ctx, unit)
         render_s, frames = 0.0, 0
         rel = ctx.folder.unit_file(self.name, unit.id, suffix=".mcap")
         path = ctx.folder.path(self.name, rel)
         with ShardWriter(path, camera, fps) as w:
             for start, end, eid, flight in flights:
-                images = []
-                for pose in flight.poses:
-                    t0 = time.perf_counter()
-                    images.append(world.render(pose, camera).rgb)
-                    render_s += time.perf_counter() - t0
+                t0 = time.perf_counter()
+                images, drawn = render_episode(world, flight, camera, spec, eid, target.id, end)
+                render_s += time.perf_counter() - t0
+                if images is None:
+                    _count(dropped, "perturbation_destroys_evidence")
+                    continue
                 meta = {"id": eid, "scene": unit.plan.id, "environment": unit.plan.environment,
                         "target": unit.id, "target_category": target.category, "start": start["id"],
                         "yaw_offset_deg": start["yaw_offset_deg"], "endpoint": end["id"],
                         "perturbed": flight.perturbed_at >= 0, "perturbed_at": flight.perturbed_at,
-                        "variant": flight.variant.name, "path_length_m": round(flight.path_length(), 6)}
+                        "variant": flight.variant.name, "path_length_m": round(flight.path_length(), 6),
+                        **conditions, **drawn, **self.wind_record(spec, eid, fps)}
                 states = np.array([p.state() for p in flight.poses])
                 w.write_episode(Episode(meta=meta, frames=images, states=states,
                                         commands=flight.commands, actions=flight.actions))
@@ -153,3 +193,19 @@ class Trajectories(Stage):
                 "timing": {"render_s": render_s},
                 "summary": {"kept": len(episodes), "frames": frames, "dropped": dropped,
                             "perturbed": sum(e["perturbed"] for e in episodes)}}
+
+    @staticmethod
+    def conditions(ctx, unit) -> dict:
+        """The scene's drawn weather, for the episodes' metadata (nothing when the spec keeps the
+        scene's own)."""
+        weather = scene_weather(unit.plan, ctx.spec)
+        return {} if weather is None else {"weather": weather.record()}
+
+    @staticmethod
+    def wind_record(spec, episode_id: str, fps: float) -> dict:
+        gusts = gusts_for(spec.uav.wind, derive_seed(spec.seed, "wind", episode_id), fps)
+        return {} if gusts is None else {"wind": gusts.record()}
+
+
+def _count(d: dict, k: str) -> None:
+    d[k] = d.get(k, 0) + 1

@@ -59,3 +59,21 @@ def open_world(scene, spec):
     """The scene rendered with the spec's renderer and collided with its UAV's radius."""
     from .simulator import World
     return World(scene, renderer=spec.camera.renderer, uav_radius=spec.uav.radius_m)
+
+
+def sensor_draw(spec, key: str, attempt: int = 0):
+    """The camera model's values for view or episode ``key`` (its ``attempt``-th draw), seeded
+    by the spec's seed and the key; None when ``camera.sensor`` is off."""
+    import numpy as np
+    from ..spec import derive_seed
+    return spec.camera.sensor.draw(np.random.default_rng(derive_seed(spec.seed, "sensor", key, attempt)))
+
+
+def shot(spec, draw, key: str, frame: int, previous=None):
+    """Frame ``frame`` of ``key`` through the drawn camera (``previous``: the pose a frame
+    earlier, for motion blur), or None without a camera model."""
+    if draw is None:
+        return None
+    from ..spec import derive_seed
+    from .sensor import Shot
+    return Shot(draw, derive_seed(spec.seed, "sensor-noise", key, frame), previous, 1.0 / spec.output.fps)

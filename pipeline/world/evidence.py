@@ -137,6 +137,36 @@ def part_evidence(part, camera, pixels: int, unoccluded: float, angle_deg: float
                         answerable=bool(answerable))
 
 
+# The pixel rule in perturbed pixels (``survives``): around a part, what the camera saw must still
+# follow the clean render (normalised cross-correlation: about 1 for a shift of level or a gain,
+# falling as noise, blur or clipping replace the structure; 0.7 is a noise as strong as the
+# structure itself) and keep a share of its contrast (fog and glare fade it toward a flat veil).
+SURVIVE_MIN_NCC = 0.7
+SURVIVE_MIN_CONTRAST = 0.25
+SURVIVE_BORDER_PX = 3       # the part's surroundings count: a patch is told apart from its neighbours
+
+
+def survives(clean: np.ndarray, seen: np.ndarray, mask: np.ndarray) -> bool:
+    """Whether a part legible in the clean render (``mask``: its pixels) is still there in the
+    perturbed ``seen``: its bounding box, grown by SURVIVE_BORDER_PX, compared channel by channel."""
+    ys, xs = np.nonzero(mask)
+    if len(ys) == 0:
+        return False
+    h, w = mask.shape
+    b = SURVIVE_BORDER_PX
+    y0, y1, x0, x1 = max(0, ys.min() - b), min(h, ys.max() + b + 1), max(0, xs.min() - b), min(w, xs.max() + b + 1)
+    c = clean[y0:y1, x0:x1].astype(np.float32).ravel()
+    p = seen[y0:y1, x0:x1].astype(np.float32).ravel()
+    c -= c.mean()
+    p -= p.mean()
+    sc, sp = float(np.sqrt(np.mean(c * c))), float(np.sqrt(np.mean(p * p)))
+    if sc < 1.0:            # nothing but one flat colour: only a change of that colour could hide it
+        return True
+    if sp < SURVIVE_MIN_CONTRAST * sc:
+        return False
+    return float(np.mean(c * p)) / (sc * sp) >= SURVIVE_MIN_NCC
+
+
 @dataclass
 class TargetEvidence:
     target_id: str

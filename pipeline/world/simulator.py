@@ -32,7 +32,7 @@ from PIL import Image
 
 from ..geometry import Camera, Pose
 from .collision import CollisionWorld
-from .evidence import PartEvidence, TargetEvidence, foreshortening, part_evidence
+from .evidence import PartEvidence, TargetEvidence, foreshortening, part_evidence, survives
 from .scene import Body, Part, Scene
 from .sensor import Fog, Shot, Sun, develop
 
@@ -405,7 +405,9 @@ class World:
         return self._samples[key]
 
     def evidence(self, pose: Pose, camera: Camera, target_id: str, frame: Frame | None = None) -> TargetEvidence:
-        """What this view shows of the target and of each of its evidence parts."""
+        """What this view shows of the target and of each of its evidence parts. A ``frame``
+        through the camera model or the air (``Frame.clean`` set) is judged in the pixels the
+        camera saw: a part is legible only where the perturbation left it (``evidence.survives``)."""
         target = self.scene.target(target_id)
         if frame is None:
             frame = self.render(pose, camera)
@@ -451,7 +453,10 @@ class World:
                 uv = uv[z > camera.near]
                 extent = float(np.max(np.ptp(uv, axis=0))) if len(uv) > 1 else 0.0
             shrink = foreshortening(e, to_cam / dist) if dist > 0 else 0.0
-            parts[e.name] = part_evidence(e, camera, vis, unocc, angle, dist, in_frame, shrink, extent)
+            pe = part_evidence(e, camera, vis, unocc, angle, dist, in_frame, shrink, extent)
+            if pe.legible and frame.clean is not None:     # the camera saw it, not the clean render
+                pe.legible = survives(frame.clean, frame.rgb, (frame.seg_body == bi) & (frame.seg_link == pi))
+            parts[e.name] = pe
         return TargetEvidence(
             target_id=target.id,
             in_frustum=bool(camera.in_frustum(pose, centre[None])[0]),

@@ -68,6 +68,10 @@ def register(subparsers) -> None:
     p.add_argument("--domain", choices=("", "real", "sim"), default="",
                    help="(open loop) only episodes of this domain (default: all)")
     p.add_argument("--frames", type=int, default=8, help="(open loop) frames per episode, spread evenly (default 8)")
+    p.add_argument("--conditions", default="", metavar="NAME[:SEVERITY],...|FILE.yaml",
+                   help="the robustness suite: fly the same items under each condition (clean, noise, blur, "
+                        "exposure, flare, fog, dusk, wind; severity 1-5, default 3; pipeline/conditions.py) "
+                        "and write OUT/robustness.md with the drop from clean")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_allow_failed(p)
     p.set_defaults(func=run_eval)
@@ -98,6 +102,13 @@ def run_eval(args) -> int:
         raise UserError("--policy: no policy given")
     if args.open_loop:
         return _run_open_loop(args, texts)
+    conditions = None
+    if args.conditions:
+        from pipeline.conditions import ConditionError, parse
+        try:
+            conditions = parse(args.conditions)
+        except ConditionError as e:
+            raise UserError(str(e)) from None
     if any(split_policy(t)[1] not in BASELINES for t in texts):
         import torch
         torch.set_num_threads(args.threads)
@@ -105,6 +116,8 @@ def run_eval(args) -> int:
         policies = [load_policy(t, args.device) for t in texts]
     except PolicyLoadError as e:
         raise UserError(str(e)) from None
+    if conditions is not None:
+        return _run_suite(args, policies, cfg, conditions)
     try:
         result = evaluate(args.run, policies, cfg, progress=not args.quiet)
     except (EvalError, ManifestError) as e:
@@ -119,6 +132,21 @@ def run_eval(args) -> int:
     return finish(f"fgeqa eval: reports in {out}", lost["run_failed_items"],
                   f"{own}: rerun the same command to retry them (replies that succeeded come from the cache)"
                   if own else "", allow_failed=args.allow_failed)
+
+
+def _run_suite(args, policies, cfg, conditions) -> int:
+    from pipeline.errors import UserError
+    from pipeline.manifest import ManifestError
+
+    from .evaluate import EvalError
+    from .robustness import run_suite, suite_markdown
+    try:
+        table, _ = run_suite(args.run, policies, cfg, conditions, args.out, progress=not args.quiet)
+    except (EvalError, ManifestError) as e:
+        raise UserError(str(e)) from None
+    print(suite_markdown(table))
+    print(f"fgeqa eval --conditions: reports in {args.out}")
+    return 0
 
 
 def _run_open_loop(args, texts: list[str]) -> int:

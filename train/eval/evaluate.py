@@ -38,7 +38,7 @@ from pipeline.shards import ShardReader, decode_jpeg, encode_jpeg
 from pipeline.spec import derive_seed, spec_from_manifest
 
 from . import metrics
-from .rollout import EpisodeInfo, EvalPolicy, fly
+from .rollout import EpisodeInfo, EvalPolicy, fly, observe
 
 FORMAT = "fgeqa-eval/1"
 SPLITS = ("train", "val", "test", "all")
@@ -62,6 +62,7 @@ class EvalConfig:
     plot_episodes: int = 4       # items drawn in the top-down trajectory plots
     gif_episodes: int = 2        # items flown in the rollout GIF (seed 0)
     workers: int = 1             # processes flying scenes in parallel (the numbers do not change)
+    condition: str = ""          # NAME[:SEVERITY] of pipeline.conditions flown under ("": the run's own)
 
     def __post_init__(self):
         if self.split not in SPLITS:
@@ -74,6 +75,9 @@ class EvalConfig:
             raise ValueError("max_steps, episodes: must not be negative")
         if self.qa not in ("first", "all"):
             raise ValueError(f"qa: must be 'first' or 'all', got {self.qa!r}")
+        if self.condition:
+            from pipeline.conditions import parse_one
+            parse_one(self.condition, "condition")
 
 
 @dataclass
@@ -109,13 +113,23 @@ def episode_info(ep: dict, episode, scene, target, camera: Camera, spec, fps: fl
                        start=Pose.from_state(episode.states[0]),
                        expert_states=np.asarray(episode.states, dtype=np.float64),
                        expert_path_length_m=float(ep.get("path_length_m", 0.0)),
-                       camera=camera, uav=spec.uav, fps=fps, target_state=scene.target_state(target.id))
+                       camera=camera, uav=spec.uav, fps=fps, target_state=scene.target_state(target.id),
+                       sensor=spec.camera.sensor if spec.camera.sensor.enabled else None)
 
 
-def terminal_view(world, pose: Pose, camera: Camera, target_id: str) -> tuple:
-    """The terminal view at ``pose``: (its JPEG, its pixels, the target's evidence in it)."""
-    frame = world.render(pose, camera)
+def terminal_view(world, pose: Pose, camera: Camera, target_id: str, shot=None) -> tuple:
+    """The terminal view at ``pose``: (its JPEG, its pixels, the target's evidence in it), through
+    the camera model's ``shot`` where the condition has one (the evidence then judged in its pixels)."""
+    frame = world.render(pose, camera, shot)
     return encode_jpeg(frame.rgb), frame.rgb, world.evidence(pose, camera, target_id, frame=frame)
+
+
+def condition_shot(spec, ep: dict, frame: int, previous: Pose | None = None):
+    """An evaluation view of episode ``ep`` (its initial view, frame 0, or a terminal view)
+    through the spec's camera model, drawn per episode; None without one."""
+    from pipeline.world import sensor_draw, shot
+    key = f"eval/{ep['id']}"
+    return shot(spec, sensor_draw(spec, key), key, frame, previous)
 
 
 def collided_with(world, scene, ro, target) -> str:
@@ -138,6 +152,7 @@ def flight_record(ro, ev, qa: dict, info: EpisodeInfo, hit: str = "") -> dict:
             "path_length_m": _r(ro.path_length()),
             "expert_path_length_m": _r(info.expert_path_length_m),
             "terminal_pose": _pose_list(ro.terminal), "chunks": ro.chunks,
+            "previous_pose": _pose_list(ro.poses[-2]) if ro.steps else None,
             "endpoint_distance_m": _r(np.linalg.norm(ro.terminal.position - info.expert_states[-1, :3])),
             "detected": bool(ev.in_frustum), "distance_m": _r(ev.distance),
             "visible_fraction": _r(ev.visible_fraction),
@@ -251,13 +266,17 @@ def fly_scene(ctx: FlightContext, scene_id: str, item_ids: list[int], policies: 
                 episode = readers[ep["shard"]].episode(ep["id"])
                 initial_rgb = episode.rgb(0)
                 info = episode_info(ep, episode, scene, target, camera, spec, ctx.fps)
+                if cfg.condition:       # the first view as the condition's air and camera show it
+                    initial_rgb = observe(world.render(info.start, camera, condition_shot(spec, ep, 0)).rgb)
                 max_steps = cfg.max_steps or 3 * info.expert_frames
                 views: dict[tuple, tuple] = {}
 
-                def terminal(pose: Pose):
-                    key = (pose.x, pose.y, pose.z, pose.yaw, pose.pitch)
+                def terminal(ro):
+                    pose, before = ro.terminal, ro.poses[-2] if len(ro.poses) > 1 else None
+                    key = (pose.x, pose.y, pose.z, pose.yaw, pose.pitch) + ((before.x, before.y, before.z) if before else ())
                     if key not in views:
-                        views[key] = terminal_view(world, pose, camera, target.id)
+                        views[key] = terminal_view(world, pose, camera, target.id,
+                                                   condition_shot(spec, ep, ro.steps, before))
                     return views[key]
 
                 item_paths = {}
@@ -266,7 +285,7 @@ def fly_scene(ctx: FlightContext, scene_id: str, item_ids: list[int], policies: 
                     for seed in seeds:
                         s = flight_seed(seed, ep, qa)
                         ro = fly(policy, info, qa["question"], world, initial_rgb, s, max_steps)
-                        flown.append((policy, seed, ro, terminal(ro.terminal), collided_with(world, scene, ro, target)))
+                        flown.append((policy, seed, ro, terminal(ro), collided_with(world, scene, ro, target)))
                         if seed == 0 and policy.navigates:
                             item_paths[policy.name] = ro
                         out.flights += 1
@@ -398,6 +417,9 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
         raise EvalError(f"--policy: two policies are named {dup[0]!r}; label one: NAME=POLICY")
     m = load_manifest(manifest_path)
     spec = spec_from_manifest(m)
+    if cfg.condition:           # the robustness suite: the run's spec under a named condition
+        from pipeline.conditions import parse_one
+        spec = parse_one(cfg.condition, "condition").apply(spec)
     items = select_items(m, cfg)
     if not items:
         raise EvalError(f"{Path(m['_root']) / 'manifest.json'}: no episodes with QA in split {cfg.split!r}")

@@ -33,7 +33,9 @@ import numpy as np
 
 from pipeline.geometry import STOP_THRESHOLD, Camera, Pose, wrap_angle
 from pipeline.shards import decode_jpeg, encode_jpeg
-from pipeline.spec import UAVSpec
+from pipeline.spec import UAVSpec, derive_seed
+from pipeline.wind import gusts_for
+from pipeline.world.sensor import SensorSpec, Shot
 
 CHUNK = 10                  # the paper's action horizon
 
@@ -56,6 +58,7 @@ class EpisodeInfo:
     uav: UAVSpec
     fps: float
     target_state: np.ndarray | None = None   # (6,) the target's pose (``Scene.target_state``)
+    sensor: SensorSpec | None = None          # the camera model the flight's views go through (None: as rendered)
 
     @property
     def expert_frames(self) -> int:
@@ -189,6 +192,10 @@ class Flight:
         self.episode, self.question, self.world = episode, question, world
         self.initial_rgb, self.seed, self.max_steps = initial_rgb, seed, max_steps
         self.limits = Limits.from_uav(episode.uav, episode.fps)
+        # the air and the camera of this flight (``uav.wind``, ``camera.sensor``), seeded by it
+        self.gusts = gusts_for(episode.uav.wind, derive_seed(seed, "wind"), episode.fps)
+        self.camera_draw = (episode.sensor.draw(np.random.default_rng(derive_seed(seed, "sensor")))
+                            if episode.sensor is not None else None)
         self.pose = episode.start
         self.rollout = Rollout([self.pose], "step_cap")
         self.done = self.rollout.steps >= max_steps
@@ -199,7 +206,8 @@ class Flight:
         out = self.rollout
         rgb = None
         if image:
-            rgb = self.initial_rgb if out.steps == 0 else observe(self.world.render(self.pose, self.episode.camera).rgb)
+            rgb = self.initial_rgb if out.steps == 0 else observe(
+                self.world.render(self.pose, self.episode.camera, self.shot()).rgb)
             out.renders += out.steps > 0
         return {"rgb": rgb, "initial_rgb": self.initial_rgb, "state": self.pose.state(),
                 "initial_state": self.episode.start.state(), "target_state": self.episode.target_state,
@@ -210,6 +218,8 @@ class Flight:
         """Fly ``command`` (5,) clipped to the limits, or go to ``pose`` as given; the stop score
         is read after its command runs. True when the flight has ended."""
         nxt = pose if pose is not None else self.limits.apply(self.pose, command)
+        if self.gusts is not None:          # the wind pushes the pose flown to (pipeline.wind)
+            nxt = self.gusts.push(nxt)
         if self.world.segment_collides(self.pose.position, nxt.position):
             self.rollout.blocked = nxt
             return self.end("collision")
@@ -220,6 +230,14 @@ class Flight:
         if self.rollout.steps >= self.max_steps:
             return self.end("step_cap")
         return False
+
+    def shot(self) -> Shot | None:
+        """The current view's exposure through the flight's camera (motion since the last step)."""
+        if self.camera_draw is None:
+            return None
+        poses = self.rollout.poses
+        return Shot(self.camera_draw, derive_seed(self.seed, "sensor-noise", len(poses)),
+                    poses[-2] if len(poses) > 1 else None, 1.0 / self.episode.fps)
 
     def end(self, reason: str) -> bool:
         self.rollout.end, self.done = reason, True
