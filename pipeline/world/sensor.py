@@ -40,7 +40,7 @@ from ..geometry import Camera, Pose, wrap_angle
 KOSCHMIEDER = 3.912          # -ln(0.02): the contrast threshold that defines visibility
 LINEAR_LEVELS = 4096         # resolution of the linear -> sRGB table
 FLOW_STRIDE = 4              # the motion-blur flow is computed every this many pixels
-MAX_BLUR_SAMPLES = 9         # samples along the longest flow (more cost more than they show)
+MAX_BLUR_STEPS = 3           # halvings along the flow: at most 8 samples (more cost more than they show)
 GLOW_RADIUS = 0.10           # the flare's glow, a share of the image height (Gaussian sigma)
 HALO_RADIUS = 0.35           # its wide halo (Lorentzian half width)
 HIDDEN_VEIL = 0.3           # the veil of a sun in the view but behind geometry, a share of an open sun's
@@ -58,16 +58,41 @@ def _linear_to_srgb(c: np.ndarray) -> np.ndarray:
 
 TO_LINEAR = _srgb_to_linear(np.arange(256) / 255.0).astype(np.float32)
 TO_SRGB = np.round(255.0 * _linear_to_srgb(np.linspace(0.0, 1.0, LINEAR_LEVELS))).astype(np.uint8)
+TONE_RANGE = 4.0             # the tone curve's table spans linear light 0..4 (two stops over white)
+TONE_LEVELS = 4 * LINEAR_LEVELS
 
 
 def to_linear(rgb: np.ndarray) -> np.ndarray:
-    return TO_LINEAR[rgb]
+    rgb = np.asarray(rgb, dtype=np.uint8)
+    return cv2.LUT(rgb, TO_LINEAR) if rgb.ndim >= 2 else TO_LINEAR[rgb]
 
 
 def to_srgb(lin: np.ndarray) -> np.ndarray:
     """Linear light in [0, 1] (clipped) -> sRGB uint8."""
-    idx = np.clip(lin * (LINEAR_LEVELS - 1) + 0.5, 0, LINEAR_LEVELS - 1).astype(np.int16)
-    return TO_SRGB[idx]
+    idx = np.clip(lin * np.float32(LINEAR_LEVELS - 1) + np.float32(0.5), 0, LINEAR_LEVELS - 1).astype(np.uint16)
+    return np.take(TO_SRGB, idx)
+
+
+_tone_tables: dict = {}
+
+
+def _tone_table(knee: float) -> np.ndarray:
+    """sRGB uint8 of the tone curve (``tone``) over linear 0..TONE_RANGE, TONE_LEVELS steps."""
+    key = round(knee, 4)
+    if key not in _tone_tables:
+        x = np.linspace(0.0, TONE_RANGE, TONE_LEVELS, dtype=np.float64)
+        y = tone(x, key)
+        _tone_tables[key] = np.round(255.0 * _linear_to_srgb(y)).astype(np.uint8)
+        if len(_tone_tables) > 256:
+            _tone_tables.pop(next(iter(_tone_tables)))
+    return _tone_tables[key]
+
+
+def encode(lin: np.ndarray, knee: float) -> np.ndarray:
+    """Linear light through the tone curve with knee ``knee``, clipped, sRGB-encoded: one table."""
+    scale = np.float32((TONE_LEVELS - 1) / TONE_RANGE)
+    idx = np.clip(lin * scale + np.float32(0.5), 0, TONE_LEVELS - 1).astype(np.uint16)
+    return np.take(_tone_table(knee), idx)
 
 
 # -- the spec: ranges, drawn per episode ------------------------------------------------------
@@ -185,9 +210,18 @@ def _basis(pose: Pose):
 
 
 def fog(lin: np.ndarray, depth: np.ndarray, air: Fog) -> np.ndarray:
-    t = np.exp(np.float32(-air.beta) * depth)[..., None]
-    a = to_linear(np.clip(np.round(np.asarray(air.airlight) * 255), 0, 255).astype(np.uint8))
-    return lin * t + a * (1.0 - t)
+    t = cv2.exp(depth * np.float32(-air.beta))[..., None]
+    a = to_linear(np.clip(np.round(np.asarray(air.airlight) * 255), 0, 255).astype(np.uint8)[None])[0]
+    return a + (lin - a) * t
+
+
+def _normals(shape: tuple, seed: int) -> np.ndarray:
+    """Standard normal noise of ``shape`` from ``seed`` (OpenCV's generator, reseeded per frame:
+    about three times numpy's speed here)."""
+    out = np.empty(shape, dtype=np.float32)
+    cv2.setRNGSeed(int(seed % 0x7FFF_FFFF) + 1)
+    cv2.randn(out.reshape(-1, shape[-1] * shape[-2] if len(shape) > 2 else shape[-1]), 0.0, 1.0)   # one channel: cv2 fills only the first of several
+    return out
 
 
 def blur_flow(depth: np.ndarray, camera: Camera, pose: Pose, earlier: Pose) -> tuple[np.ndarray, np.ndarray]:
@@ -214,17 +248,22 @@ def blur_flow(depth: np.ndarray, camera: Camera, pose: Pose, earlier: Pose) -> t
 
 
 def motion_blur(lin: np.ndarray, dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
-    """The image averaged along each pixel's flow (the exposure's path), in linear light."""
+    """The image averaged along each pixel's flow (the exposure's path), in linear light.
+
+    By repeated halving: averaging the image with itself sampled half the flow ahead, then that
+    with itself a quarter ahead, and so on, gives 2^k samples evenly along the flow with k
+    resamplings (exact for a uniform flow; the flow is smooth where it matters)."""
     longest = float(np.sqrt(np.max(dx * dx + dy * dy)))
     if longest < 0.5:
         return lin
-    n = int(min(MAX_BLUR_SAMPLES, math.ceil(longest) + 1))
+    k = min(MAX_BLUR_STEPS, max(1, math.ceil(math.log2(longest + 1.0))))
     gx, gy = _grid(*lin.shape[:2])
-    acc = np.zeros_like(lin)
-    for k in range(n):
-        a = np.float32(k / (n - 1))
-        acc += cv2.remap(lin, gx + a * dx, gy + a * dy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
-    return acc * np.float32(1.0 / n)
+    out = lin
+    for j in range(1, k + 1):
+        a = np.float32(0.5 ** j)
+        ahead = cv2.remap(out, gx + a * dx, gy + a * dy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+        out = cv2.addWeighted(out, 0.5, ahead, 0.5, 0.0)
+    return out
 
 
 def flare(lin: np.ndarray, depth: np.ndarray, camera: Camera, pose: Pose, sun: Sun, strength: float,
@@ -284,10 +323,8 @@ def tone(lin: np.ndarray, knee: float) -> np.ndarray:
     """Linear up to ``knee``, then a shoulder with slope 1 at the knee approaching the white
     level 1 (``knee = 1``: a hard clip)."""
     if knee < 1.0:
-        k = np.float32(knee)
-        span = np.float32(1.0 - knee)
-        over = np.maximum(lin - k, 0)
-        lin = np.where(lin > k, k + span * (1 - np.exp(-over / span)), lin)
+        span = 1.0 - knee
+        lin = np.where(lin > knee, knee + span * (1 - np.exp(-np.maximum(lin - knee, 0) / span)), lin)
     return np.clip(lin, 0.0, 1.0)
 
 
@@ -321,11 +358,10 @@ def develop(rgb: np.ndarray, depth: np.ndarray, camera: Camera, pose: Pose, shot
         elif gain != 1:
             lin = lin * gain
         if d.shot_noise > 0 or d.read_noise > 0:
-            rng = np.random.default_rng(shot.seed)
             var = np.maximum(lin, 0) * np.float32(d.shot_noise) + np.float32(d.read_noise ** 2)
-            lin = lin + np.sqrt(var) * rng.standard_normal(lin.shape, dtype=np.float32)
-        lin = tone(lin, d.highlight_knee)
-    out = to_srgb(lin)
-    if shot is not None and shot.draw.jpeg_quality > 0:
-        out = jpeg(out, shot.draw.jpeg_quality)
-    return out
+            lin = lin + cv2.sqrt(var) * _normals(lin.shape, shot.seed)
+        out = encode(lin, d.highlight_knee)
+        if d.jpeg_quality > 0:
+            out = jpeg(out, d.jpeg_quality)
+        return out
+    return to_srgb(lin)
