@@ -147,6 +147,74 @@ def frame_rates(reps: int = 2) -> dict:
             "clean_ms": 1e3 * med["clean"], "effects_ms": 1e3 * med["effects"], "frames": len(times["clean"])}
 
 
+LEGIBILITY_SPEC = {     # learn.yaml's kind of scenes, a few of each environment, stages 1-3 only
+    "name": "bench-conditions", "seed": 39,
+    "environments": [{"name": e, "scenes": 3, "targets_per_scene": 1} for e in (
+        "urban_block", "industrial_zone", "construction_site", "residential", "lakeside_pier", "campsite",
+        "beach", "snow_field", "informal_settlement")],
+    "starts": {"per_target": 1, "yaw_offsets_deg": [0]},
+    "endpoints": {"max_per_target": 2},
+}
+
+
+def legibility_rates(run_dir: Path, ocr_severity: int = 3) -> dict:
+    """Per condition and severity: the share of the terminal views' legible evidence parts (the
+    selected endpoints of a run built with ``LEGIBILITY_SPEC``, stages 1-3) still legible to the
+    pixel rule in the perturbed frame; and at ``ocr_severity`` the share of Text Recognition
+    answers RapidOCR reads in it (clean: in the clean render)."""
+    from annotators import ocr
+    from pipeline.cli import main as cli
+    from pipeline.run_folder import ENDPOINTS, RunFolder
+    from pipeline.spec import spec_from_dict
+    from pipeline.stage import units_of
+    from pipeline.views import pose_from_list
+    from pipeline.world import sensor_draw, shot
+    spec = spec_from_dict(LEGIBILITY_SPEC, base_dir=str(ROOT / "manifests"))
+    if not (Path(run_dir) / "stages").exists():
+        spec_path = Path(run_dir).with_suffix(".yaml")
+        spec_path.parent.mkdir(parents=True, exist_ok=True)
+        import yaml
+        spec_path.write_text(yaml.safe_dump(LEGIBILITY_SPEC, sort_keys=False))
+        cli(["run", str(spec_path), "--out", str(run_dir), "--stage", "3", "--quiet"])
+    folder = RunFolder(run_dir)
+    views = []       # (unit, pose, {part: (category, answer)})
+    for unit in units_of(spec):
+        rec = folder.record(ENDPOINTS, unit.id)
+        if not rec:
+            continue
+        for i in rec["selected"]:
+            c = rec["candidates"][i]
+            if c["legible"]:
+                views.append((unit, pose_from_list(c["pose"]), c["legible"]))
+    rows = {}
+    cam = spec.camera.camera()
+    conditions = [Condition("clean")] + [Condition(n, s) for n in TABLE if n not in ("clean", "wind") for s in SEVERITIES]
+    for cond in conditions:
+        cspec = cond.apply(spec)
+        kept = total = read = texts = 0
+        by_scene: dict = {}
+        for unit, pose, parts in views:
+            by_scene.setdefault(unit.plan.id, []).append((unit, pose, parts))
+        for sid, group in by_scene.items():
+            plan = group[0][0].plan
+            with open_world(build_scene(plan, cspec), cspec) as world:
+                for unit, pose, parts in group:
+                    key = f"bench/{unit.id}/{pose.x:.3f}"
+                    frame = world.render(pose, cam, shot(cspec, sensor_draw(cspec, key), key, 0))
+                    target = world.scene.targets[unit.index]
+                    ev = world.evidence(pose, cam, target.id, frame=frame)
+                    kept += sum(ev.parts[p].legible for p in parts)
+                    total += len(parts)
+                    if cond.severity == ocr_severity or cond.name == "clean":
+                        for e in target.evidence:
+                            if e.name in parts and e.category == "Text Recognition":
+                                texts += 1
+                                read += ocr.reads_answer(ocr.read_text(frame.rgb), e.answer)
+        rows[cond.label] = {"legible": kept / total if total else float("nan"), "parts": total,
+                            "ocr_read": read / texts if texts else None, "texts": texts}
+    return rows
+
+
 def cpu_name() -> str:
     try:
         out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
@@ -155,9 +223,31 @@ def cpu_name() -> str:
         return platform.processor() or "unknown CPU"
 
 
+def legibility_markdown(rows: dict) -> list[str]:
+    names = [n for n in TABLE if n not in ("clean", "wind")]
+    clean = rows["clean"]
+    out = ["### Evidence still in the pixels, per condition", "",
+           f"The terminal views of {clean['parts']} legible evidence parts (the endpoints stage 3 selects on "
+           f"`bench/conditions.py`'s LEGIBILITY_SPEC: 27 scenes of the nine environments), rendered under each "
+           "condition; the share the pixel rule still finds legible in the perturbed frame "
+           "(`pipeline/world/evidence.py`, `survives`), and at severity 3 the share of the "
+           f"{clean['texts']} Text Recognition answers RapidOCR reads in it. Wind moves the pose, not the "
+           "pixels, and is measured by the evaluation's suite.", "",
+           "| condition | " + " | ".join(f"sev {s}" for s in SEVERITIES) + " | OCR reads (sev 3) |",
+           "| --- |" + " ---: |" * (len(SEVERITIES) + 1),
+           f"| clean | {100 * clean['legible']:.0f}% |" + " |" * (len(SEVERITIES) - 1)
+           + f" {100 * clean['ocr_read']:.0f}% |" if clean["ocr_read"] is not None else "| clean | |"]
+    for n in names:
+        cells = [f"{100 * rows[f'{n}:{s}']['legible']:.0f}%" for s in SEVERITIES]
+        o = rows[f"{n}:3"]["ocr_read"]
+        out.append(f"| {n} | " + " | ".join(cells) + f" | {'--' if o is None else f'{100 * o:.0f}%'} |")
+    return out
+
+
 def main() -> str:
     r = frame_rates()
     contact_sheet()
+    rows = legibility_rates(ROOT / "runs" / "bench-conditions")
     ratio = r["effects_fps"] / r["clean_fps"]
     return "\n".join([
         "## Camera model and weather: stage 4's frame rate, clean and with every effect on", "",
@@ -169,7 +259,8 @@ def main() -> str:
         f"| clean | {r['clean_ms']:.1f} | {r['clean_fps']:.1f} |",
         f"| every effect on | {r['effects_ms']:.1f} | {r['effects_fps']:.1f} |", "",
         f"With every effect on, stage 4 renders **{100 * ratio:.0f}%** of the clean frame rate (the target: at least 85%).",
-        f"The contact sheet of every condition at every severity: `docs/{SHEET.name}`.",
+        f"The contact sheet of every condition at every severity: `docs/{SHEET.name}`.", "",
+        *legibility_markdown(rows),
     ])
 
 

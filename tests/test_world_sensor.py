@@ -271,3 +271,12 @@ def test_every_condition_at_every_severity_makes_a_valid_spec():
             out = Condition(name, s).apply(spec)
             spec_from_dict({k: v for k, v in out.to_dict().items()}, base_dir=str(ROOT / "manifests"))
             assert (out == spec) == (name == "clean")
+
+
+def test_learn_randomized_randomises_learn_yamls_scenes():
+    base = load_spec(ROOT / "manifests" / "learn.yaml")
+    rnd = load_spec(ROOT / "manifests" / "experiments" / "learn_randomized.yaml")
+    assert [(p.id, p.seed) for p in rnd.scene_plans()] == [(p.id, p.seed) for p in base.scene_plans()]
+    assert rnd.camera.sensor.enabled and rnd.weather.enabled and rnd.uav.wind.enabled
+    assert (Path(rnd.base_dir) / rnd.generic_vqa.json).resolve() == (Path(base.base_dir) / base.generic_vqa.json).resolve()
+    assert rnd.splits == base.splits and rnd.trajectory == base.trajectory
