@@ -32,7 +32,7 @@ from ..stage import CODE_VERSION, WORLD_CODE, Stage, source_digest
 from ..views import pose_from_list
 from ..visited import read_visited
 from ..world import WORLD_READS
-from .trajectories import fly, trajectory_hash
+from .trajectories import Trajectories, camera_frames, fly, in_wind, trajectory_hash
 
 SOURCE = "aggregated"
 
@@ -67,7 +67,7 @@ def candidate_states(flight, recorded: np.ndarray, end: np.ndarray, spec) -> lis
     return out
 
 
-def correction(world, flight, k: int, end: Pose, target, spec):
+def correction(world, flight, k: int, end: Pose, target, spec, wind=None):
     """The planner's flight from step ``k`` of ``flight`` to ``end``, backing off along the flown
     path (up to ``backoff_s``) while no route keeps clear: (the step it starts from, the flight),
     or None."""
@@ -76,7 +76,7 @@ def correction(world, flight, k: int, end: Pose, target, spec):
     for j in range(k, max(-1, k - back - 1), -1):
         s = Pose(*(float(v) for v in flight.poses[j]))
         look = math.atan2(centre[1] - s.y, centre[0] - s.x)
-        planned = fly(world, s, end, centre, spec, math.degrees(wrap_angle(s.yaw - look)))
+        planned = fly(world, s, end, centre, spec, math.degrees(wrap_angle(s.yaw - look)), wind=wind)
         if planned is not None:
             return j, _first(planned, spec)
     return None
@@ -106,7 +106,8 @@ class Aggregate(Stage):
     name = AGGREGATE
     title = "expert corrections"
     reads = WORLD_READS + ("camera", "uav", "trajectory", "output.fps", "aggregate")
-    code = WORLD_CODE + ("pipeline.trajectory", "pipeline.shards", "pipeline.visited", "pipeline.stages.trajectories")
+    code = WORLD_CODE + ("pipeline.trajectory", "pipeline.shards", "pipeline.wind", "pipeline.visited",
+            "pipeline.stages.trajectories")
     inputs = (ENDPOINTS, TRAJECTORIES, QA)
     reuses_record = True        # a round whose flights did not change keeps its corrections
 
@@ -191,7 +192,7 @@ class Aggregate(Stage):
                     _count(dropped, "duplicate_state")
                     continue
                 seen.add((f.episode, at))
-                planned = correction(world, f, k, end, target, spec)
+                planned = correction(world, f, k, end, target, spec, in_wind(spec, f.episode))
                 if planned is None:
                     _count(dropped, "no_clear_route")
                     continue
@@ -241,18 +242,22 @@ class Aggregate(Stage):
         b = base[f.episode]
         prefix = [Pose(*(float(v) for v in f.poses[0]))] if j > 0 else []
         poses = prefix + list(flight.poses)
-        images = [world.render(p, camera).rgb for p in poses]
+        eid = f"{f.episode}/r{r}-f{i:05d}-k{j:03d}"
+        draw, frames = camera_frames(world, poses, camera, ctx.spec, eid)
+        images = [fr.rgb for fr in frames]
         commands = np.concatenate([np.zeros((len(prefix), 5)), flight.commands])
         actions = np.concatenate([np.array([encode_action(np.zeros(5), 0.0)] * len(prefix)).reshape(-1, 7),
                                   flight.actions])
-        meta = {"id": f"{f.episode}/r{r}-f{i:05d}-k{j:03d}", "scene": unit.plan.id,
+        meta = {"id": eid, "scene": unit.plan.id,
                 "environment": unit.plan.environment, "target": unit.id, "target_category": target.category,
                 "start": b["start"], "yaw_offset_deg": b["yaw_offset_deg"], "endpoint": b["endpoint"],
                 "perturbed": False, "perturbed_at": -1, "variant": flight.variant.name,
                 "path_length_m": round(flight.path_length(), 6),
                 "source": SOURCE, "round": r, "policy": f.policy, "base_episode": f.episode,
                 "flight_seed": f.seed, "flight_start": f.start, "flight_end": f.end,
-                "visited_step": j, "label_from": len(prefix)}
+                "visited_step": j, "label_from": len(prefix), **Trajectories.conditions(ctx, unit),
+                **({} if draw is None else {"sensor": dict(draw.record(), attempt=0)}),
+                **Trajectories.wind_record(ctx.spec, f.episode, ctx.spec.output.fps)}
         states = np.array([p.state() for p in poses])
         ep = Episode(meta=meta, frames=images, states=states, commands=commands, actions=actions)
         return dict(meta, frames=len(images), trajectory_sha256=trajectory_hash(states, commands, actions)), ep

@@ -32,8 +32,9 @@ from PIL import Image
 
 from ..geometry import Camera, Pose
 from .collision import CollisionWorld
-from .evidence import PartEvidence, TargetEvidence, foreshortening, part_evidence
+from .evidence import PartEvidence, TargetEvidence, foreshortening, part_evidence, survives
 from .scene import Body, Part, Scene
+from .sensor import Fog, Shot, Sun, develop
 
 # createVisualShape's in-memory mesh limits (pybullet 3.2.7); larger meshes go through an OBJ file.
 _MAX_VERTICES = 131072
@@ -57,6 +58,7 @@ class Frame:
     depth: np.ndarray      # (H, W) float32, metres along the optical axis (far for sky)
     seg_body: np.ndarray   # (H, W) int32: index into scene.bodies, -1 for sky
     seg_link: np.ndarray   # (H, W) int32: index into that body's parts, -1 for none
+    clean: np.ndarray | None = None   # the render before the air and the camera model, where they changed it
 
 
 def camera_matrices(pose: Pose, camera: Camera) -> tuple[list, list]:
@@ -270,7 +272,7 @@ class BulletScene:
         renderer = pybullet.ER_BULLET_HARDWARE_OPENGL if self.renderer == "egl" else pybullet.ER_TINY_RENDERER
         return pybullet.getCameraImage(
             camera.width, camera.height, view, proj, renderer=renderer,
-            lightDirection=[float(c) for c in light.sun_direction], lightColor=[1.0, 1.0, 1.0],
+            lightDirection=[float(c) for c in light.sun_direction], lightColor=[float(c) for c in light.sun_color],
             lightDistance=100.0, shadow=int(bool(light.shadows) and not self.masks_only),
             lightAmbientCoeff=float(light.ambient), lightDiffuseCoeff=float(light.diffuse),
             lightSpecularCoeff=float(light.specular),
@@ -331,8 +333,17 @@ class World:
         self._bullet = BulletScene(scene, None, renderer)
 
     # -- rendering -------------------------------------------------------------------------
-    def render(self, pose: Pose, camera: Camera) -> Frame:
-        return self._bullet.render(pose, camera)
+    def render(self, pose: Pose, camera: Camera, shot: Shot | None = None) -> Frame:
+        """The view from ``pose``: the scene's air (fog) and, given a ``shot``, the camera model
+        applied (``pipeline.world.sensor.develop``); ``Frame.clean`` then keeps the bare render."""
+        frame = self._bullet.render(pose, camera)
+        lit = self.scene.lighting
+        air = Fog(lit.fog_visibility_m, tuple(lit.sky_color)) if lit.fog_visibility_m > 0 else None
+        if shot is not None or air is not None:
+            frame.clean = frame.rgb
+            frame.rgb = develop(frame.rgb, frame.depth, camera, pose, shot, air,
+                                Sun(tuple(lit.sun_direction), tuple(lit.sun_color)))
+        return frame
 
     def body_index(self, body_id: str) -> int:
         try:
@@ -394,7 +405,9 @@ class World:
         return self._samples[key]
 
     def evidence(self, pose: Pose, camera: Camera, target_id: str, frame: Frame | None = None) -> TargetEvidence:
-        """What this view shows of the target and of each of its evidence parts."""
+        """What this view shows of the target and of each of its evidence parts. A ``frame``
+        through the camera model or the air (``Frame.clean`` set) is judged in the pixels the
+        camera saw: a part is legible only where the perturbation left it (``evidence.survives``)."""
         target = self.scene.target(target_id)
         if frame is None:
             frame = self.render(pose, camera)
@@ -440,7 +453,10 @@ class World:
                 uv = uv[z > camera.near]
                 extent = float(np.max(np.ptp(uv, axis=0))) if len(uv) > 1 else 0.0
             shrink = foreshortening(e, to_cam / dist) if dist > 0 else 0.0
-            parts[e.name] = part_evidence(e, camera, vis, unocc, angle, dist, in_frame, shrink, extent)
+            pe = part_evidence(e, camera, vis, unocc, angle, dist, in_frame, shrink, extent)
+            if pe.legible and frame.clean is not None:     # the camera saw it, not the clean render
+                pe.legible = survives(frame.clean, frame.rgb, (frame.seg_body == bi) & (frame.seg_link == pi))
+            parts[e.name] = pe
         return TargetEvidence(
             target_id=target.id,
             in_frustum=bool(camera.in_frustum(pose, centre[None])[0]),

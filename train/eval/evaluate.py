@@ -61,6 +61,7 @@ class EvalConfig:
     workers: int = 1             # processes flying scenes in parallel (the numbers do not change)
     record_states: bool = False  # keep every flight's visited states (``pipeline.visited``)
     fresh_starts: int = 0        # per item and seed, flights from this many fresh starts too (states only)
+    condition: str = ""          # NAME[:SEVERITY] of pipeline.conditions flown under ("": the run's own)
 
     def __post_init__(self):
         if self.split not in SPLITS:
@@ -77,6 +78,9 @@ class EvalConfig:
             raise ValueError("fresh_starts: fresh starts are flown only to record their states (record_states)")
         if self.qa not in ("first", "all"):
             raise ValueError(f"qa: must be 'first' or 'all', got {self.qa!r}")
+        if self.condition:
+            from pipeline.conditions import parse_one
+            parse_one(self.condition, "condition")
 
 
 @dataclass
@@ -114,13 +118,23 @@ def episode_info(ep: dict, episode, scene, target, camera: Camera, spec, fps: fl
                        start=Pose.from_state(episode.states[0]),
                        expert_states=np.asarray(episode.states, dtype=np.float64),
                        expert_path_length_m=float(ep.get("path_length_m", 0.0)),
-                       camera=camera, uav=spec.uav, fps=fps, target_state=scene.target_state(target.id))
+                       camera=camera, uav=spec.uav, fps=fps, target_state=scene.target_state(target.id),
+                       sensor=spec.camera.sensor if spec.camera.sensor.enabled else None)
 
 
-def terminal_view(world, pose: Pose, camera: Camera, target_id: str) -> tuple:
-    """The terminal view at ``pose``: (its JPEG, its pixels, the target's evidence in it)."""
-    frame = world.render(pose, camera)
+def terminal_view(world, pose: Pose, camera: Camera, target_id: str, shot=None) -> tuple:
+    """The terminal view at ``pose``: (its JPEG, its pixels, the target's evidence in it), through
+    the camera model's ``shot`` where the condition has one (the evidence then judged in its pixels)."""
+    frame = world.render(pose, camera, shot)
     return encode_jpeg(frame.rgb), frame.rgb, world.evidence(pose, camera, target_id, frame=frame)
+
+
+def condition_shot(spec, ep: dict, frame: int, previous: Pose | None = None):
+    """An evaluation view of episode ``ep`` (its initial view, frame 0, or a terminal view)
+    through the spec's camera model, drawn per episode; None without one."""
+    from pipeline.world import sensor_draw, shot
+    key = f"eval/{ep['id']}"
+    return shot(spec, sensor_draw(spec, key), key, frame, previous)
 
 
 def collided_with(world, scene, ro, target) -> str:
@@ -143,6 +157,7 @@ def flight_record(ro, ev, qa: dict, info: EpisodeInfo, hit: str = "") -> dict:
             "path_length_m": _r(ro.path_length()),
             "expert_path_length_m": _r(info.expert_path_length_m),
             "terminal_pose": _pose_list(ro.terminal), "chunks": ro.chunks,
+            "previous_pose": _pose_list(ro.poses[-2]) if ro.steps else None,
             "endpoint_distance_m": _r(np.linalg.norm(ro.terminal.position - info.expert_states[-1, :3])),
             "detected": bool(ev.in_frustum), "distance_m": _r(ev.distance),
             "visible_fraction": _r(ev.visible_fraction),
@@ -269,10 +284,14 @@ class Item:
     world: object = None
     views: dict = field(default_factory=dict)
 
-    def terminal(self, pose: Pose, camera: Camera):
-        key = (pose.x, pose.y, pose.z, pose.yaw, pose.pitch)
+    def terminal(self, ro, camera: Camera, spec):
+        """The terminal view of flight ``ro`` (through the condition's camera, with the motion of
+        its last step)."""
+        pose, before = ro.terminal, (ro.poses[-2] if len(ro.poses) > 1 else None)
+        key = (pose.x, pose.y, pose.z, pose.yaw, pose.pitch) + ((before.x, before.y, before.z) if before else ())
         if key not in self.views:
-            self.views[key] = terminal_view(self.world, pose, camera, self.target.id)
+            self.views[key] = terminal_view(self.world, pose, camera, self.target.id,
+                                            condition_shot(spec, self.ep, ro.steps, before))
         return self.views[key]
 
 
@@ -314,13 +333,15 @@ def _fly_item(ctx: FlightContext, world, scene, item: Item, policies, out: Scene
     cfg, camera, ep, qa = ctx.cfg, ctx.camera, item.ep, item.qa
     item.world = world
     initial_rgb = item.episode.rgb(0)
+    if cfg.condition:       # the first view as the condition's air and camera show it
+        initial_rgb = observe(world.render(item.info.start, camera, condition_shot(ctx.spec, ep, 0)).rgb)
     flown, paths = [], {}
     for policy in policies:
         for seed in range(cfg.seeds):
             s = flight_seed(seed, ep, qa)
             ro = fly(policy, item.info, qa["question"], world, initial_rgb, s, item.max_steps)
             hit = collided_with(world, scene, ro, item.target)
-            flown.append((policy, seed, ro, item.terminal(ro.terminal, camera), hit))
+            flown.append((policy, seed, ro, item.terminal(ro, camera, ctx.spec), hit))
             if seed == 0 and policy.navigates:
                 paths[policy.name] = ro
             if cfg.record_states and policy.navigates:
@@ -332,7 +353,7 @@ def _fly_item(ctx: FlightContext, world, scene, item: Item, policies, out: Scene
                 info = fresh_start(world, ctx.spec, item.target, item.info, fs)
                 if info is None:
                     continue
-                start_rgb = observe(world.render(info.start, camera).rgb)
+                start_rgb = observe(world.render(info.start, camera, condition_shot(ctx.spec, ep, 0)).rgb)
                 fro = fly(policy, info, qa["question"], world, start_rgb, fs & 0x7FFF_FFFF, item.max_steps)
                 out.states.append(flight_entry(policy.name, ep, qa, seed, "fresh", fro,
                                                collided_with(world, scene, fro, item.target)))
@@ -466,6 +487,9 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
         raise EvalError(f"--policy: two policies are named {dup[0]!r}; label one: NAME=POLICY")
     m = load_manifest(manifest_path)
     spec = spec_from_manifest(m)
+    if cfg.condition:           # the robustness suite: the run's spec under a named condition
+        from pipeline.conditions import parse_one
+        spec = parse_one(cfg.condition, "condition").apply(spec)
     items = select_items(m, cfg)
     if not items:
         raise EvalError(f"{Path(m['_root']) / 'manifest.json'}: no episodes with QA in split {cfg.split!r}")
