@@ -89,14 +89,8 @@ def parse(text: str, where: str = "--conditions") -> list[Condition]:
     list of such strings); duplicates are kept once, in order."""
     p = Path(text)
     if text.endswith((".yaml", ".yml")) or p.is_file():
-        import yaml
-        if not p.is_file():
-            raise ConditionError(f"{where}: no such conditions file {text!r}")
-        try:
-            data = yaml.safe_load(p.read_text())
-        except yaml.YAMLError as e:
-            raise ConditionError(f"{p}: not valid YAML ({e})") from None
-        items = data.get("conditions") if isinstance(data, dict) else None
+        from .spec import read_yaml_mapping
+        items = read_yaml_mapping(p, ConditionError, "conditions").get("conditions")
         if not isinstance(items, list) or not all(isinstance(i, str) for i in items) or not items:
             raise ConditionError(f"{p}: conditions: must be a list of NAME[:SEVERITY] strings")
         out = [parse_one(s, f"{p}: conditions[{i}]") for i, s in enumerate(items)]

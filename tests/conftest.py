@@ -80,3 +80,16 @@ def tiny_checkpoint(depot_run, tmp_path_factory) -> Path:
     train(depot_run / "manifest.json", root / "s2", tiny_config(stage=2, steps=4, save_every=4), init=root / "s1",
           progress=False)
     return root / "s2"
+
+
+LEROBOT_PYTHON = os.environ.get("FGEQA_LEROBOT_PYTHON", "")
+
+
+def lerobot_missing() -> str:
+    """Why the tests that need lerobot (a venv of its own, ``$FGEQA_LEROBOT_PYTHON``) are skipped, or ""."""
+    if not LEROBOT_PYTHON:
+        return "FGEQA_LEROBOT_PYTHON is not set (a Python with lerobot 0.4, websockets and msgpack)"
+    r = subprocess.run([LEROBOT_PYTHON, "-c", "import lerobot, websockets, msgpack"], capture_output=True, text=True)
+    if r.returncode:
+        return f"{LEROBOT_PYTHON} cannot import lerobot, websockets and msgpack: {r.stderr.strip().splitlines()[-1:]}"
+    return ""

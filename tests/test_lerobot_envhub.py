@@ -22,10 +22,10 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from conftest import LEROBOT_PYTHON, lerobot_missing
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV_PY = ROOT / "integrations" / "lerobot" / "env.py"
-LEROBOT_PYTHON = os.environ.get("FGEQA_LEROBOT_PYTHON", "")
 HOVER_AND_STOP = np.array([0, 0, 0, 0, 1, 0, 1], np.float32)
 
 
@@ -215,16 +215,7 @@ def test_bad_settings_name_their_source(hub_env, depot_run, tmp_path, monkeypatc
 
 # -- with lerobot ------------------------------------------------------------------------------------
 
-def _lerobot_missing() -> str:
-    if not LEROBOT_PYTHON:
-        return "FGEQA_LEROBOT_PYTHON is not set (a Python with lerobot 0.4, websockets and msgpack)"
-    r = subprocess.run([LEROBOT_PYTHON, "-c", "import lerobot, websockets, msgpack"], capture_output=True, text=True)
-    if r.returncode:
-        return f"{LEROBOT_PYTHON} cannot import lerobot, websockets and msgpack: {r.stderr.strip().splitlines()[-1:]}"
-    return ""
-
-
-needs_lerobot = pytest.mark.skipif(bool(_lerobot_missing()), reason=_lerobot_missing() or "lerobot present")
+needs_lerobot = pytest.mark.skipif(bool(lerobot_missing()), reason=lerobot_missing() or "lerobot present")
 
 
 def _lerobot_env(tmp_path: Path) -> dict:

@@ -9,21 +9,12 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import LEROBOT_PYTHON, lerobot_missing
 
 ROOT = Path(__file__).resolve().parents[1]
-LEROBOT_PYTHON = os.environ.get("FGEQA_LEROBOT_PYTHON", "")
 
 
-def _lerobot_missing() -> str:
-    if not LEROBOT_PYTHON:
-        return "FGEQA_LEROBOT_PYTHON is not set (a Python with lerobot 0.4, websockets and msgpack)"
-    r = subprocess.run([LEROBOT_PYTHON, "-c", "import lerobot, websockets, msgpack"], capture_output=True, text=True)
-    if r.returncode:
-        return f"{LEROBOT_PYTHON} cannot import lerobot, websockets and msgpack: {r.stderr.strip().splitlines()[-1:]}"
-    return ""
-
-
-pytestmark = pytest.mark.skipif(bool(_lerobot_missing()), reason=_lerobot_missing() or "lerobot present")
+pytestmark = pytest.mark.skipif(bool(lerobot_missing()), reason=lerobot_missing() or "lerobot present")
 
 TRAIN_STEPS = 2
 
