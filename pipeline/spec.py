@@ -65,7 +65,7 @@ class CameraSpec:
     height: int = 224
     fov_deg: float = 70.0           # vertical field of view
     renderer: str = "tiny"          # "tiny" (pybullet TinyRenderer, CPU, deterministic) or "egl" (GPU)
-    sensor: SensorSpec = field(default_factory=SensorSpec)  # the camera model: exposure, noise, blur, flare, ... (all off)
+    sensor: SensorSpec = field(default_factory=SensorSpec, metadata={"omit_default": True})  # the camera model: exposure, noise, blur, flare, ... (all off)
 
     def camera(self):
         """The pinhole camera every render and every pixel rule of the run uses."""
@@ -133,7 +133,7 @@ class UAVSpec:
     gimbal_range_deg: tuple[float, float] = (-90.0, 20.0)
     max_gimbal_rate_dps: float = 45.0
     min_duration_s: float = 3.0     # the shortest flight, so short hops are not jerky
-    wind: WindSpec = field(default_factory=WindSpec)  # Dryden turbulence pushing the flown pose (off)
+    wind: WindSpec = field(default_factory=WindSpec, metadata={"omit_default": True})  # Dryden turbulence pushing the flown pose (off)
 
 
 @dataclass(frozen=True)
@@ -229,7 +229,7 @@ class Spec:
     environments: tuple[EnvironmentSpec, ...] = tuple(EnvironmentSpec(e) for e in ENVIRONMENTS)  # scenes to build
     starts: StartSpec = field(default_factory=StartSpec)              # phase 1
     camera: CameraSpec = field(default_factory=CameraSpec)            # every render
-    weather: WeatherSpec = field(default_factory=WeatherSpec)         # lighting and weather per scene (the scene's own)
+    weather: WeatherSpec = field(default_factory=WeatherSpec, metadata={"omit_default": True})         # lighting and weather per scene (the scene's own)
     visibility: VisibilitySpec = field(default_factory=VisibilitySpec)  # phase 2
     hemisphere: HemisphereSpec = field(default_factory=HemisphereSpec)  # phase 3 candidates
     evidence_ring: EvidenceRingSpec = field(default_factory=EvidenceRingSpec)  # phase 3 close-up candidates
@@ -259,11 +259,7 @@ class Spec:
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d.pop("base_dir")
-        # a section added after datasets were built is left out while it is off, so their spec
-        # hashes (and every record's key) stay what they were
-        for f in dataclasses.fields(self):
-            if f.metadata.get("omit_default") and getattr(self, f.name) == f.default_factory():
-                d.pop(f.name)
+        _omit_defaults(self, d)
         return d
 
     def part_hash(self, *paths: str) -> str:
@@ -272,17 +268,36 @@ class Spec:
         d = self.to_dict()
         values = {}
         for path in paths:
-            v = d
+            v, obj = d, self
             if path != "*":
                 for name in path.split("."):
-                    if not isinstance(v, dict) or name not in v:
+                    if v is _OMITTED:
+                        break
+                    if not isinstance(v, dict) or not hasattr(obj, name):
                         raise KeyError(f"spec has no field {path!r}")
-                    v = v[name]
-            values[path] = v
+                    obj = getattr(obj, name)
+                    v = v.get(name, _OMITTED)
+            if v is not _OMITTED:       # a section left out while off (``_omit_defaults``)
+                values[path] = v
         return hashlib.sha256(json.dumps(values, sort_keys=True).encode()).hexdigest()
 
     def hash(self) -> str:
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()
+
+
+_OMITTED = object()
+
+
+def _omit_defaults(obj, d: dict) -> None:
+    """A section added after datasets were built (``omit_default`` in its field's metadata) is
+    left out of ``d`` while it holds its defaults, at any depth, so those datasets' spec hashes
+    and every record's key stay what they were."""
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if f.metadata.get("omit_default") and value == f.default_factory():
+            d.pop(f.name)
+        elif dataclasses.is_dataclass(value) and isinstance(d.get(f.name), dict):
+            _omit_defaults(value, d[f.name])
 
 
 @dataclass(frozen=True)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -104,3 +105,24 @@ def test_a_spec_extends_another(tmp_path):
     (tmp_path / "bad.yaml").write_text("extends: [base.yaml]\nname: bad\n")
     with pytest.raises(SpecError, match="bad.yaml: extends"):
         load_spec(tmp_path / "bad.yaml")
+
+
+def test_sections_that_are_off_leave_the_spec_hash_as_it_was():
+    """The camera model, the weather, the wind and the expert corrections are left out of the
+    spec's dict while they hold their defaults, so a run built before they existed keeps its
+    spec hash and its records' keys (the default dataset is byte-identical); once on, they count."""
+    from pipeline.spec import spec_from_dict
+    root = Path(__file__).resolve().parents[1]
+    d = load_spec(root / "manifests" / "default.yaml").to_dict()
+    assert "weather" not in d and "aggregate" not in d
+    assert "sensor" not in d["camera"] and "wind" not in d["uav"]
+    base = Spec()
+    assert base.hash() == spec_from_dict({}).hash()
+    on = spec_from_dict({"camera": {"sensor": {"shot_noise": [0.001, 0.002]}}, "uav": {"wind": {"speed_mps": [3, 6]}},
+                         "weather": {"overcast": [0, 0.4]}})
+    assert list(on.to_dict()["camera"]["sensor"]["shot_noise"]) == [0.001, 0.002] and "wind" in on.to_dict()["uav"]
+    for path in ("camera", "uav", "weather"):
+        assert on.part_hash(path) != base.part_hash(path)
+    assert base.part_hash("camera", "weather") == base.part_hash("camera")
+    with pytest.raises(KeyError):
+        base.part_hash("camera.no_such_field")
