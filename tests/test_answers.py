@@ -40,3 +40,14 @@ def test_the_oracle_verifies_an_answer_written_without_its_space(monkeypatch):
     part = SimpleNamespace(name="sign", answer="pier 3")
     assert oracle.OracleQAVerifier._one(None, SimpleNamespace(answer="Pier3"), part).ok
     assert not oracle.OracleQAVerifier._one(None, SimpleNamespace(answer="pier 4"), part).ok
+
+
+def test_rejudge_lists_the_verdicts_a_normaliser_change_moves():
+    from bench.rejudge import moved
+    flight = {"episode": "e", "seed": 0, "question": "What is the building?", "scored": True, "score": 1.0}
+    metrics = {"policies": {"p": {"episodes": [
+        dict(flight, reference="fire station", answer="firestation", correct=False),   # spaces only: now correct
+        dict(flight, reference="fire station", answer="fire station", correct=True),   # unchanged
+        dict(flight, reference="fire station", answer="bakery", correct=False)]}}}
+    n, changed = moved(metrics)["p"]
+    assert n == 3 and [(c[2], c[3]) for c in changed] == [("fire station", "firestation")]
