@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 import types
 import typing
 from dataclasses import dataclass, field
@@ -505,10 +506,12 @@ def read_yaml_mapping(p: Path, error: type[Exception], what: str) -> dict:
 EXTENDS = "extends"
 
 
-def read_layered_yaml(p: Path, error: type[Exception], what: str, _seen: tuple = ()) -> dict:
+def read_layered_yaml(p: Path, error: type[Exception], what: str, _seen: tuple = (), rebase=None) -> dict:
     """A YAML file of fields that may begin from another: ``extends: base.yaml`` (a path relative
     to this file's folder) takes that file's fields, and this file's replace them, mappings merged
-    key by key, lists and values whole. A variant then states only what it changes."""
+    key by key, lists and values whole. A variant then states only what it changes. ``rebase(data,
+    src, dst)`` makes a base's relative file fields relative to the variant's folder, where they
+    are resolved."""
     data = read_yaml_mapping(p, error, what)
     if EXTENDS not in data:
         return data
@@ -519,7 +522,31 @@ def read_layered_yaml(p: Path, error: type[Exception], what: str, _seen: tuple =
     bp = (here.parent / base).resolve()
     if bp in _seen + (here,):
         raise error(f"{p}: {EXTENDS}: {base} extends {p.name} again (a cycle)")
-    return merge_fields(read_layered_yaml(bp, error, what, _seen + (here,)), data)
+    base_data = read_layered_yaml(bp, error, what, _seen + (here,), rebase)
+    if rebase is not None and bp.parent != here.parent:
+        base_data = rebase(base_data, bp.parent, here.parent)
+    return merge_fields(base_data, data)
+
+
+def _rebase_spec_paths(data: dict, src: Path, dst: Path) -> dict:
+    """A base spec's relative file fields (``generic_vqa``'s, scene files, states files), from
+    its folder ``src`` to ``dst``."""
+    def move(v):
+        if not isinstance(v, str) or not v or Path(v).is_absolute():
+            return v
+        return os.path.relpath(src / v, dst)
+    out = dict(data)
+    g = out.get("generic_vqa")
+    if isinstance(g, dict):
+        out["generic_vqa"] = {k: move(v) if k in ("json", "images") else v for k, v in g.items()}
+    envs = out.get("environments")
+    if isinstance(envs, list):
+        out["environments"] = [dict(e, scene_file=move(e["scene_file"])) if isinstance(e, dict) and "scene_file" in e
+                               else e for e in envs]
+    a = out.get("aggregate")
+    if isinstance(a, dict) and isinstance(a.get("states"), list):
+        out["aggregate"] = dict(a, states=[move(v) for v in a["states"]])
+    return out
 
 
 def merge_fields(base: dict, over: dict) -> dict:
@@ -531,7 +558,8 @@ def merge_fields(base: dict, over: dict) -> dict:
 
 def load_spec(path: str | Path) -> Spec:
     p = Path(path)
-    return spec_from_dict(read_layered_yaml(p, SpecError, "spec"), base_dir=str(p.parent.resolve()), source=str(p))
+    return spec_from_dict(read_layered_yaml(p, SpecError, "spec", rebase=_rebase_spec_paths),
+                          base_dir=str(p.parent.resolve()), source=str(p))
 
 
 def schema_markdown() -> str:

@@ -126,3 +126,14 @@ def test_sections_that_are_off_leave_the_spec_hash_as_it_was():
     assert base.part_hash("camera", "weather") == base.part_hash("camera")
     with pytest.raises(KeyError):
         base.part_hash("camera.no_such_field")
+
+
+def test_a_variant_in_another_folder_keeps_the_bases_files(tmp_path):
+    """A base's relative file fields name the files they named from the base's folder, whatever
+    the variant's folder (learn.yaml's mix-in, from a DAgger round's folder)."""
+    root = Path(__file__).resolve().parents[1]
+    (tmp_path / "spec.yaml").write_text(f"extends: {root / 'manifests' / 'learn.yaml'}\nname: moved\n")
+    for s in (load_spec(tmp_path / "spec.yaml"), load_spec(root / "manifests" / "learn.yaml")):
+        assert (Path(s.base_dir) / s.generic_vqa.json).resolve() == \
+            (root / "annotators/fixtures/llava_mini/llava_instruct_mini.json").resolve()
+        assert (Path(s.base_dir) / s.generic_vqa.images).is_dir()

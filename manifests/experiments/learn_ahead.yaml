@@ -8,6 +8,3 @@ extends: ../learn.yaml
 name: learn_ahead
 trajectory:
   look_ahead_deg: 25  # the only difference from learn.yaml: the camera leads toward the way it goes
-generic_vqa:  # learn.yaml's mix-in, its paths written from this folder (a spec's paths are relative to its own file)
-  json: ../../annotators/fixtures/llava_mini/llava_instruct_mini.json
-  images: ../../annotators/fixtures/llava_mini/images

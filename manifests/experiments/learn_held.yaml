@@ -6,6 +6,3 @@ extends: ../learn.yaml
 name: learn_held
 trajectory:
   clearance_m: 0.0  # the only difference from learn.yaml: no margin beyond the UAV's radius
-generic_vqa:  # learn.yaml's mix-in, its paths written from this folder (a spec's paths are relative to its own file)
-  json: ../../annotators/fixtures/llava_mini/llava_instruct_mini.json
-  images: ../../annotators/fixtures/llava_mini/images

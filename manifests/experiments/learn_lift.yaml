@@ -7,6 +7,3 @@ extends: ../learn.yaml
 name: learn_lift
 trajectory:
   first: lift6  # the only difference from learn.yaml: up, across and down, tried first
-generic_vqa:  # learn.yaml's mix-in, its paths written from this folder (a spec's paths are relative to its own file)
-  json: ../../annotators/fixtures/llava_mini/llava_instruct_mini.json
-  images: ../../annotators/fixtures/llava_mini/images

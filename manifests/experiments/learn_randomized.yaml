@@ -28,6 +28,3 @@ camera:
 uav:
   wind:
     speed_mps: [0.0, 8.0]
-generic_vqa:
-  json: ../../annotators/fixtures/llava_mini/llava_instruct_mini.json
-  images: ../../annotators/fixtures/llava_mini/images

@@ -7,6 +7,3 @@ extends: ../learn.yaml
 name: learn_recover
 perturbation:
   share: 0.60  # twice learn.yaml's (the paper's) 30%
-generic_vqa:  # learn.yaml's mix-in, its paths written from this folder (a spec's paths are relative to its own file)
-  json: ../../annotators/fixtures/llava_mini/llava_instruct_mini.json
-  images: ../../annotators/fixtures/llava_mini/images

@@ -9,6 +9,3 @@ extends: ../learn.yaml
 name: learn_standoff
 endpoints:
   clearance_m: 0.5  # the only difference from learn.yaml
-generic_vqa:  # learn.yaml's mix-in, its paths written from this folder (a spec's paths are relative to its own file)
-  json: ../../annotators/fixtures/llava_mini/llava_instruct_mini.json
-  images: ../../annotators/fixtures/llava_mini/images

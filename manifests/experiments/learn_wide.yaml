@@ -16,6 +16,3 @@ environments:
   - {name: beach,               scenes: 80, targets_per_scene: 1}
   - {name: snow_field,          scenes: 80, targets_per_scene: 1}
   - {name: informal_settlement, scenes: 80, targets_per_scene: 1}
-generic_vqa:  # learn.yaml's mix-in, its paths written from this folder (a spec's paths are relative to its own file)
-  json: ../../annotators/fixtures/llava_mini/llava_instruct_mini.json
-  images: ../../annotators/fixtures/llava_mini/images
