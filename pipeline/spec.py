@@ -611,8 +611,10 @@ def schema_markdown() -> str:
              "each of which extends it or another variant and states only what it changes.",
              "",
              "`extends: FILE` (a path relative to the spec's folder) begins a spec from another's fields: "
-             "the file's own fields replace them, mappings merged key by key, lists and values whole. The run "
-             "records the spec in full (`RUN/spec.yaml`), so it is the same run as the spec written out.", "",
+             "the file's own fields replace them, mappings merged key by key, lists and values whole. A file "
+             "path in the base (`generic_vqa.json` and `.images`, an environment's `scene_file`, "
+             "`aggregate.states`) stays the file it named from the base's folder, so a variant may live in "
+             "another folder. The run records the spec in full (`RUN/spec.yaml`), so it is the same run as the spec written out.", "",
              "This page is generated from `pipeline/spec.py`: `python -m pipeline.spec > manifests/README.md`.", ""]
     lines += section(Spec, "top level")
     for f in dataclasses.fields(Spec):

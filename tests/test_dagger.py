@@ -127,7 +127,8 @@ def test_a_changed_states_file_gives_a_new_round_not_a_stale_one(served_round, s
     fgeqa("eval", smoke_run, "--split", "train", "--policy", "stay,random", "--seeds", "1", "--record-states",
           tmp_path / "r2.json", "--out", tmp_path / "eval2", "--gif", "0", "--plots", "0", "--quiet")
     r = fgeqa("run", spec2, "--out", run, "--workers", "1", "--quiet")
-    assert steps_done(r.stdout)["expert corrections"] == 2
+    # the train target's unit runs again; the test target, whose flights no file holds, does not
+    assert steps_done(r.stdout)["expert corrections"] == 1
     again = _aggregated(run)
     assert {e["id"]: e["trajectory_sha256"] for e in again if e["round"] == 1} == before
     assert {e["id"] for e in again if e["round"] == 2} != {e["id"] for e in agg if e["round"] == 2}
@@ -165,7 +166,7 @@ def test_states_file_and_aggregate_spec_errors(tmp_path, smoke_run):
     from pipeline.visited import VisitedError, read_visited
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"format": "fgeqa-visited/1", "flights": [{"policy": "p", "episode": "e"}]}))
-    with pytest.raises(VisitedError, match=r"bad.json: flights\[0\]: field 'target' is missing"):
+    with pytest.raises(VisitedError, match=r"bad.json: flights\[0\]: field 'poses' is missing"):
         read_visited(bad)
     bad.write_text(json.dumps({"format": "other/1"}))
     with pytest.raises(VisitedError, match="field 'format'"):
