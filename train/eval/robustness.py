@@ -53,6 +53,12 @@ def run_suite(run, policies, cfg, conditions: list[Condition], out_dir, progress
     return table, results
 
 
+def _mean(summary: dict, key: str):
+    """A metric's mean over seeds in an evaluation's summary (``metrics.aggregate``), or None."""
+    s = summary.get(key)
+    return s["mean"] if isinstance(s, dict) else None
+
+
 def suite_table(results: dict) -> dict:
     """{policy: {condition: {metric: value, metric_drop: clean - value}}, "mean_drop": {...}}."""
     out = {}
@@ -60,10 +66,9 @@ def suite_table(results: dict) -> dict:
     for name in clean:
         rows = {}
         for label, m in results.items():
-            mean = m["policies"][name]["summary"].get("mean", {})
             row = {}
             for key, _ in METRICS:
-                v, c = mean.get(key), clean[name]["summary"].get("mean", {}).get(key)
+                v, c = _mean(m["policies"][name]["summary"], key), _mean(clean[name]["summary"], key)
                 row[key] = v
                 row[f"{key}_drop"] = None if v is None or c is None else round(c - v, 4)
             rows[label] = row
