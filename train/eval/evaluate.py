@@ -499,8 +499,9 @@ def _evaluate(manifest_path, policies: list[EvalPolicy], cfg: EvalConfig, progre
     opened.append(answerer)
     panel = annotators.build_panel(spec.annotators.judges, cache)
     opened.append(panel)
-    for p in policies:
-        p.plan_flights(len(items) * cfg.seeds * (1 + (cfg.fresh_starts if p.navigates else 0)))
+    for p in policies:      # a user's policy class need not have every hook of EvalPolicy
+        if hasattr(p, "plan_flights"):
+            p.plan_flights(len(items) * cfg.seeds * (1 + (cfg.fresh_starts if getattr(p, "navigates", True) else 0)))
     ctx = FlightContext(m=m, spec=spec, cfg=cfg, items=items, camera=camera, fps=float(m.get("fps", spec.output.fps)),
                         plans={p.id: p for p in spec.scene_plans()},
                         plot_ids=frozenset(_spread(items, cfg.plot_episodes)),
