@@ -125,6 +125,9 @@ def cmd_run(args) -> int:
     from .spec_change import SpecChanged
     try:
         spec = load_spec(args.spec)
+        from .visited import read_visited
+        for f in spec.aggregate.states:     # a bad states file is bad input, refused before any stage runs
+            read_visited(Path(spec.base_dir) / f)
         annotators.preflight(spec.annotators, ("visibility", "qa_generation", "qa_verification", "counterfactual"))
     except SpecError as e:
         raise UserError(str(e)) from None
