@@ -132,7 +132,7 @@ def test_a_change_no_stage_builds_from_runs_without_asking(run, capsys):
     assert rc == EXIT_OK, out + err
     assert "only in fields no stage builds from (annotators.qa_generation.timeout_s): nothing rebuilt" in out
     rows = steps_done(out)
-    assert all(rows[t] == 0 for t in STAGE_ROWS[:5]) and set(rows) == set(STAGE_ROWS), rows
+    assert all(rows[t] == 0 for t in STAGE_ROWS[:5]) and set(rows) == set(STAGE_ROWS) - {"expert corrections"}, rows
     assert {p.name: p.read_bytes() for p in (run / "shards").glob("*.mcap")} == shards
     assert json.loads((run / "manifest.json").read_text())["spec"]["annotators"]["qa_generation"]["timeout_s"] == 33.0
     assert not (run / "generations").exists()
