@@ -3,6 +3,7 @@ alone (lerobot itself cannot be installed beside the project's torch)."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -346,12 +347,25 @@ def test_export_is_deterministic(tmp_path_factory, tmp_path):
         assert (a / f).read_bytes() == (b / f).read_bytes(), f
 
 
+def _real_time_threads() -> list[int]:
+    found = []
+    for task in Path("/proc/self/task").iterdir():
+        try:
+            if os.sched_getscheduler(int(task.name)) in (os.SCHED_FIFO, os.SCHED_RR):
+                found.append(int(task.name))
+        except OSError:
+            pass
+    return found
+
+
 def test_av1(tmp_path_factory, tmp_path):
     if not ({"libsvtav1", "libaom-av1"} & set(av.codecs_available)):
         pytest.skip("this PyAV build has no AV1 encoder")
     run = synthetic_run(tmp_path_factory)
     out = tmp_path / "av1"
     assert main(["export", "lerobot", str(run), str(out), "--quiet", "--codec", "av1", "--split", "val"]) == 0
+    # SVT-AV1 as root makes its threads real-time; none of this process's may stay so
+    assert _real_time_threads() == []
     info = _info(out)
     assert info["features"]["observation.images.fpv"]["info"]["video.codec"] == "av1"
     with av.open(str(out / "videos/observation.images.fpv/chunk-000/file-000.mp4")) as c:

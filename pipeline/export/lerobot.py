@@ -163,6 +163,19 @@ class _Location:
             self.chunk, self.file = self.chunk + 1, 0
 
 
+def _keep_time_sharing() -> None:
+    """SVT-AV1, run as root, turns the encoding thread and its own workers to SCHED_FIFO 99 and
+    leaves them so. With the kernel's real-time throttling off, that process and every child it
+    starts can then starve the machine: put every thread of this process back to time sharing."""
+    for task in Path("/proc/self/task").iterdir():
+        try:
+            tid = int(task.name)
+            if os.sched_getscheduler(tid) in (os.SCHED_FIFO, os.SCHED_RR):
+                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+        except (OSError, ValueError):
+            pass                         # a thread that ended meanwhile
+
+
 class _VideoSeries:
     """One video key's mp4 files: episodes appended back to back at constant frame rate."""
 
@@ -214,6 +227,8 @@ class _VideoSeries:
         frame.pts = self._frames
         frame.time_base = 1 / self.rate
         self._mux(self._stream.encode(frame))
+        if self._frames == 0 and self.encoder == "libsvtav1":
+            _keep_time_sharing()         # the encoder starts its threads with the first frame
         self._frames += 1
 
     def timestamp(self) -> float:
@@ -229,6 +244,8 @@ class _VideoSeries:
             self._mux(self._stream.encode(None))
             self._container.close()
             self._container = None
+            if self.encoder == "libsvtav1":
+                _keep_time_sharing()
 
     def close(self) -> None:
         self._close()
