@@ -14,15 +14,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import platform
 import statistics
-import subprocess
 import time
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from bench import cpu_model
 from pipeline.conditions import SEVERITIES, TABLE, Condition
 from pipeline.geometry import Pose
 from pipeline.shards import encode_jpeg
@@ -215,14 +214,6 @@ def legibility_rates(run_dir: Path, ocr_severity: int = 3) -> dict:
     return rows
 
 
-def cpu_name() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
-        return next(ln.split(":", 1)[1].strip() for ln in out.splitlines() if ln.startswith("Model name"))
-    except (OSError, StopIteration):
-        return platform.processor() or "unknown CPU"
-
-
 def legibility_markdown(rows: dict) -> list[str]:
     names = [n for n in TABLE if n not in ("clean", "wind")]
     clean = rows["clean"]
@@ -251,7 +242,7 @@ def main() -> str:
     ratio = r["effects_fps"] / r["clean_fps"]
     return "\n".join([
         "## Camera model and weather: stage 4's frame rate, clean and with every effect on", "",
-        f"`{COMMAND}` on {cpu_name()} ({r['frames']} frames of each, interleaved, medians of CPU time; "
+        f"`{COMMAND}` on {cpu_model()} ({r['frames']} frames of each, interleaved, medians of CPU time; "
         "a frame is `World.render` of a 224x224 view plus the shard's JPEG, as stage 4 does). "
         "Every effect on: noise, blur, exposure, flare, fog and dusk at severity 3 "
         "(`pipeline/conditions.py`), vignetting 0.3 and the camera's JPEG at quality 70.", "",

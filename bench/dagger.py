@@ -29,21 +29,13 @@ import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from pipeline.spec import AggregateSpec
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
 class DaggerConfigError(ValueError):
     pass
-
-
-@dataclass(frozen=True)
-class AggregateParams:
-    """The ``aggregate`` section each round's spec gets besides its states files (``AggregateSpec``)."""
-    every_s: float = 1.0
-    min_offset_m: float = 0.5
-    backoff_s: float = 3.0
-    horizon_s: float = 4.0
-    max_frames_share: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -62,7 +54,7 @@ class DaggerConfig:
     fresh_starts: int = 1           # fresh starts flown per train item and seed
     test_seeds: int = 3
     workers: int = 2                # fgeqa eval / fgeqa run processes
-    aggregate: AggregateParams = field(default_factory=AggregateParams)
+    aggregate: AggregateSpec = field(default_factory=AggregateSpec)   # each round's, but its states
     base_dir: str = field(default="", metadata={"internal": True})
 
     def path(self, p: str) -> Path:
@@ -153,8 +145,8 @@ class Loop:
 
             from pipeline.files import write_atomic
             body = {"extends": str(c.path(c.spec)),
-                    "aggregate": {"states": [str(self.rdir(k) / "states.json") for k in range(1, r + 1)],
-                                  **asdict(c.aggregate)}}
+                    "aggregate": {**asdict(c.aggregate),
+                                  "states": [str(self.rdir(k) / "states.json") for k in range(1, r + 1)]}}
             write_atomic(spec, f"# DAgger round {r} (bench/dagger.py)\n" + yaml.safe_dump(body, sort_keys=False))
         prepare_round_run(self.run_dir if r == 1 else self.rdir(r - 1) / "run", d / "run")
         self.fgeqa("run", spec, "--out", d / "run", "--workers", c.workers)

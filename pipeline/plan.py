@@ -404,13 +404,16 @@ def aggregate_flights(spec) -> dict[str, list]:
 
 def _price_aggregate(e: EnvPlan, spec, flights: list, frame_s: float, frame_bytes: float, shard_bytes: float) -> None:
     """The expert corrections' frames at most (``pipeline.stages.aggregate``): every candidate
-    state of every flight corrected for ``horizon_s``, capped by ``max_frames_share`` of the
+    state of every flight corrected for ``horizon_s`` (a flight's last seconds: for as long as a
+    recorded trajectory, which a stop correction never exceeds by much), capped by ``max_frames_share`` of the
     environment's stage-4 frames a round; priced as stage 4's frames."""
     a = spec.aggregate
     stride = max(1, int(round(a.every_s * spec.output.fps)))
-    per = (a.horizon_s * spec.output.fps + 2) if a.horizon_s > 0 else (e.frames / e.trajectories if e.trajectories else 0)
+    whole = e.frames / e.trajectories if e.trajectories else 0
+    per = (a.horizon_s * spec.output.fps + 2) if a.horizon_s > 0 else whole
     rounds = len(a.states)
-    wanted = sum((len(range(0, len(f.poses) - 1, stride)) + f.collided) * per for f in flights)
+    wanted = sum((len(range(0, len(f.poses) - 1, stride)) + f.collided) * per
+                 + len(a.final_steps(len(f.poses) - 1, spec.output.fps)) * whole for f in flights)
     e.aggregate_frames = min(wanted, a.max_frames_share * e.frames * rounds)
     e.core_s[AGGREGATE] = e.aggregate_frames * frame_s
     e.bytes[AGGREGATE] = e.aggregate_frames * frame_bytes

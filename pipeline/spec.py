@@ -201,20 +201,32 @@ class AggregateSpec:
 
     ``states`` are files of ``fgeqa eval --record-states`` (relative to the spec's folder); the
     k-th file is round k. From each recorded flight a state is taken every ``every_s`` seconds,
-    and the last free pose of a flight that collided; states within ``min_offset_m`` of the
-    target's recorded flights (or of the endpoint) are left out, as they add little. From each,
-    stage 4's planner flies to the episode's endpoint under the same margin and UAV limits; where
-    it finds no clear route, the state backs off along the flown path, up to ``backoff_s``. Each
-    correction keeps the planner's first ``horizon_s`` seconds from its state (0: all the way to
-    the endpoint, whose approach the recorded flights already teach). A round adds at most
-    ``max_frames_share`` of each target's recorded frames: collided flights' states first, then
-    those farthest from the recorded flights."""
+    one every ``final_every_s`` seconds over its last ``final_s`` seconds (where it stopped, or
+    failed to), and the last free pose of a flight that collided; states within ``min_offset_m``
+    of the target's recorded flights (or of the endpoint) are left out, as they add little. From
+    each, stage 4's planner flies to the episode's endpoint under the same margin and UAV limits;
+    where it finds no clear route, the state backs off along the flown path, up to ``backoff_s``
+    (with ``retrace``, the correction starts at the state and flies the path back first).
+    A correction of a flight's last seconds flies to the endpoint and stops there; the others keep
+    the planner's first ``horizon_s`` seconds from their state (0: all the way to the endpoint).
+    A round adds at most ``max_frames_share`` of each target's recorded frames: a collided
+    flight's last free pose first, then the flights' last seconds, then the other states farthest
+    from the recorded flights first."""
     states: tuple[str, ...] = ()    # states files, one a round, in order
     every_s: float = 1.0            # a visited state every this many seconds of a flight
+    final_s: float = 0.0            # and over its last this many seconds, corrected to the stop (0: none)
+    final_every_s: float = 0.5      # ... one every this many seconds
     horizon_s: float = 4.0          # each correction flown this long from its state (0: to the endpoint)
     min_offset_m: float = 0.5       # nearer than this to a recorded flight or the endpoint: left out
     backoff_s: float = 3.0          # how far back along the flown path a blocked state may go
+    retrace: bool = False           # a blocked state's correction flies that way back (False: starts there)
     max_frames_share: float = 0.5   # of a target's recorded frames, at most this many added a round
+
+    def final_steps(self, last: int, fps: float) -> range:
+        """The steps of a flight's last ``final_s`` seconds, back from its last free pose ``last``."""
+        if self.final_s <= 0:
+            return range(0)
+        return range(last, max(-1, last - int(round(self.final_s * fps)) - 1), -max(1, int(round(self.final_every_s * fps))))
 
 
 @dataclass(frozen=True)
@@ -461,6 +473,8 @@ def _check(spec: Spec) -> None:
         need((Path(spec.base_dir) / f).is_file(), f"aggregate.states[{i}]",
              f"no such file '{f}' (write one with fgeqa eval --record-states)")
     need(a.every_s > 0, "aggregate.every_s", "must be positive")
+    need(a.final_s >= 0, "aggregate.final_s", "must not be negative (0: no final states)")
+    need(a.final_every_s > 0, "aggregate.final_every_s", "must be positive")
     need(a.horizon_s >= 0, "aggregate.horizon_s", "must not be negative (0: to the endpoint)")
     need(a.min_offset_m >= 0, "aggregate.min_offset_m", "must not be negative")
     need(a.backoff_s >= 0, "aggregate.backoff_s", "must not be negative")

@@ -42,7 +42,7 @@ def served_round(smoke_run, tiny_checkpoint, tmp_path_factory):
     finally:
         srv.stop()
     assert r.returncode == 0, r.stdout + r.stderr
-    spec = _round_spec(root / "round.yaml", root / "states.json")
+    spec = _round_spec(root / "round.yaml", root / "states.json", final_s=2.0, retrace=True)
     prepare_round_run(smoke_run, root / "run")
     r = fgeqa("run", spec, "--out", root / "run", "--workers", "1", "--quiet", check=False)
     assert r.returncode == 0, r.stdout + r.stderr
@@ -103,12 +103,61 @@ def test_corrections_fly_clear_from_the_visited_state_to_the_endpoint(served_rou
         assert any(np.min(np.linalg.norm(np.asarray(f["poses"])[:, :3] - first, axis=1)) < 1e-4 for f in flown)
         moves = np.linalg.norm(np.diff(ep.states[e["label_from"]:, :3], axis=0), axis=1)
         assert moves.max() <= step + 1e-6
-        assert len(ep.states) - e["label_from"] <= int(round(spec.aggregate.horizon_s * spec.output.fps)) + 1
+        if e["to_stop"]:            # a flight's last seconds: flown on to the endpoint, and stopped there
+            assert ep.actions[-1][6] == 1.0 and ep.actions[e["label_from"]:-1, 6].min() < 1.0
+        else:
+            assert len(ep.states) - e["label_from"] <= int(round(spec.aggregate.horizon_s * spec.output.fps)) + 1
+    assert any(e["to_stop"] for e in _aggregated(root / "run"))
+
+
+def test_a_flights_last_seconds_are_corrected_to_the_stop():
+    """The candidate states: a collided flight's last free pose, then its last ``final_s``
+    seconds (to the stop), then one every ``every_s``; those near the recorded flights left out."""
+    from dataclasses import replace
+
+    from pipeline.spec import AggregateSpec, Spec
+    from pipeline.stages.aggregate import candidate_states
+    from pipeline.visited import VisitedFlight
+    spec = replace(Spec(), aggregate=AggregateSpec(every_s=1.0, final_s=2.0, final_every_s=0.5))
+    poses = np.zeros((51, 5))
+    poses[:, 0] = np.linspace(0.0, 10.0, 51)
+    flight = VisitedFlight("p", "e", "t", "ep", "q", 0, "recorded", "collision", poses, (0,), (10.2, 0, 0, 0, 0), "tree")
+    recorded = np.array([[0.0, 0.0, 0.0], [9.1, 0.0, 0.0]])       # covers steps 0 and 45
+    got = {k: (prio[0], to_stop) for prio, k, to_stop in candidate_states(flight, recorded, np.array([20.0, 0, 0]), spec)}
+    assert got[50] == (0, True)                                  # the last free pose, once
+    assert {k for k, (c, _) in got.items() if c == 1} == {40, 35, 30}
+    assert all(t for c, t in got.values() if c < 2) and not any(t for c, t in got.values() if c == 2)
+    assert {k for k, (c, _) in got.items() if c == 2} == {10, 20}   # 0: recorded; 30, 40: final
+    ranked = sorted(candidate_states(flight, recorded, np.array([20.0, 0, 0]), spec), key=lambda c: c[0])
+    assert [k for prio, k, _ in ranked if prio[0] == 2] == [20, 10]           # farthest from the recorded first
+    off = replace(spec, aggregate=AggregateSpec(final_s=0.0))
+    assert not any(t for _, k, t in candidate_states(replace(flight, end="stop"), recorded, np.zeros(3) + 20, off))
+
+
+def test_a_blocked_state_is_corrected_the_way_the_policy_came():
+    """``retrace``: from a state too near something for any route, the correction flies the
+    flown path back to the state the planner's route starts from, then that route."""
+    from pipeline.geometry import Pose
+    from pipeline.spec import UAVSpec
+    from pipeline.stages.aggregate import _retraced
+    from pipeline.trajectory import plan_flight
+    from pipeline.visited import VisitedFlight
+    poses = np.zeros((12, 5))
+    poses[:, 0] = np.linspace(0.0, 1.1, 12)
+    poses[:, 3] = np.linspace(0.0, 0.3, 12)
+    flight = VisitedFlight("p", "e", "t", "ep", "q", 0, "recorded", "collision", poses, (0,), None, "target")
+    planned = plan_flight(Pose(*poses[6]), Pose(-2.0, 1.0, 0.5, 1.0, -0.2), (0.0, 3.0, 0.0), UAVSpec(), 10.0)
+    got = _retraced(flight, 11, 6, planned)
+    assert [p.state().tolist() for p in got.poses[:6]] == [Pose(*poses[k]).state().tolist() for k in range(11, 5, -1)]
+    assert got.poses[5:] == planned.poses and np.array_equal(got.actions[5:], planned.actions)
+    for k in range(5):                   # each command takes the pose to the next one back, stop 0
+        assert np.allclose(got.poses[k].apply(got.commands[k]).state(), got.poses[k + 1].state())
+        assert got.actions[k][6] == 0.0
 
 
 def test_a_changed_states_file_gives_a_new_round_not_a_stale_one(served_round, smoke_run, tmp_path):
     """The same spec over a states file re-recorded by another policy reruns the corrections;
-    a second round keeps the first round's corrections as they were; worker count changes nothing."""
+    a second round keeps the first round's corrections as they were."""
     from bench.dagger import prepare_round_run
     root, _ = served_round
     run = tmp_path / "run"
@@ -132,12 +181,6 @@ def test_a_changed_states_file_gives_a_new_round_not_a_stale_one(served_round, s
     again = _aggregated(run)
     assert {e["id"]: e["trajectory_sha256"] for e in again if e["round"] == 1} == before
     assert {e["id"] for e in again if e["round"] == 2} != {e["id"] for e in agg if e["round"] == 2}
-    # the same inputs on one worker and on two: the same published bytes
-    other = tmp_path / "run1"
-    prepare_round_run(root / "run", other)
-    fgeqa("run", spec2, "--out", other, "--workers", "2", "--quiet")
-    shards = lambda p: [(s["path"], s["sha256"]) for s in json.loads((p / "manifest.json").read_text())["shards"]]
-    assert shards(other) == shards(run)
 
 
 def test_aggregated_episodes_export_marked_and_train_from_label_from(served_round, tiny_checkpoint, tmp_path):

@@ -3,11 +3,13 @@
 A policy flown closed loop drifts into states the recorded flights never visit; imitation of the
 recorded flights alone never says what to do there. The spec's ``aggregate.states`` files
 (``fgeqa eval --record-states``) hold the poses each flight actually flew. For a target, this
-stage takes states from its flights (``AggregateSpec``): one every ``every_s`` seconds, and the
-last free pose of a flight that collided, leaving out those the recorded flights already cover.
-From each, stage 4's planner (``trajectories.fly``: the same path variants, margin and UAV
-limits) flies to the episode's endpoint; where no variant keeps clear, the state backs off along
-the flown path until one does; a correction keeps the planner's first ``horizon_s`` seconds. Each
+stage takes states from its flights (``AggregateSpec``): one every ``every_s`` seconds, more
+over a flight's last ``final_s`` seconds (where it stopped, or should have), and the last free
+pose of a flight that collided, leaving out those the recorded flights already cover. From each,
+stage 4's planner (``trajectories.fly``: the same path variants, margin and UAV limits) flies to
+the episode's endpoint; where no variant keeps clear, the state backs off along the flown path
+until one does. A correction of a flight's last seconds flies on to the endpoint and its stop;
+the others keep the planner's first ``horizon_s`` seconds. Each
 correction becomes an episode: its first frame is the flight's
 own start (the initial view the policy saw), then the correction, labelled from frame 1
 (``label_from``); its QA are those kept for the episode the policy was flying. The episode's meta
@@ -25,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..files import sha256_file
-from ..geometry import Pose, encode_action, wrap_angle
+from ..geometry import Pose, command_between, encode_action, wrap_angle
 from ..run_folder import AGGREGATE, ENDPOINTS, QA, TRAJECTORIES
 from ..shards import Episode, ShardReader, ShardWriter
 from ..stage import CODE_VERSION, WORLD_CODE, Stage, source_digest
@@ -47,39 +49,60 @@ def unit_flights(spec, unit_id: str) -> list[tuple[int, int, object]]:
     return out
 
 
-def candidate_states(flight, recorded: np.ndarray, end: np.ndarray, spec) -> list[tuple[tuple, int]]:
-    """(priority, step) of the states of ``flight`` worth a correction: the last free pose of a
-    collided flight first, then one every ``every_s`` seconds, farthest from ``recorded`` (the
-    positions of the target's recorded flights) first; those within ``min_offset_m`` of them or of
-    the endpoint ``end`` are left out."""
+def candidate_states(flight, recorded: np.ndarray, end: np.ndarray, spec) -> list[tuple[tuple, int, bool]]:
+    """(priority, step, to the stop) of the states of ``flight`` worth a correction: the last free
+    pose of a collided flight first, then one every ``final_every_s`` over its last ``final_s``
+    seconds, then one every ``every_s`` seconds; within a class the farthest from ``recorded``
+    (the positions of the target's recorded flights) first; those within ``min_offset_m`` of them
+    or of the endpoint ``end`` are left out. The first two classes are corrected to the stop."""
     a = spec.aggregate
     pos = flight.poses[:, :3]
-    stride = max(1, int(round(a.every_s * spec.output.fps)))
-    steps = list(range(0, len(pos) - 1, stride))
+    last = len(pos) - 1
+    final = set(a.final_steps(last, spec.output.fps))
+    steps = sorted(final | set(range(0, last, max(1, int(round(a.every_s * spec.output.fps))))))
     out = []
     if flight.collided:
-        out.append(((0, 0.0), len(pos) - 1))
+        out.append(((0, 0.0), last, True))
     for k in steps:
+        if flight.collided and k == last:
+            continue
         off = float(np.min(np.linalg.norm(recorded - pos[k], axis=1))) if len(recorded) else math.inf
         if off < a.min_offset_m or np.linalg.norm(pos[k] - end) < a.min_offset_m:
             continue
-        out.append(((1, -off), k))
+        out.append(((1 if k in final else 2, -off), k, k in final))
     return out
 
 
-def correction(world, flight, k: int, end: Pose, target, spec, wind=None):
-    """The planner's flight from step ``k`` of ``flight`` to ``end``, backing off along the flown
-    path (up to ``backoff_s``) while no route keeps clear: (the step it starts from, the flight),
-    or None."""
-    back = int(round(spec.aggregate.backoff_s * spec.output.fps))
+def correction(world, flight, k: int, end: Pose, target, spec, wind=None, to_stop: bool = False):
+    """The planner's flight from step ``k`` of ``flight`` to ``end`` (to its stop, or its first
+    ``horizon_s`` seconds), backing off along the flown path (up to ``backoff_s``) while no route
+    keeps clear; with ``retrace``, the correction still starts at ``k`` and flies the path back to
+    where the route starts. (the step it starts from, the flight, the steps retraced), or None."""
+    a = spec.aggregate
+    back = int(round(a.backoff_s * spec.output.fps))
     centre = np.asarray(target.centre, float)
     for j in range(k, max(-1, k - back - 1), -1):
         s = Pose(*(float(v) for v in flight.poses[j]))
         look = math.atan2(centre[1] - s.y, centre[0] - s.x)
         planned = fly(world, s, end, centre, spec, math.degrees(wrap_angle(s.yaw - look)), wind=wind)
-        if planned is not None:
-            return j, _first(planned, spec)
+        if planned is None:
+            continue
+        start = j
+        if a.retrace and j < k:
+            planned, start = _retraced(flight, k, j, planned), k
+        return start, (planned if to_stop else _first(planned, spec)), k - j if start == k else 0
     return None
+
+
+def _retraced(visited, k: int, j: int, planned):
+    """``planned`` (from step ``j``) after the flown path retraced from step ``k`` back to ``j``:
+    the way the policy came, which it flew clear, is the way out of a state too near something
+    for any route from it to keep clear."""
+    back = [pose_from_list(visited.poses[t]) for t in range(k, j, -1)]
+    cmds = np.array([command_between(p, q) for p, q in zip(back, back[1:] + [planned.poses[0]])])
+    acts = np.array([encode_action(u, 0.0) for u in cmds])
+    return replace(planned, poses=back + list(planned.poses), commands=np.concatenate([cmds, planned.commands]),
+                   actions=np.concatenate([acts, planned.actions]), perturbed_at=-1)
 
 
 def _first(flight, spec):
@@ -183,26 +206,27 @@ class Aggregate(Stage):
                     _count(dropped, "episode_not_published")
                     continue
                 end = pose_from_list(cands[base[f.episode]["endpoint"]]["pose"])
-                ranked += [(prio, i, k, f, end) for prio, k in candidate_states(f, recorded, end.position, spec)]
+                ranked += [(prio, i, k, f, end, to_stop)
+                           for prio, k, to_stop in candidate_states(f, recorded, end.position, spec)]
             ranked.sort(key=lambda c: (c[0], c[1], c[2]))
             used, seen, n = 0, set(), 0
-            for _prio, i, k, f, end in ranked:
+            for _prio, i, k, f, end, to_stop in ranked:
                 at = tuple(np.round(f.poses[k], 2))
                 if (f.episode, at) in seen:        # the same state flown again (another seed)
                     _count(dropped, "duplicate_state")
                     continue
                 seen.add((f.episode, at))
-                planned = correction(world, f, k, end, target, spec, in_wind(spec, f.episode))
+                planned = correction(world, f, k, end, target, spec, in_wind(spec, f.episode), to_stop)
                 if planned is None:
                     _count(dropped, "no_clear_route")
                     continue
-                j, flight = planned
+                j, flight, retraced = planned
                 frames = len(flight.poses) + (1 if j > 0 else 0)
                 if used + frames > budget:
                     _count(dropped, "over_frame_budget")
                     continue
                 used, n = used + frames, n + 1
-                chosen.append((r, i, f, j, flight))
+                chosen.append((r, i, f, j, flight, to_stop, retraced))
             rounds[str(r)] = {"kept": n, "frames": used, "dropped": dropped}
         return chosen
 
@@ -237,7 +261,7 @@ class Aggregate(Stage):
     @staticmethod
     def _correction_episode(ctx, unit, base: dict, chosen) -> tuple[dict, Episode]:
         """A correction rendered: the flight's start, then the planner's flight from its state."""
-        r, i, f, j, flight = chosen
+        r, i, f, j, flight, to_stop, retraced = chosen
         camera, world, target = ctx.camera(), ctx.world(unit.plan), ctx.target(unit)
         b = base[f.episode]
         prefix = [Pose(*(float(v) for v in f.poses[0]))] if j > 0 else []
@@ -255,7 +279,7 @@ class Aggregate(Stage):
                 "path_length_m": round(flight.path_length(), 6),
                 "source": SOURCE, "round": r, "policy": f.policy, "base_episode": f.episode,
                 "flight_seed": f.seed, "flight_start": f.start, "flight_end": f.end,
-                "visited_step": j, "label_from": len(prefix), **Trajectories.conditions(ctx, unit),
+                "visited_step": j, "to_stop": bool(to_stop), "retraced_steps": retraced, "label_from": len(prefix), **Trajectories.conditions(ctx, unit),
                 **({} if draw is None else {"sensor": dict(draw.record(), attempt=0)}),
                 **Trajectories.wind_record(ctx.spec, f.episode, ctx.spec.output.fps)}
         states = np.array([p.state() for p in poses])
