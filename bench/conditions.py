@@ -223,7 +223,9 @@ def legibility_markdown(rows: dict) -> list[str]:
            "condition; the share the pixel rule still finds legible in the perturbed frame "
            "(`pipeline/world/evidence.py`, `survives`), and at severity 3 the share of the "
            f"{clean['texts']} Text Recognition answers RapidOCR reads in it. Wind moves the pose, not the "
-           "pixels, and is measured by the evaluation's suite.", "",
+           "pixels, and is measured by the evaluation's suite. Blur is the camera's own motion over the "
+           "exposure, and a terminal view is a hover, so it leaves these views as they are; it blurs the "
+           "approach (the contact sheet's blur row is a frame still closing in).", "",
            "| condition | " + " | ".join(f"sev {s}" for s in SEVERITIES) + " | OCR reads (sev 3) |",
            "| --- |" + " ---: |" * (len(SEVERITIES) + 1),
            f"| clean | {100 * clean['legible']:.0f}% |" + " |" * (len(SEVERITIES) - 1)
