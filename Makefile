@@ -25,7 +25,7 @@ smoke: venv
 	$(BIN)/fgeqa run manifests/smoke.yaml --out runs/smoke
 
 test: venv
-	$(BIN)/python -m pytest -q -x --durations=15 tests
+	$(BIN)/python -m pytest -q -x -n 2 --dist loadfile --durations=15 tests   # two processes, a test file each
 
 bench: venv
 	$(BIN)/python -m bench
