@@ -219,7 +219,7 @@ class AggregateSpec:
     horizon_s: float = 4.0          # each correction flown this long from its state (0: to the endpoint)
     min_offset_m: float = 0.5       # nearer than this to a recorded flight or the endpoint: left out
     backoff_s: float = 3.0          # how far back along the flown path a blocked state may go
-    retrace: bool = False           # a blocked state's correction flies that way back (False: starts there)
+    retrace: bool = True            # a blocked state's correction flies that way back (False: starts there)
     max_frames_share: float = 0.5   # of a target's recorded frames, at most this many added a round
 
     def final_steps(self, last: int, fps: float) -> range:

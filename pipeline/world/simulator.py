@@ -186,6 +186,8 @@ class BulletScene:
         except BaseException:
             self.close()
             raise
+        if renderer != "egl":     # TinyRenderer has read every file; a killed process leaves none behind
+            self._remove_tmp()
 
     def _load_egl(self) -> None:
         ok, why = _probe_egl()
@@ -311,6 +313,9 @@ class BulletScene:
             except pybullet.error:
                 pass
         self.client = None
+        self._remove_tmp()
+
+    def _remove_tmp(self) -> None:
         if self._tmp and os.path.isdir(self._tmp):
             shutil.rmtree(self._tmp, ignore_errors=True)
         self._tmp = None
