@@ -82,7 +82,7 @@ def correction(world, flight, k: int, end: Pose, target, spec, wind=None, to_sto
     back = int(round(a.backoff_s * spec.output.fps))
     centre = np.asarray(target.centre, float)
     for j in range(k, max(-1, k - back - 1), -1):
-        s = Pose(*(float(v) for v in flight.poses[j]))
+        s = pose_from_list(flight.poses[j])
         look = math.atan2(centre[1] - s.y, centre[0] - s.x)
         planned = fly(world, s, end, centre, spec, math.degrees(wrap_angle(s.yaw - look)), wind=wind)
         if planned is None:
@@ -90,7 +90,7 @@ def correction(world, flight, k: int, end: Pose, target, spec, wind=None, to_sto
         start = j
         if a.retrace and j < k:
             planned, start = _retraced(flight, k, j, planned), k
-        return start, (planned if to_stop else _first(planned, spec)), k - j if start == k else 0
+        return start, (planned if to_stop else _first(planned, spec)), start - j
     return None
 
 
@@ -264,7 +264,7 @@ class Aggregate(Stage):
         r, i, f, j, flight, to_stop, retraced = chosen
         camera, world, target = ctx.camera(), ctx.world(unit.plan), ctx.target(unit)
         b = base[f.episode]
-        prefix = [Pose(*(float(v) for v in f.poses[0]))] if j > 0 else []
+        prefix = [pose_from_list(f.poses[0])] if j > 0 else []
         poses = prefix + list(flight.poses)
         eid = f"{f.episode}/r{r}-f{i:05d}-k{j:03d}"
         draw, frames = camera_frames(world, poses, camera, ctx.spec, eid)
