@@ -27,6 +27,12 @@ def _aggregated(run: Path) -> list[dict]:
     return [e for e in m["episodes"] if e.get("source") == "aggregated"]
 
 
+def _round_keys(run: Path, r: int) -> dict[str, str]:
+    """Per unit of the aggregate stage, the key its round ``r`` was made under."""
+    recs = [json.loads(p.read_text()) for p in sorted((run / "stages" / "6_aggregate").glob("*.json"))]
+    return {rec["unit"]: rec["round_keys"][str(r)] for rec in recs if str(r) in rec.get("round_keys", {})}
+
+
 @pytest.fixture(scope="module")
 def served_round(smoke_run, tiny_checkpoint, tmp_path_factory):
     """One round for a policy behind ``fgeqa serve``: its train-split flights (recorded and fresh
@@ -163,14 +169,17 @@ def test_a_changed_states_file_gives_a_new_round_not_a_stale_one(served_round, s
     run = tmp_path / "run"
     prepare_round_run(root / "run", run)
     before = {e["id"]: e["trajectory_sha256"] for e in _aggregated(root / "run")}
+    keys = _round_keys(root / "run", 1)
+    assert keys
     states = root / "states.json"
     fgeqa("eval", smoke_run, "--split", "train", "--policy", "random", "--seeds", "2", "--record-states",
           tmp_path / "r2.json", "--out", tmp_path / "eval", "--gif", "0", "--plots", "0", "--quiet")
-    spec2 = _round_spec(tmp_path / "round2.yaml", states, tmp_path / "r2.json")
+    spec2 = _round_spec(tmp_path / "round2.yaml", states, tmp_path / "r2.json", final_s=2.0, retrace=True)
     r = fgeqa("run", spec2, "--out", run, "--workers", "2", "--quiet", check=False)
     assert r.returncode == 0, r.stdout + r.stderr
     agg = _aggregated(run)
     assert {e["id"]: e["trajectory_sha256"] for e in agg if e["round"] == 1} == before
+    assert _round_keys(run, 1) == keys       # copied as written, not planned and rendered again
     assert {e["policy"] for e in agg if e["round"] == 2} == {"random"}
     # the states file of round 2 re-recorded in place by another policy: not silently kept
     fgeqa("eval", smoke_run, "--split", "train", "--policy", "stay,random", "--seeds", "1", "--record-states",
@@ -181,6 +190,7 @@ def test_a_changed_states_file_gives_a_new_round_not_a_stale_one(served_round, s
     again = _aggregated(run)
     assert {e["id"]: e["trajectory_sha256"] for e in again if e["round"] == 1} == before
     assert {e["id"] for e in again if e["round"] == 2} != {e["id"] for e in agg if e["round"] == 2}
+    assert _round_keys(run, 1) == keys
 
 
 def test_aggregated_episodes_export_marked_and_train_from_label_from(served_round, tiny_checkpoint, tmp_path):

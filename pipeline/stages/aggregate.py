@@ -21,7 +21,7 @@ import hashlib
 import json
 import math
 import time
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +29,7 @@ import numpy as np
 from ..files import sha256_file
 from ..geometry import Pose, command_between, encode_action, wrap_angle
 from ..run_folder import AGGREGATE, ENDPOINTS, QA, TRAJECTORIES
+from ..spec import AggregateSpec
 from ..shards import Episode, ShardReader, ShardWriter
 from ..stage import CODE_VERSION, WORLD_CODE, Stage, source_digest
 from ..views import pose_from_list
@@ -129,6 +130,10 @@ class Aggregate(Stage):
     name = AGGREGATE
     title = "expert corrections"
     reads = WORLD_READS + ("camera", "uav", "trajectory", "output.fps", "aggregate")
+    # a round's corrections read the same but the list of states files, which grows by one a round
+    # (each round's own files are in its key by content)
+    round_reads = tuple(r for r in reads if r != "aggregate") + tuple(
+        f"aggregate.{f.name}" for f in fields(AggregateSpec) if f.name != "states")
     code = WORLD_CODE + ("pipeline.trajectory", "pipeline.shards", "pipeline.wind", "pipeline.visited",
             "pipeline.stages.trajectories")
     inputs = (ENDPOINTS, TRAJECTORIES, QA)
@@ -143,7 +148,7 @@ class Aggregate(Stage):
         flights. A round keeps its previous corrections exactly when its key is unchanged."""
         ins = [self.fingerprint(s, ctx.record(s, unit.id)) for s in self.inputs]
         base = json.dumps([CODE_VERSION, source_digest(self.code + (type(self).__module__,)), self.name,
-                           ctx.spec.part_hash(*self.reads), ins, unit.plan.seed, unit.id])
+                           ctx.spec.part_hash(*self.round_reads), ins, unit.plan.seed, unit.id])
         out = {}
         for r in sorted({r for r, _, _ in flights}):
             digest = [[i, f.digest()] for r_, i, f in flights if r_ == r]
