@@ -29,8 +29,8 @@ import numpy as np
 from ..files import sha256_file
 from ..geometry import Pose, command_between, encode_action, wrap_angle
 from ..run_folder import AGGREGATE, ENDPOINTS, QA, TRAJECTORIES
-from ..spec import AggregateSpec
 from ..shards import Episode, ShardReader, ShardWriter
+from ..spec import AggregateSpec
 from ..stage import CODE_VERSION, WORLD_CODE, Stage, source_digest
 from ..views import pose_from_list
 from ..visited import read_visited
