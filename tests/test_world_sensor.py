@@ -280,3 +280,11 @@ def test_learn_randomized_randomises_learn_yamls_scenes():
     assert rnd.camera.sensor.enabled and rnd.weather.enabled and rnd.uav.wind.enabled
     assert (Path(rnd.base_dir) / rnd.generic_vqa.json).resolve() == (Path(base.base_dir) / base.generic_vqa.json).resolve()
     assert rnd.splits == base.splits and rnd.trajectory == base.trajectory
+
+
+def test_learn_randomized_still_is_learn_randomized_without_wind():
+    import dataclasses
+    rnd = load_spec(ROOT / "manifests" / "experiments" / "learn_randomized.yaml")
+    still = load_spec(ROOT / "manifests" / "experiments" / "learn_randomized_still.yaml")
+    assert not still.uav.wind.enabled
+    assert dataclasses.replace(still, name=rnd.name, uav=rnd.uav) == rnd
