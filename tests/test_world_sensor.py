@@ -2,6 +2,7 @@
 physics says, every effect off leaves the pixels alone, bad ranges are refused by name."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import subprocess
 import sys
@@ -283,7 +284,6 @@ def test_learn_randomized_randomises_learn_yamls_scenes():
 
 
 def test_learn_randomized_still_is_learn_randomized_without_wind():
-    import dataclasses
     rnd = load_spec(ROOT / "manifests" / "experiments" / "learn_randomized.yaml")
     still = load_spec(ROOT / "manifests" / "experiments" / "learn_randomized_still.yaml")
     assert not still.uav.wind.enabled
